@@ -1,0 +1,95 @@
+"""The stack file (TOML): which services run on which vehicle with which parameters,
+and how their Zenoh sessions connect (DESIGN.md §3-§4). Read by the launcher and by
+every node (``--stack FILE``)."""
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Annotated, Literal
+
+import msgspec
+from msgspec import Meta
+
+from schemas.profile import ProfileError, _describe
+
+VehicleName = Annotated[str, Meta(pattern=r"^[A-Za-z0-9_\-]{1,32}$")]
+
+
+class StackError(ProfileError):
+    """A stack or service config file that cannot be used (names the field)."""
+
+
+class ZenohConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """Session settings.
+
+    mode: "peer", "client" or "router". listen / connect: Zenoh endpoints such as
+    "tcp/127.0.0.1:7447". multicast_scouting: off by default (DESIGN.md §4: explicit
+    endpoints). config_file: a Zenoh JSON5 config applied first (overridden by the
+    ZENOH_CONFIG environment variable). shm: enable shared memory transport.
+    """
+
+    mode: Literal["peer", "client", "router"] = "peer"
+    listen: list[str] = []
+    connect: list[str] = []
+    multicast_scouting: bool = False
+    config_file: str = ""
+    shm: bool = True
+
+
+class ServiceSpec(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """One service of the stack.
+
+    name: service name (liveliness token, health topic). command: the
+    ``contractflight`` subcommand that runs it. config: path of the service's own
+    TOML config (relative to the stack file). args: extra command-line arguments.
+    restart: restart it when it dies (the launcher). critical: the bridge fails safe
+    when its liveliness token goes.
+    """
+
+    name: str
+    command: str
+    config: str = ""
+    args: list[str] = []
+    enabled: bool = True
+    restart: bool = False
+    critical: bool = False
+
+
+class StackConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """A whole stack: one vehicle's services on one Zenoh network.
+
+    clock: "wall" (real time, monotonic) or "topic" (stepped by ``cf/<vehicle>/clock``).
+    health_period_s: period of Health messages [s].
+    """
+
+    vehicle: VehicleName = "v1"
+    clock: Literal["wall", "topic"] = "wall"
+    health_period_s: Annotated[float, Meta(gt=0.0)] = 1.0
+    zenoh: ZenohConfig = msgspec.field(default_factory=ZenohConfig)
+    services: list[ServiceSpec] = []
+
+    def service(self, name: str) -> ServiceSpec:
+        for spec in self.services:
+            if spec.name == name:
+                return spec
+        raise KeyError(f"stack has no service {name!r}; it has {[s.name for s in self.services]}")
+
+
+def load_toml_struct(path: str | Path, struct: type, error: type[ValueError] = StackError):
+    """Load a TOML file into a msgspec Struct; errors name the file, field and value."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise error(f"{path}: no such file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{path}: not valid TOML: {e}") from None
+    try:
+        return msgspec.convert(data, struct)
+    except msgspec.ValidationError as e:
+        raise error(f"{path}: {_describe(str(e), data)}") from None
+
+
+def load_stack(path: str | Path) -> StackConfig:
+    """Read and validate a stack file."""
+    return load_toml_struct(path, StackConfig)

@@ -1,0 +1,79 @@
+"""`contractflight`: one command, one subcommand per tool or service.
+
+Each subcommand lives in its own module exposing ``main(argv: list[str]) -> int`` with
+its own argparse parser (so ``contractflight sim --help`` is the sim's own help); this
+file only dispatches, importing the module lazily.
+"""
+from __future__ import annotations
+
+import importlib
+import logging
+import os
+import sys
+
+#: subcommand -> (module with main(argv), one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("services.runtime.demo", "set-up check and demo flight; prints the result"),
+    "router": ("services.runtime.router_cmd", "run a Zenoh router in-process (stands in for zenohd)"),
+    "echo": ("services.runtime.echo_cmd", "print live messages of a topic, decoded (like ros2 topic echo)"),
+    "status": ("services.runtime.status_cmd", "live table of every node's health and liveliness"),
+    "selfcheck": ("services.runtime.selfcheck", "bus self-check: typed ping-pong between two processes"),
+    "sim": ("services.sim.cli", "SITL hexrotor + autopilot (PX4/ArduPilot MAVLink) + downward camera"),
+    "camera": ("services.camera.cli", "camera ingest (OpenCV device/file/URL or sim camera); calibrate"),
+    "vo": ("services.vo.cli", "contract visual odometry, or the truth-injected contract estimator"),
+    "profile": ("services.vo.profile_cli", "profile the VO over a data set; write the contract profile"),
+    "record": ("services.vo.record_cli", "record frames, IMU, range and truth from the bus to a data set"),
+    "fusion": ("services.fusion.cli", "UKF state fusion with delayed VO measurements"),
+    "mpc": ("services.mpc.cli", "contract MPC (RAMPC / SAMPC / baselines); `mpc sets` prints tightened sets"),
+}
+
+
+def _usage() -> str:
+    width = max(len(c) for c in COMMANDS)
+    lines = [
+        "usage: contractflight COMMAND [options]   (contractflight COMMAND --help for its options)",
+        "",
+        "contractflight: anytime (delay, error) contract estimation and MPC for a multirotor",
+        "companion computer. Services exchange msgspec messages over Zenoh on cf/<vehicle>/...",
+        "",
+        "commands:",
+    ]
+    for name, (_, text) in COMMANDS.items():
+        lines.append(f"  {name:<{width}}  {text}")
+    lines += [
+        "",
+        "environment: ZENOH_CONFIG=file.json5 overrides the session config;",
+        "             CF_LOG=DEBUG|INFO|WARNING sets the log level (default INFO).",
+    ]
+    return "\n".join(lines)
+
+
+def setup_logging() -> None:
+    level = os.environ.get("CF_LOG", "INFO").upper()
+    logging.basicConfig(
+        level=getattr(logging, level, logging.INFO),
+        format="%(asctime)s %(levelname).1s %(name)s: %(message)s",
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(_usage())
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"contractflight: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
+        return 2
+    setup_logging()
+    module_name, _ = COMMANDS[name]
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as e:
+        print(f"contractflight {name}: cannot load {module_name}: {e}", file=sys.stderr)
+        return 2
+    return int(module.main(rest) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
