@@ -1,0 +1,92 @@
+"""The synthetic ground mat the downward camera sees (the report's "mat of synthetic
+features", Sec. VII): random rectangles, blobs and checker patches at several scales
+over a smooth background, so that corners exist from 0.3 m to tens of metres of altitude.
+
+The texture tiles seamlessly (shapes near an edge are drawn wrapped), so the ground is
+infinite when sampled with ``cv2.BORDER_WRAP``. ``texture_pyramid`` caches the image
+and its 2x-down levels per (seed, size, density): building it costs ~1 s once.
+"""
+from __future__ import annotations
+
+import functools
+
+import cv2
+import numpy as np
+
+
+def _smooth_background(rng: np.random.Generator, size_px: int) -> np.ndarray:
+    """Low-frequency gray variation (periodic, so the tile wraps): float32 around 128."""
+    coarse = rng.normal(0.0, 25.0, (16, 16)).astype(np.float32)
+    tiled = np.tile(coarse, (3, 3))
+    big = cv2.resize(tiled, (3 * size_px, 3 * size_px), interpolation=cv2.INTER_CUBIC)
+    return 128.0 + big[size_px:2 * size_px, size_px:2 * size_px]
+
+
+def _wrapped_offsets(cx: float, cy: float, r: float, size_px: int) -> list[tuple[float, float]]:
+    """The positions at which a shape of radius r must be drawn so the tile wraps."""
+    xs = [0.0] + ([size_px] if cx - r < 0 else []) + ([-size_px] if cx + r >= size_px else [])
+    ys = [0.0] + ([size_px] if cy - r < 0 else []) + ([-size_px] if cy + r >= size_px else [])
+    return [(cx + dx, cy + dy) for dx in xs for dy in ys]
+
+
+def _draw_rectangle(img: np.ndarray, rng: np.random.Generator, cx: float, cy: float, r: float) -> None:
+    angle = rng.uniform(0.0, 180.0)
+    aspect = rng.uniform(0.4, 1.0)
+    gray = int(rng.integers(0, 256))
+    for x, y in _wrapped_offsets(cx, cy, r, img.shape[0]):
+        box = cv2.boxPoints(((x, y), (2 * r, 2 * r * aspect), angle))
+        cv2.fillConvexPoly(img, np.round(box * 16).astype(np.int32), gray, cv2.LINE_AA, 4)
+
+
+def _draw_blob(img: np.ndarray, rng: np.random.Generator, cx: float, cy: float, r: float) -> None:
+    gray = int(rng.integers(0, 256))
+    axes = (int(r * 16), int(r * rng.uniform(0.5, 1.0) * 16))
+    angle = rng.uniform(0.0, 180.0)
+    for x, y in _wrapped_offsets(cx, cy, r, img.shape[0]):
+        cv2.ellipse(img, (int(x * 16), int(y * 16)), axes, angle, 0, 360, gray, -1, cv2.LINE_AA, 4)
+
+
+def _draw_checker(img: np.ndarray, rng: np.random.Generator, cx: float, cy: float, r: float) -> None:
+    n = int(rng.integers(2, 5))
+    cell = 2 * r / n
+    lo, hi = sorted(int(v) for v in rng.integers(0, 256, 2))
+    hi = max(hi, lo + 80) if lo + 80 <= 255 else hi
+    for x, y in _wrapped_offsets(cx, cy, r, img.shape[0]):
+        for i in range(n):
+            for j in range(n):
+                x0, y0 = x - r + i * cell, y - r + j * cell
+                pts = np.array([[x0, y0], [x0 + cell, y0], [x0 + cell, y0 + cell], [x0, y0 + cell]])
+                gray = hi if (i + j) % 2 else lo
+                cv2.fillConvexPoly(img, np.round(pts * 16).astype(np.int32), gray, cv2.LINE_AA, 4)
+
+
+_SHAPES = (_draw_rectangle, _draw_rectangle, _draw_blob, _draw_checker)
+
+
+def make_texture(seed: int, size_px: int, m_per_px: float, shapes_per_m2: float) -> np.ndarray:
+    """The ground mat, (size_px, size_px) uint8. Shape radii are log-uniform in 0.6..15 cm."""
+    rng = np.random.default_rng(seed)
+    img = np.clip(_smooth_background(rng, size_px), 0, 255).astype(np.uint8)
+    area_m2 = (size_px * m_per_px) ** 2
+    n_shapes = int(shapes_per_m2 * area_m2)
+    radii_px = np.exp(rng.uniform(np.log(0.006), np.log(0.15), n_shapes)) / m_per_px
+    # draw large shapes first so small ones stay visible on top
+    for r in np.sort(radii_px)[::-1]:
+        cx, cy = rng.uniform(0, size_px, 2)
+        _SHAPES[int(rng.integers(0, len(_SHAPES)))](img, rng, float(cx), float(cy), float(r))
+    grain = rng.normal(0.0, 4.0, img.shape).astype(np.float32)
+    return np.clip(img.astype(np.float32) + grain, 0, 255).astype(np.uint8)
+
+
+@functools.lru_cache(maxsize=4)
+def texture_pyramid(seed: int, size_px: int, m_per_px: float, shapes_per_m2: float,
+                    levels: int = 6) -> tuple[np.ndarray, ...]:
+    """Level 0 is the texture; level L has texel size m_per_px * 2**L (cv2.pyrDown)."""
+    pyr = [make_texture(seed, size_px, m_per_px, shapes_per_m2)]
+    for _ in range(levels - 1):
+        if pyr[-1].shape[0] < 64:
+            break
+        pyr.append(cv2.pyrDown(pyr[-1], borderType=cv2.BORDER_WRAP))
+    for level in pyr:
+        level.setflags(write=False)
+    return tuple(pyr)
