@@ -1,0 +1,85 @@
+"""Delayed, reordered and duplicated VO estimates are fused at their own stamps (kinematic data)."""
+import numpy as np
+import pytest
+
+from schemas.profile import load_profile
+from services.fusion.config import FusionConfig
+from services.fusion.core import FusionCore
+from tests.fusion.kinematic import ACCEL_BIAS, delayed, replay, sensor_stream, truth
+
+PROFILE = load_profile("deploy/profiles/paper-odroid-svo.toml")
+SIGMA_M = np.array(PROFILE.mode(0).sigma_m)
+SIGMA_V = np.array(PROFILE.mode(0).sigma_vel_mps)
+
+
+@pytest.fixture(scope="module")
+def stream():
+    return sensor_stream(12.0, SIGMA_M, SIGMA_V, seed=7)
+
+
+def _frames_by_seq(frames):
+    return {f.frame_seq: f for f in frames}
+
+
+def test_frames_track_truth_and_learn_the_accel_bias(stream):
+    imu, vo = stream
+    core = FusionCore(FusionConfig(), PROFILE)
+    frames = replay(core, imu, delayed(vo, 30_000_000))
+    assert len(frames) == len(vo)
+    err = [np.subtract(f.position_ned_m, truth(f.stamp_ns * 1e-9)[0]) for f in frames[40:]]
+    p90 = np.percentile(np.linalg.norm(err, axis=1), 90)
+    raw = [np.subtract(m.position_ned_m, truth(m.stamp_ns * 1e-9)[0]) for m in vo[40:]]
+    assert p90 < np.percentile(np.linalg.norm(raw, axis=1), 90)
+    bias = core.filter.latest()[1][6:9]
+    np.testing.assert_allclose(bias, ACCEL_BIAS, atol=0.03)
+
+
+def test_delayed_estimates_give_exactly_the_undelayed_frames(stream):
+    imu, vo = stream
+    now = _frames_by_seq(replay(FusionCore(FusionConfig(), PROFILE), imu, delayed(vo, 0)))
+    late = _frames_by_seq(replay(FusionCore(FusionConfig(), PROFILE), imu, delayed(vo, 40_000_000)))
+    assert now.keys() == late.keys()
+    for k in now:
+        np.testing.assert_allclose(late[k].position_ned_m, now[k].position_ned_m, atol=1e-9)
+        np.testing.assert_allclose(late[k].covariance, now[k].covariance, atol=1e-12)
+
+
+def test_reordered_and_duplicated_estimates_give_the_same_final_state(stream):
+    imu, vo = stream
+    ref = FusionCore(FusionConfig(), PROFILE)
+    replay(ref, imu, delayed(vo, 40_000_000))
+    rng = np.random.default_rng(11)
+    arrivals = delayed(vo, 40_000_000, jitter_ns=200_000_000, rng=rng)
+    dup_idx = rng.choice(len(arrivals), size=len(arrivals) // 5, replace=False)
+    arrivals = sorted(arrivals + [(arrivals[i][0] + 30_000_000, arrivals[i][1]) for i in dup_idx],
+                      key=lambda a: a[0])
+    assert any(b[1].stamp_ns < a[1].stamp_ns for a, b in zip(arrivals, arrivals[1:]))
+    shuffled = FusionCore(FusionConfig(), PROFILE)
+    replay(shuffled, imu, arrivals)
+    counts = shuffled.status(imu[-1][0]).counts
+    assert counts["duplicate"] == len(dup_idx)
+    assert counts["rolled_back"] > 0
+    t_end = imu[-1][0]
+    a, b = ref.current(t_end), shuffled.current(t_end)
+    np.testing.assert_allclose(b.position_ned_m, a.position_ned_m, atol=1e-9)
+    np.testing.assert_allclose(b.covariance, a.covariance, atol=1e-12)
+
+
+def test_estimate_older_than_the_history_is_dropped_and_counted(stream):
+    imu, vo = stream
+    core = FusionCore(FusionConfig(history_s=0.5), PROFILE)
+    replay(core, imu[:1500], delayed(vo[:100], 40_000_000))
+    before = core.current(imu[1499][0])
+    core.on_vo(vo[50])  # stamped ~3.6 s before the newest IMU sample
+    assert core.status(imu[1499][0]).counts["too_old"] == 1
+    after = core.current(imu[1499][0])
+    assert after.position_ned_m == before.position_ned_m
+
+
+def test_estimate_ahead_of_the_imu_waits_for_it(stream):
+    imu, vo = stream
+    core = FusionCore(FusionConfig(), PROFILE)
+    replay(core, imu[:100], delayed(vo[:8], 0))
+    assert core.on_vo(vo[9]) == []  # stamped after the newest IMU sample: pending
+    frames = replay(core, imu[100:200], [])
+    assert [f.frame_seq for f in frames if f.frame_seq == vo[9].frame_seq] == [vo[9].frame_seq]
