@@ -1,0 +1,55 @@
+"""Control allocation of the hexrotor X: (collective thrust, body torque) -> six motor
+commands, with saturation handled like PX4's multirotor mixer without airmode.
+
+Effectiveness (per-rotor thrust T_i -> wrench): thrust = sum T_i, tau_x = -sum y_i T_i,
+tau_y = sum x_i T_i, tau_z = sum s_i k_M T_i (physics.py). Its pseudo-inverse gives
+T_i = T/6 + rp_i(tau_x, tau_y) + yaw_i(tau_z). When a rotor would leave [0, T_max] the
+roll/pitch part is scaled down first around the collective, then the yaw part in the room
+left (roll/pitch have priority over yaw). Commands invert the static rotor curve,
+u_i = sqrt(T_i / T_max).
+"""
+from __future__ import annotations
+
+import math
+
+from services.sim.physics import ROTOR_SPIN, rotor_positions
+from services.sim.vehicle import AirframeConfig
+
+
+def _room(base: list[float], part: list[float], t_max: float) -> float:
+    """Largest s in [0, 1] with 0 <= base_i + s part_i <= t_max for every rotor."""
+    s = 1.0
+    for b, p in zip(base, part):
+        if p > 1e-12:
+            s = min(s, (t_max - b) / p)
+        elif p < -1e-12:
+            s = min(s, (0.0 - b) / p)
+    return max(0.0, s)
+
+
+class Mixer:
+    """``mix(thrust_n, tau_nm) -> (commands[6], rp_saturated, yaw_saturated)``."""
+
+    def __init__(self, cfg: AirframeConfig) -> None:
+        self.t_max = cfg.rotor_thrust_max_n
+        pos = rotor_positions(cfg.arm_length_m)
+        sxx = sum(x * x for x, _ in pos)
+        syy = sum(y * y for _, y in pos)
+        self._roll = [-y / syy for _, y in pos]
+        self._pitch = [x / sxx for x, _ in pos]
+        self._yaw = [s / (6.0 * cfg.yaw_moment_per_thrust_m) for s in ROTOR_SPIN]
+
+    def mix(self, thrust_n: float, tau_nm: tuple[float, float, float]) -> tuple[list[float], bool, bool]:
+        t_max = self.t_max
+        c = min(max(thrust_n / 6.0, 0.0), t_max)
+        base = [c] * 6
+        rp = [self._roll[i] * tau_nm[0] + self._pitch[i] * tau_nm[1] for i in range(6)]
+        s_rp = _room(base, rp, t_max)
+        base = [b + s_rp * r for b, r in zip(base, rp)]
+        yaw = [k * tau_nm[2] for k in self._yaw]
+        s_y = _room(base, yaw, t_max)
+        cmds = []
+        for b, y in zip(base, yaw):
+            t = min(max(b + s_y * y, 0.0), t_max)
+            cmds.append(math.sqrt(t / t_max))
+        return cmds, s_rp < 1.0 - 1e-9, s_y < 1.0 - 1e-9
