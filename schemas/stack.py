@@ -26,6 +26,8 @@ class ZenohConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     "tcp/127.0.0.1:7447". multicast_scouting: off by default (DESIGN.md §4: explicit
     endpoints). config_file: a Zenoh JSON5 config applied first (overridden by the
     ZENOH_CONFIG environment variable). shm: enable shared memory transport.
+    low_latency: Zenoh's low-latency unicast transport (about 20 % lower round trip
+    here) at the price of its QoS priorities; every session of a network must agree.
     """
 
     mode: Literal["peer", "client", "router"] = "peer"
@@ -34,6 +36,7 @@ class ZenohConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     multicast_scouting: bool = False
     config_file: str = ""
     shm: bool = True
+    low_latency: bool = False
 
 
 class ServiceSpec(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):

@@ -1,0 +1,152 @@
+"""Typed publish/subscribe over a Zenoh session (DESIGN.md §4).
+
+``Bus.publisher(StateEstimate)`` encodes with the type's one codec and publishes on
+``cf/<vehicle>/state/estimate`` with the QoS of its class; ``Bus.subscribe(...)``
+decodes once, in the Zenoh callback, and hands the typed message to a sink that must
+not block (the node's inbox). Undecodable payloads are dropped, counted per topic and
+logged at most once per second.
+"""
+from __future__ import annotations
+
+import logging
+from typing import Any, Callable
+
+import zenoh
+
+from schemas.codec import DecodeError, codec_for
+from schemas.messages import Message
+from schemas.topics import QoS, Topic, topic_for
+from services.runtime.ratelog import RateLimitedLog
+from services.runtime.stats import Stats, TopicCounter
+
+log = logging.getLogger(__name__)
+_ratelog = RateLimitedLog(log, 1.0)
+
+#: QoS class -> declare_publisher settings (DESIGN.md §4: setpoints and contracts
+#: reliable, express, high priority; frames best effort, dropped when congested).
+_PUBLISHER_QOS: dict[QoS, dict[str, Any]] = {
+    QoS.CONTROL: dict(reliability=zenoh.Reliability.RELIABLE, express=True,
+                      priority=zenoh.Priority.REAL_TIME, congestion_control=zenoh.CongestionControl.BLOCK),
+    QoS.STATE: dict(reliability=zenoh.Reliability.RELIABLE, express=True,
+                    priority=zenoh.Priority.INTERACTIVE_HIGH, congestion_control=zenoh.CongestionControl.DROP),
+    QoS.FRAME: dict(reliability=zenoh.Reliability.BEST_EFFORT, express=False,
+                    priority=zenoh.Priority.DATA, congestion_control=zenoh.CongestionControl.DROP),
+    QoS.STATUS: dict(reliability=zenoh.Reliability.BEST_EFFORT, express=False,
+                     priority=zenoh.Priority.BACKGROUND, congestion_control=zenoh.CongestionControl.DROP),
+}
+
+#: payloads at least this large go through shared memory when the session has it
+SHM_MIN_BYTES = 64 * 1024
+
+
+class Publisher:
+    """Typed publisher of one topic. ``put`` sets ``msg.seq`` from its own counter."""
+
+    def __init__(self, bus: "Bus", topic: Topic, service: str = "") -> None:
+        self.topic = topic
+        self.key = topic.key(bus.vehicle, service)
+        self._codec = codec_for(topic.type)
+        self._pub = bus.session.declare_publisher(self.key, **_PUBLISHER_QOS[topic.qos])
+        self._counter = bus.stats.counter(self.key, "out")
+        self._shm = bus.shm_provider if topic.qos is QoS.FRAME else None
+        self.seq = 0
+
+    def put(self, msg: Message) -> None:
+        msg.seq = self.seq
+        self.seq += 1
+        payload = self._codec.encode(msg)
+        if self._shm is not None and len(payload) >= SHM_MIN_BYTES:
+            payload = self._to_shm(payload)
+        self._pub.put(payload)
+        self._counter.count += 1
+
+    def _to_shm(self, payload: bytes):
+        try:
+            buf = self._shm.alloc(len(payload))
+        except Exception:  # pool exhausted: plain bytes still work
+            return payload
+        buf[:] = payload
+        return buf
+
+    def undeclare(self) -> None:
+        self._pub.undeclare()
+
+
+def decode_counted(codec, counter: TopicCounter, payload: bytes, key: str) -> Message | None:
+    """Decode one payload; count it, or count and log (rate-limited) a decode error."""
+    try:
+        msg = codec.decode(payload)
+    except DecodeError as e:
+        counter.decode_errors += 1
+        _ratelog.warning(key, "dropped undecodable payload on %s: %s", key, e)
+        return None
+    counter.count += 1
+    return msg
+
+
+class Subscription:
+    """A typed subscription; ``sink(msg)`` is called on a Zenoh thread and must not block."""
+
+    def __init__(self, bus: "Bus", topic: Topic, sink: Callable[[Message], None], service: str = "",
+                 key: str | None = None) -> None:
+        self.topic = topic
+        self.key = key or topic.key(bus.vehicle, service)
+        self._codec = codec_for(topic.type)
+        self._sink = sink
+        self.counter: TopicCounter = bus.stats.counter(self.key, "in")
+        self._sub = bus.session.declare_subscriber(self.key, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        msg = decode_counted(self._codec, self.counter, sample.payload.to_bytes(), self.key)
+        if msg is None:
+            return
+        try:
+            self._sink(msg)
+        except Exception as e:  # a sink must never kill the Zenoh thread
+            self.counter.drops += 1
+            _ratelog.error(self.key + "/sink", "sink for %s failed: %r", self.key, e)
+
+    def undeclare(self) -> None:
+        self._sub.undeclare()
+
+
+class Bus:
+    """Typed pub/sub for one vehicle on one session."""
+
+    def __init__(self, session: zenoh.Session, vehicle: str, stats: Stats | None = None,
+                 shm: bool = True) -> None:
+        self.session = session
+        self.vehicle = vehicle
+        self.stats = stats or Stats()
+        self.shm_provider = _make_shm_provider() if shm else None
+        self._entities: list[Publisher | Subscription] = []
+
+    def publisher(self, what: type | str | Topic, service: str = "") -> Publisher:
+        p = Publisher(self, topic_for(what), service)
+        self._entities.append(p)
+        return p
+
+    def subscribe(self, what: type | str | Topic, sink: Callable[[Message], None],
+                  service: str = "", key: str | None = None) -> Subscription:
+        s = Subscription(self, topic_for(what), sink, service, key)
+        self._entities.append(s)
+        return s
+
+    def close(self) -> None:
+        for e in reversed(self._entities):
+            try:
+                e.undeclare()
+            except Exception:
+                pass
+        self._entities.clear()
+
+
+def _make_shm_provider():
+    """A 32 MiB shared-memory pool (room for ~100 VGA frames in flight), or None."""
+    try:
+        import zenoh.shm
+
+        return zenoh.shm.ShmProvider.default_backend(32 * 1024 * 1024)
+    except Exception as e:
+        log.info("shared memory unavailable, frames go as plain bytes: %s", e)
+        return None

@@ -1,0 +1,60 @@
+"""Traffic counters per topic, read by the health reporter (no zenoh here)."""
+from __future__ import annotations
+
+import threading
+import time
+
+from schemas.messages import TopicStats
+
+
+class TopicCounter:
+    """Counts of one topic in one direction. Increments are GIL-atomic enough for
+    statistics; ``snapshot`` computes the rate since the previous snapshot."""
+
+    __slots__ = ("key", "direction", "count", "drops", "decode_errors", "_last_count", "_last_t")
+
+    def __init__(self, key: str, direction: str) -> None:
+        self.key = key
+        self.direction = direction
+        self.count = 0
+        self.drops = 0
+        self.decode_errors = 0
+        self._last_count = 0
+        self._last_t = time.monotonic()
+
+    def snapshot(self) -> TopicStats:
+        now = time.monotonic()
+        dt = max(now - self._last_t, 1e-9)
+        rate = (self.count - self._last_count) / dt
+        self._last_count, self._last_t = self.count, now
+        return TopicStats(key=self.key, direction=self.direction, count=self.count,
+                          rate_hz=round(rate, 2), drops=self.drops, decode_errors=self.decode_errors)
+
+
+class Stats:
+    """All counters of one node."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.counters: list[TopicCounter] = []
+
+    def counter(self, key: str, direction: str) -> TopicCounter:
+        with self._lock:
+            for c in self.counters:
+                if c.key == key and c.direction == direction:
+                    return c
+            c = TopicCounter(key, direction)
+            self.counters.append(c)
+            return c
+
+    def snapshot(self) -> list[TopicStats]:
+        with self._lock:
+            return [c.snapshot() for c in self.counters]
+
+    @property
+    def decode_errors(self) -> int:
+        return sum(c.decode_errors for c in self.counters)
+
+    @property
+    def drops(self) -> int:
+        return sum(c.drops for c in self.counters)

@@ -1,0 +1,124 @@
+"""Real processes on a real Zenoh session: typed exchange peer-to-peer and through
+`contractflight router`, clean SIGTERM exit, liveliness, `echo` and `status`."""
+from __future__ import annotations
+
+import subprocess
+import time
+
+import pytest
+
+from schemas import StateEstimate
+from schemas.stack import ZenohConfig
+from services.runtime.bus import Bus
+from services.runtime.liveliness import LivelinessWatcher
+from services.runtime.selfcheck import VEHICLE, run_selfcheck
+from services.runtime.session import open_session
+from tests.procs import free_endpoint, running, spawn, stop
+
+
+@pytest.mark.parametrize("via", ["peer", "router"])
+def test_two_processes_exchange_typed_messages(via):
+    f = run_selfcheck(via=via, n_ping=200, n_frames=40, frame_rate_hz=40.0)
+    assert f.rtt_n == 200 and f.rtt_lost == 0
+    assert f.frames_received >= 36  # best effort: a rare drop is allowed, not a silent stall
+    assert 0 < f.rtt_p50_us < 50_000
+
+
+def test_node_exits_within_one_second_of_sigterm_and_its_token_goes():
+    ep = free_endpoint()
+    with open_session(ZenohConfig(listen=[ep])) as session:
+        watcher = LivelinessWatcher(session, VEHICLE)
+        proc = spawn("selfcheck", "--role", "pong", "--connect", ep)
+        try:
+            assert watcher.wait_for("selfcheck-pong", True, 20), proc.stdout.read() if proc.poll() else ""
+            time.sleep(0.5)
+        finally:
+            rc, took = stop(proc)
+        assert rc == 0
+        assert took < 1.0, f"took {took:.2f} s to exit"
+        assert watcher.wait_for("selfcheck-pong", False, 2.0)
+
+
+def test_echo_prints_what_another_process_publishes():
+    ep = free_endpoint()
+    with open_session(ZenohConfig(listen=[ep])) as session:
+        bus = Bus(session, "v7")
+        pub = bus.publisher(StateEstimate)
+        proc = spawn("echo", "state/estimate", "--vehicle", "v7", "--connect", ep, "--count", "3")
+        try:
+            deadline = time.monotonic() + 20
+            while proc.poll() is None and time.monotonic() < deadline:
+                pub.put(StateEstimate(stamp_ns=42, position_ned_m=(1.5, -2.0, -1.0),
+                                      velocity_ned_mps=(0.0, 0.0, 0.0), covariance=[0.0] * 36, frame_seq=9))
+                time.sleep(0.05)
+            out, _ = proc.communicate(timeout=5)
+        finally:
+            stop(proc)
+        lines = [l for l in out.splitlines() if l.startswith("cf/v7/state/estimate")]
+        assert len(lines) == 3, out
+        assert "StateEstimate" in lines[0] and "position_ned_m=[1.5, -2.0, -1.0]" in lines[0]
+        assert "frame_seq=9" in lines[0]
+
+
+def test_status_shows_a_running_node_with_its_health():
+    ep = free_endpoint()
+    with running("router", "--listen", ep, "--vehicle", VEHICLE):
+        with running("selfcheck", "--role", "pong", "--connect", ep):
+            out = subprocess.run(
+                [*_cli(), "status", "--once", "--wait", "4", "--vehicle", VEHICLE, "--connect", ep],
+                capture_output=True, text=True, timeout=60).stdout
+    row = [l for l in out.splitlines() if l.startswith("selfcheck-pong")]
+    assert row, out
+    assert "yes" in row[0] and "running" in row[0]
+
+
+def test_help_lists_every_command():
+    out = subprocess.run([*_cli(), "--help"], capture_output=True, text=True, timeout=30).stdout
+    for cmd in ("router", "echo", "status", "sim", "vo", "fusion", "mpc", "demo"):
+        assert f"  {cmd}" in out
+
+
+def test_unknown_command_and_bad_stack_are_clear_errors(tmp_path):
+    r = subprocess.run([*_cli(), "fly-to-the-moon"], capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2 and "unknown command" in r.stderr
+    bad = tmp_path / "stack.toml"
+    bad.write_text("[zenoh]\nconnect = 7\n")
+    r = subprocess.run([*_cli(), "echo", "clock", "--stack", str(bad)], capture_output=True, text=True,
+                       timeout=30)
+    assert r.returncode == 2 and "zenoh.connect = 7" in r.stderr
+
+
+def _cli() -> list[str]:
+    import sys
+
+    return [sys.executable, "-m", "services.runtime.cli"]
+
+
+def test_garbage_on_the_wire_is_counted_and_the_node_lives_on():
+    """Raw junk published on a node's input topic: decode errors in its Health, no crash."""
+    import numpy as np
+
+    from schemas.messages import Health
+    from schemas.codec import codec_for
+
+    ep = free_endpoint()
+    rng = np.random.default_rng(1)
+    with open_session(ZenohConfig(listen=[ep])) as session:
+        watcher = LivelinessWatcher(session, VEHICLE)
+        health = []
+        session.declare_subscriber(f"cf/{VEHICLE}/health/selfcheck-pong",
+                                   lambda s: health.append(codec_for(Health).decode(s.payload.to_bytes())))
+        proc = spawn("selfcheck", "--role", "pong", "--connect", ep)
+        try:
+            assert watcher.wait_for("selfcheck-pong", True, 20)
+            time.sleep(0.5)
+            for i in range(500):
+                session.put(f"cf/{VEHICLE}/state/estimate", rng.bytes(int(rng.integers(0, 200))))
+            deadline = time.monotonic() + 6
+            while time.monotonic() < deadline and not (health and health[-1].decode_errors >= 500):
+                time.sleep(0.2)
+            assert proc.poll() is None, "the node died"
+        finally:
+            rc, _ = stop(proc)
+        assert health and health[-1].decode_errors == 500
+        assert rc == 0
