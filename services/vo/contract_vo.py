@@ -1,0 +1,318 @@
+"""Contract visual odometry for a downward camera over planar ground (the report's
+Sec. III "anytime" estimator and Sec. VII-A contract SVO, DESIGN.md §1).
+
+Per frame, under the mode m = (knobs, delta_m) the last Contract selected:
+
+1. frame check (blank / saturated / frozen -> flagged estimate, tracking reset);
+2. altitude h = range * (R_wb e_z)_z (flat ground) from the range finder;
+3. KLT (cv2.calcOpticalFlowPyrLK, knobs: pyramid levels, window, iterations) of the map's
+   ground points from the last frame, seeded by projecting them at the predicted position;
+4. outlier rejection: RANSAC homography ground -> image (cv2.findHomography), then a gate
+   around the median of the per-point positions p_xy = G_xy - h d_xy / d_z;
+5. Gauss-Newton refinement of p (refine_iterations) with a range prior on p_z;
+6. keyframe: when fewer than replenish_fraction * #C corners remain, new corners are
+   detected cell by cell (cap #C) and back-projected to the ground at the new estimate.
+
+Anytime contract: the frame's budget is delta_m from its arrival. Stage costs are learnt
+(EMA); KLT tracks only as many points as fit, RANSAC is skipped when it would not fit,
+refinement stops when the next iteration would not fit and detection stops between
+cells. The estimate reports the compute time used, deadline_met and the mode.
+Time is passed in (stamp_ns); only the compute time is measured (time.perf_counter).
+"""
+from __future__ import annotations
+
+import logging
+import math
+import time
+
+import cv2
+import msgspec
+import numpy as np
+
+from schemas.messages import QUALITY_DEGRADED, QUALITY_LOST, QUALITY_OK, CameraInfo, VoEstimate
+from services.vo.corner_detect import detect_corners
+from services.vo.deadline import FrameBudget, StageCost
+from services.vo.frame_quality import FrameVerdict, check_frame
+from services.vo.ground_geometry import GroundCameraModel, quat_wxyz_to_matrix
+from services.vo.pose_solve import PosePrior, linear_position, refine_pose
+from services.vo.velocity_fit import VelocityFit
+from services.vo.vo_config import VoConfig, VoMode
+
+log = logging.getLogger(__name__)
+
+
+class VoFrame(msgspec.Struct, kw_only=True):
+    """One VO input. image: (H, W) uint8 rectified. stamp_ns: exposure time [ns].
+    q_wxyz: autopilot attitude at the frame (body FRD -> NED). range_m: downward range [m]
+    (NaN when none). arrival_s: time.perf_counter() at frame arrival (None: now).
+    """
+
+    image: np.ndarray
+    stamp_ns: int
+    frame_seq: int
+    q_wxyz: tuple[float, float, float, float]
+    range_m: float = math.nan
+    arrival_s: float | None = None
+
+
+class VoStats(msgspec.Struct, kw_only=True):
+    """Counters since construction."""
+
+    frames: int = 0
+    lost: int = 0
+    degraded: int = 0
+    deadline_missed: int = 0
+    truncated_tracking: int = 0
+    skipped_ransac: int = 0
+    keyframes: int = 0
+    mode_switches: int = 0
+
+
+class _Track:
+    """The map: ground points (N, 2) [m] and their pixels (N, 2) in the last frame."""
+
+    def __init__(self) -> None:
+        self.ground = np.empty((0, 2))
+        self.pixels = np.empty((0, 2), np.float32)
+        self.pyramid: np.ndarray | None = None  # last frame (KLT builds its pyramid)
+
+    def keep(self, mask: np.ndarray) -> None:
+        self.ground, self.pixels = self.ground[mask], self.pixels[mask]
+
+    def __len__(self) -> int:
+        return len(self.ground)
+
+
+class ContractVo:
+    """The VO core. ``process(VoFrame) -> VoEstimate``; ``request_mode`` switches the mode
+    from a given frame on (a Contract's from_frame_seq)."""
+
+    def __init__(self, camera: CameraInfo, modes: dict[int, VoMode], config: VoConfig | None = None,
+                 initial_mode: int | None = None, initial_position_ned_m=(0.0, 0.0, 0.0)) -> None:
+        if not modes:
+            raise ValueError("ContractVo needs at least one mode")
+        self.config = config or VoConfig()
+        self.model = GroundCameraModel(camera)
+        self.modes = dict(modes)
+        self.mode = self.modes[min(self.modes) if initial_mode is None else initial_mode]
+        self._pending: tuple[int, int] | None = None
+        self.stats = VoStats()
+        self.position = np.asarray(initial_position_ned_m, dtype=float).copy()
+        self.velocity = np.zeros(3)
+        self._velocity_fit = VelocityFit(self.config.velocity_window)
+        self._track = _Track()
+        self._prev_image: np.ndarray | None = None
+        self._last_stamp_ns: int | None = None
+        self._last_altitude_m = max(-self.position[2], self.config.min_range_m)
+        self._klt_cost = StageCost(2e-6, fixed_s=2e-4)
+        self._detect_cost = StageCost(4e-4)
+        self._ransac_cost = StageCost(2e-6, fixed_s=1e-4)
+        self._refine_cost = StageCost(6e-5)
+
+    # -- contract -----------------------------------------------------------------------
+    def request_mode(self, mode_id: int, from_frame_seq: int = 0) -> None:
+        """Use mode ``mode_id`` for frames with seq >= from_frame_seq (KeyError if unknown)."""
+        if mode_id not in self.modes:
+            raise KeyError(f"unknown VO mode {mode_id}; modes: {sorted(self.modes)}")
+        self._pending = (mode_id, from_frame_seq)
+
+    def _apply_pending(self, frame_seq: int) -> None:
+        if self._pending is not None and frame_seq >= self._pending[1]:
+            if self._pending[0] != self.mode.mode_id:
+                self.stats.mode_switches += 1
+            self.mode = self.modes[self._pending[0]]
+            self._pending = None
+
+    # -- per frame ----------------------------------------------------------------------
+    def process(self, frame: VoFrame) -> VoEstimate:
+        """Estimate position/velocity at frame.stamp_ns within the mode's deadline."""
+        self._apply_pending(frame.frame_seq)
+        budget = FrameBudget(self.mode.deadline_s, frame.arrival_s, self.config.deadline_margin_s)
+        self.stats.frames += 1
+        verdict = check_frame(frame.image, self._prev_image, self.config.frame_check)
+        frozen = verdict is FrameVerdict.FROZEN
+        if verdict is not FrameVerdict.OK:
+            return self._flagged(frame, budget, QUALITY_DEGRADED if frozen else QUALITY_LOST, reset=not frozen)
+        self._prev_image = frame.image
+        R_wb = quat_wxyz_to_matrix(frame.q_wxyz)
+        altitude_m, range_ok = self._altitude(frame.range_m, R_wb)
+        levels = self.mode.knobs.pyramid_levels
+        win = (self.mode.knobs.klt_window_px, self.mode.knobs.klt_window_px)
+        pyramid = frame.image  # OpenCV 5's Python binding takes images, not built pyramids
+        n_tracked, truncated = self._track_points(pyramid, win, levels, R_wb, altitude_m, frame, budget)
+        if n_tracked < self.config.min_inliers:
+            return self._restart(frame, pyramid, R_wb, altitude_m, budget)
+        p_pred = self._predicted_position(frame.stamp_ns)
+        p, n_inliers, iterations, rms = self._estimate(R_wb, altitude_m, p_pred, budget)
+        if p is None:
+            return self._restart(frame, pyramid, R_wb, altitude_m, budget)
+        self._accept(frame.stamp_ns, p)
+        self._replenish(frame.image, self._R_wb, budget)
+        self._track.pyramid = pyramid
+        degraded = (truncated or not range_ok or n_inliers < self.config.good_inliers
+                    or (iterations == 0 and self.mode.knobs.refine_iterations > 0))
+        return self._estimate_msg(frame, budget, QUALITY_DEGRADED if degraded else QUALITY_OK,
+                                  n_inliers, rms, altitude_m)
+
+    def _altitude(self, range_m: float, R_wb: np.ndarray) -> tuple[float, bool]:
+        """Height above the flat ground [m] from the range along body z; last one if invalid."""
+        c = self.config
+        tilt_cos = float(R_wb[2, 2])
+        if math.isfinite(range_m) and c.min_range_m <= range_m <= c.max_range_m and tilt_cos > 0.3:
+            self._last_altitude_m = range_m * tilt_cos
+            return self._last_altitude_m, True
+        return self._last_altitude_m, False
+
+    def _predicted_position(self, stamp_ns: int) -> np.ndarray:
+        if self._last_stamp_ns is None or self._velocity_fit.velocity() is None:
+            return self.position.copy()
+        dt = max((stamp_ns - self._last_stamp_ns) * 1e-9, 0.0)
+        return self.position + self.velocity * min(dt, 0.2)
+
+    def _track_points(self, pyramid, win, levels, R_wb, altitude_m, frame, budget) -> tuple[int, bool]:
+        """KLT of the map points into this frame; returns (points kept, truncated)."""
+        tr = self._track
+        if tr.pyramid is None or len(tr) == 0:
+            return 0, False
+        reserve = self._refine_cost.predict(1) + 2e-4
+        n_fit = self._klt_cost.affordable_units(budget.remaining_s() - reserve)
+        truncated = n_fit < len(tr)
+        if truncated:
+            self.stats.truncated_tracking += 1
+            tr.keep(np.arange(len(tr)) < max(n_fit, self.config.min_inliers))
+        p_pred = self._predicted_position(frame.stamp_ns)
+        p_pred[2] = -altitude_m
+        guess, _ = self.model.project(tr.ground, R_wb, p_pred)
+        guess = guess.astype(np.float32)
+        criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, self.mode.knobs.klt_iterations, 0.01)
+        t0 = time.perf_counter()
+        nxt, status, err = cv2.calcOpticalFlowPyrLK(
+            tr.pyramid, pyramid, tr.pixels.reshape(-1, 1, 2), guess.reshape(-1, 1, 2).copy(),
+            winSize=win, maxLevel=levels, criteria=criteria, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+        self._klt_cost.update(time.perf_counter() - t0, len(tr))
+        nxt = nxt.reshape(-1, 2)
+        b = self.config.border_px
+        inside = ((nxt[:, 0] >= b) & (nxt[:, 0] < self.model.width - b)
+                  & (nxt[:, 1] >= b) & (nxt[:, 1] < self.model.height - b))
+        ok = (status.ravel() == 1) & (err.ravel() < self.config.klt_max_error) & inside
+        tr.pixels = nxt
+        tr.keep(ok)
+        return len(tr), truncated
+
+    def _ransac_inliers(self, budget: FrameBudget) -> None:
+        tr = self._track
+        if not budget.fits(self._ransac_cost.predict(len(tr)) + self._refine_cost.predict(1)):
+            self.stats.skipped_ransac += 1
+            return
+        t0 = time.perf_counter()
+        H, mask = cv2.findHomography(tr.ground, tr.pixels, cv2.RANSAC, self.config.ransac_reproj_px,
+                                     maxIters=200, confidence=0.99)
+        self._ransac_cost.update(time.perf_counter() - t0, len(tr))
+        if H is not None and mask is not None and int(mask.sum()) >= self.config.min_inliers:
+            tr.keep(mask.ravel().astype(bool))
+
+    def _estimate(self, R_wb, altitude_m, p_pred, budget) -> tuple[np.ndarray | None, int, int, float]:
+        """(position (3,) or None, inliers, refinement iterations, rms px) of this frame."""
+        c, tr = self.config, self._track
+        self._ransac_inliers(budget)
+        per_point = linear_position(self.model, tr.pixels, tr.ground, R_wb, altitude_m)
+        finite = np.all(np.isfinite(per_point), axis=1)
+        if finite.sum() < c.min_inliers:
+            return None, 0, 0, math.nan
+        tr.keep(finite)
+        p0 = np.array([*np.median(per_point[finite], axis=0), -altitude_m])
+        t0 = time.perf_counter()
+
+        def keep_going() -> bool:
+            return budget.fits(self._refine_cost.predict(1))
+
+        prior = PosePrior(-altitude_m, c.range_sigma_m, c.attitude_sigma_rad)
+        p, R_wb, iterations, rms = refine_pose(
+            self.model, tr.pixels.astype(float), tr.ground, R_wb, p0, prior,
+            c.pixel_sigma_px, c.huber_px, self.mode.knobs.refine_iterations, keep_going)
+        self._refine_cost.update(time.perf_counter() - t0, iterations)
+        self._R_wb = R_wb
+        uv, _ = self.model.project(tr.ground, R_wb, p)
+        tr.keep(np.linalg.norm(uv - tr.pixels, axis=1) <= c.gate_px)
+        jump_m = float(np.linalg.norm(p[:2] - p_pred[:2]))
+        if len(tr) < c.min_inliers or jump_m > c.max_jump_m:
+            log.debug("frame rejected: %d inliers, %.2f m from the prediction", len(tr), jump_m)
+            return None, len(tr), iterations, rms
+        return p, len(tr), iterations, rms
+
+    def _accept(self, stamp_ns: int, p: np.ndarray) -> None:
+        self.position = p
+        self._velocity_fit.add(stamp_ns, p)
+        fit = self._velocity_fit.velocity()
+        self.velocity = fit if fit is not None else np.zeros(3)
+        self._last_stamp_ns = stamp_ns
+
+    def _replenish(self, image: np.ndarray, R_wb: np.ndarray, budget: FrameBudget) -> None:
+        """Keyframe: add corners (cap #C) when tracking fell below replenish_fraction * #C."""
+        c, tr, n_c = self.config, self._track, self.mode.knobs.n_corners
+        if len(tr) >= c.replenish_fraction * n_c:
+            return
+        self.stats.keyframes += 1
+        first = len(tr) == 0
+        new = detect_corners(
+            image, tr.pixels, n_c - len(tr), c.detect_cells_x, c.detect_cells_y, c.quality_level,
+            c.min_distance_px, lambda: first or budget.fits(self._detect_cost.predict(1)),
+            lambda s: self._detect_cost.update(s, 1))
+        if len(new) == 0:
+            return
+        ground = self.model.back_project(new.astype(float), R_wb, self.position)
+        ok = np.all(np.isfinite(ground), axis=1)
+        tr.ground = np.concatenate((tr.ground, ground[ok]))
+        tr.pixels = np.concatenate((tr.pixels, new[ok])).astype(np.float32)
+
+    def _restart(self, frame, pyramid, R_wb, altitude_m, budget) -> VoEstimate:
+        """Tracking lost (or first frame): new map at the last position; LOST estimate."""
+        first = self._last_stamp_ns is None
+        self._track = _Track()
+        self.position = np.array([self.position[0], self.position[1], -altitude_m])
+        self._velocity_fit.reset()
+        self._replenish(frame.image, R_wb, budget)
+        self._track.pyramid = pyramid
+        if first:
+            self._last_stamp_ns = frame.stamp_ns
+            self._velocity_fit.add(frame.stamp_ns, self.position)
+            return self._estimate_msg(frame, budget, QUALITY_DEGRADED, len(self._track), math.nan,
+                                      altitude_m, has_velocity=False)
+        return self._flagged(frame, budget, QUALITY_LOST, reset=False)
+
+    def _flagged(self, frame, budget, quality: int, reset: bool) -> VoEstimate:
+        """Estimate for a frame that could not be tracked: last position, flagged."""
+        if reset:
+            self._track = _Track()
+            self._velocity_fit.reset()
+            self._prev_image = None
+        return self._estimate_msg(frame, budget, quality, 0, math.nan, self._last_altitude_m,
+                                  has_velocity=False)
+
+    def _covariance(self, quality: int, n: int, rms_px: float, altitude_m: float) -> list[float]:
+        c, m = self.config, self.mode
+        if quality == QUALITY_LOST:
+            sp, sv = np.full(3, c.lost_sigma_m), np.full(3, c.lost_sigma_m)
+        else:
+            rms = c.pixel_sigma_px if not math.isfinite(rms_px) else rms_px
+            meas = rms * altitude_m / self.model.K[0, 0] / math.sqrt(max(n, 1))
+            sp = np.maximum(np.maximum(np.asarray(m.sigma_m), c.sigma_floor_m), meas)
+            sv = np.maximum(np.asarray(m.sigma_vel_mps), c.sigma_vel_floor_mps)
+        return np.diag(np.concatenate((sp, sv)) ** 2).ravel().tolist()
+
+    def _estimate_msg(self, frame, budget, quality, n, rms_px, altitude_m, has_velocity=True) -> VoEstimate:
+        if quality == QUALITY_LOST:
+            self.stats.lost += 1
+        elif quality == QUALITY_DEGRADED:
+            self.stats.degraded += 1
+        cov = self._covariance(quality, n, rms_px, altitude_m)
+        compute_s = budget.elapsed_s()
+        met = compute_s <= self.mode.deadline_s
+        self.stats.deadline_missed += 0 if met else 1
+        return VoEstimate(
+            stamp_ns=frame.stamp_ns, frame_seq=frame.frame_seq,
+            position_ned_m=tuple(float(v) for v in self.position),
+            velocity_ned_mps=tuple(float(v) for v in (self.velocity if has_velocity else np.zeros(3))),
+            covariance=cov, mode_id=self.mode.mode_id, compute_time_s=compute_s,
+            deadline_s=self.mode.deadline_s, deadline_met=met, quality=quality,
+            n_features=int(n), has_velocity=has_velocity, source="vo")

@@ -1,0 +1,56 @@
+"""Run an estimator over a recorded flight and compare it with the truth (report Sec.
+VII-A: play back the recording at each knob setting; error = estimate - truth)."""
+from __future__ import annotations
+
+import time
+
+import msgspec
+import numpy as np
+
+from schemas.messages import QUALITY_LOST
+from services.vo.contract_vo import ContractVo, VoFrame
+from services.vo.flight_replay import Flight
+from services.vo.vo_config import VoConfig, VoMode
+
+
+class FlightResult(msgspec.Struct, kw_only=True):
+    """Per-frame arrays of one run. pos_err (N, 3) [m], vel_err (N, 3) [m/s] (NaN where the
+    estimate had no velocity or was LOST), compute_s (N,) wall [s], cpu_s (N,) thread CPU [s],
+    quality (N,), deadline_met (N,) bool, n_features (N,)."""
+
+    pos_err: np.ndarray
+    vel_err: np.ndarray
+    compute_s: np.ndarray
+    cpu_s: np.ndarray
+    quality: np.ndarray
+    deadline_met: np.ndarray
+    n_features: np.ndarray
+    mode_id: np.ndarray
+
+
+def run_vo_on_flight(flight: Flight, modes: dict[int, VoMode], mode_id: int,
+                     config: VoConfig | None = None, mode_schedule: dict[int, int] | None = None) -> FlightResult:
+    """VO over every frame of a flight, started at the true initial position.
+
+    mode_schedule: {frame index: mode id} contracts issued before that frame is processed.
+    """
+    first = flight.frames[0]
+    vo = ContractVo(flight.camera, modes, config, initial_mode=mode_id,
+                    initial_position_ned_m=first.truth_position_ned_m)
+    rows = []
+    for i, f in enumerate(flight.frames):
+        if mode_schedule and i in mode_schedule:
+            vo.request_mode(mode_schedule[i], f.frame_seq)
+        c0 = time.thread_time()
+        est = vo.process(VoFrame(image=f.image, stamp_ns=f.stamp_ns, frame_seq=f.frame_seq,
+                                 q_wxyz=f.q_wxyz, range_m=f.range_m))
+        cpu = time.thread_time() - c0
+        pe = np.asarray(est.position_ned_m) - f.truth_position_ned_m
+        ve = np.asarray(est.velocity_ned_mps) - f.truth_velocity_ned_mps
+        if not est.has_velocity or est.quality == QUALITY_LOST:
+            ve = np.full(3, np.nan)
+        rows.append((pe, ve, est.compute_time_s, cpu, est.quality, est.deadline_met, est.n_features, est.mode_id))
+    cols = list(zip(*rows))
+    return FlightResult(pos_err=np.array(cols[0]), vel_err=np.array(cols[1]), compute_s=np.array(cols[2]),
+                        cpu_s=np.array(cols[3]), quality=np.array(cols[4]), deadline_met=np.array(cols[5]),
+                        n_features=np.array(cols[6]), mode_id=np.array(cols[7]))

@@ -1,0 +1,78 @@
+"""Configuration of the contract VO and the modes it can run in (DESIGN.md §5)."""
+from __future__ import annotations
+
+import msgspec
+
+from schemas.profile import ContractProfile, Knobs
+from services.vo.frame_quality import FrameCheckConfig
+
+
+class VoConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """Tunables of the VO core that are not mode knobs.
+
+    quality_level: cv2.goodFeaturesToTrack quality relative to the best corner of a cell.
+    min_distance_px: minimum spacing of corners [px]. detect_cells_x/_y: detection grid.
+    replenish_fraction: detect new corners when tracked < fraction * #C.
+    border_px: tracked points closer than this to the image edge are dropped [px].
+    klt_max_error: KLT error above which a track is dropped (cv2 err, gray levels).
+    ransac_reproj_px: RANSAC homography inlier threshold [px].
+    gate_px: per-point gate around the robust position (in pixels at the altitude) [px].
+    huber_px: Huber threshold of the Gauss-Newton refinement [px].
+    pixel_sigma_px: assumed tracking noise [px]; range_sigma_m: range finder noise [m];
+    attitude_sigma_rad: autopilot attitude error std (prior of the refinement) [rad].
+    min_inliers: below this the frame is LOST; good_inliers: below this DEGRADED.
+    max_jump_m: a position change beyond this from the prediction is rejected [m].
+    min_range_m/max_range_m: valid range finder readings [m].
+    velocity_window: positions in the velocity line fit.
+    deadline_margin_s: safety margin kept before the deadline [s].
+    sigma_floor_m / sigma_vel_floor_mps: lower bounds of the reported std [m], [m/s].
+    lost_sigma_m: std reported with a LOST estimate [m].
+    """
+
+    quality_level: float = 0.01
+    min_distance_px: float = 8.0
+    detect_cells_x: int = 4
+    detect_cells_y: int = 3
+    replenish_fraction: float = 0.7
+    border_px: int = 8
+    klt_max_error: float = 30.0
+    ransac_reproj_px: float = 2.0
+    gate_px: float = 3.0
+    huber_px: float = 1.0
+    pixel_sigma_px: float = 0.3
+    range_sigma_m: float = 0.01
+    attitude_sigma_rad: float = 0.003
+    min_inliers: int = 8
+    good_inliers: int = 20
+    max_jump_m: float = 0.5
+    min_range_m: float = 0.1
+    max_range_m: float = 20.0
+    velocity_window: int = 7
+    deadline_margin_s: float = 0.0003
+    sigma_floor_m: float = 0.003
+    sigma_vel_floor_mps: float = 0.02
+    lost_sigma_m: float = 10.0
+    frame_check: FrameCheckConfig = msgspec.field(default_factory=FrameCheckConfig)
+
+
+class VoMode(msgspec.Struct, frozen=True, kw_only=True):
+    """One operating mode: knobs, the deadline delta [s] and the profiled error std.
+
+    sigma_m / sigma_vel_mps: per-axis std [m], [m/s] the VO reports as covariance
+    (zeros when not profiled yet: the VO's own residual-based figure is used).
+    """
+
+    mode_id: int
+    knobs: Knobs
+    deadline_s: float
+    sigma_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    sigma_vel_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+def modes_from_profile(profile: ContractProfile) -> dict[int, VoMode]:
+    """The VO modes of a contract profile, by mode id (dominated ones included)."""
+    return {
+        m.id: VoMode(mode_id=m.id, knobs=m.knobs, deadline_s=m.delta_s,
+                     sigma_m=tuple(m.sigma_m), sigma_vel_mps=tuple(m.sigma_vel_mps))
+        for m in profile.modes
+    }

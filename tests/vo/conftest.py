@@ -1,0 +1,23 @@
+"""Shared fixtures: synthetic sim flights recorded once per test session."""
+from __future__ import annotations
+
+import pytest
+
+from services.vo.flight_replay import Flight, load_flight
+from services.vo.synth_flight import SynthFlightConfig, record_synthetic_flight
+
+
+@pytest.fixture(scope="session")
+def flight_20s(tmp_path_factory) -> Flight:
+    """A 20 s flight at 1 m altitude, 20 Hz frames (seed fixed)."""
+    path = tmp_path_factory.mktemp("flights") / "flight20.cfrec"
+    record_synthetic_flight(path, SynthFlightConfig(duration_s=20.0), seed=11)
+    return load_flight(path)
+
+
+@pytest.fixture(scope="session")
+def flight_short(tmp_path_factory) -> Flight:
+    """A 5 s flight (for contract and degenerate-frame tests)."""
+    path = tmp_path_factory.mktemp("flights") / "flight5.cfrec"
+    record_synthetic_flight(path, SynthFlightConfig(duration_s=5.0), seed=5)
+    return load_flight(path)
