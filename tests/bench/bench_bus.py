@@ -1,0 +1,144 @@
+"""Bus benchmarks (issue 2): StateEstimate round trip between two processes, peer to
+peer and through `contractflight router`, against raw Zenoh bytes on the same path;
+640x480 mono8 frame throughput and one-way latency; msgspec vs stdlib json encode +
+decode for every message type."""
+from __future__ import annotations
+
+import base64
+import json
+import subprocess
+import sys
+import time
+import timeit
+
+import msgspec
+import numpy as np
+import zenoh
+
+from schemas.codec import codec_for
+from schemas.messages import CameraFrame
+from services.runtime.selfcheck import free_port, run_selfcheck
+from tests.schemas.samples import sample_messages
+
+N_PING = 5000
+
+
+def raw_zenoh_roundtrip(n: int) -> np.ndarray:
+    """Reference: the same two-process echo with raw bytes, no codec, no bus layer [us]."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    conf = zenoh.Config()
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("listen/endpoints", json.dumps([ep]))
+    with zenoh.open(conf) as s:
+        child = subprocess.Popen([sys.executable, "-m", "tests.bench.bench_bus", "--rawpong", ep])
+        try:
+            sub = s.declare_subscriber("bench/pong", zenoh.handlers.FifoChannel(16))
+            pub = s.declare_publisher("bench/ping", express=True)
+            payload = codec_for(type(sample_messages()[6])).encode(sample_messages()[6])
+            time.sleep(1.5)
+            out = []
+            for i in range(n + 200):
+                t0 = time.perf_counter_ns()
+                pub.put(payload)
+                sub.recv()
+                if i >= 200:
+                    out.append((time.perf_counter_ns() - t0) / 1e3)
+        finally:
+            child.terminate()
+            child.wait(10)
+    return np.array(out)
+
+
+def _rawpong(ep: str) -> None:
+    conf = zenoh.Config()
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("connect/endpoints", json.dumps([ep]))
+    import signal
+    import threading
+
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    with zenoh.open(conf) as s:
+        pub = s.declare_publisher("bench/pong", express=True)
+        s.declare_subscriber("bench/ping", lambda smp: pub.put(smp.payload))
+        stop.wait(120)
+
+
+def _json_pair(msg):
+    """stdlib json encode + decode of the same content (bytes as base64) [reference]."""
+    def plain(o):
+        if isinstance(o, msgspec.Struct):
+            return {f: plain(getattr(o, f)) for f in o.__struct_fields__}
+        if isinstance(o, (bytes, bytearray)):
+            return base64.b64encode(o).decode()
+        if isinstance(o, (list, tuple)):
+            return [plain(v) for v in o]
+        return o
+
+    def run():
+        return json.loads(json.dumps(plain(msg)))
+
+    return run
+
+
+def codec_table() -> list[str]:
+    rows = ["| message | msgspec enc+dec (us) | json enc+dec (us) | speed-up | target |",
+            "|---|---:|---:|---:|---|"]
+    msgs = sample_messages() + [CameraFrame(width=640, height=480, step=640, data=bytes(640 * 480))]
+    for msg in msgs:
+        codec = codec_for(type(msg))
+
+        def ours():
+            return codec.decode(codec.encode(msg))
+
+        ref = _json_pair(msg)
+        n = 200 if isinstance(msg, CameraFrame) and msg.width == 640 else 5000
+        t_ours = min(timeit.repeat(ours, number=n, repeat=5)) / n * 1e6
+        t_ref = min(timeit.repeat(ref, number=n, repeat=5)) / n * 1e6
+        name = type(msg).__name__ + (" 640x480" if isinstance(msg, CameraFrame) and msg.width == 640 else "")
+        ratio = t_ref / t_ours
+        rows.append(f"| {name} | {t_ours:.2f} | {t_ref:.2f} | {ratio:.1f}x | >= 5x {'ok' if ratio >= 5 else 'MISSED'} |")
+    return rows
+
+
+def pct(a: np.ndarray, q: float) -> float:
+    return float(np.percentile(a, q))
+
+
+def main() -> None:
+    raw = raw_zenoh_roundtrip(N_PING)
+    peer = run_selfcheck("peer", N_PING, 1000, 150.0)
+    router = run_selfcheck("router", N_PING, 1000, 150.0)
+    flood = run_selfcheck("peer", 200, 1000, 1000.0)
+    out = ["## Bus (issue 2)", "",
+           f"StateEstimate round trip between two processes ({N_PING} sequential pings after warm-up; "
+           "the echo is published from the subscriber callback). Reference: raw Zenoh bytes on the "
+           "same two-process path (no codec, no typed bus).", "",
+           "| path | p50 (us) | p90 (us) | p99 (us) | lost | p50 vs raw zenoh | target |",
+           "|---|---:|---:|---:|---:|---:|---|",
+           f"| raw zenoh bytes, peer (reference) | {pct(raw, 50):.0f} | {pct(raw, 90):.0f} | {pct(raw, 99):.0f} | 0 | 1.00 | |"]
+    for f in (peer, router):
+        target = "p50 <= 150, p99 <= 400" if f.via == "peer" else ""
+        met = "" if f.via != "peer" else (" ok" if f.rtt_p50_us <= 150 and f.rtt_p99_us <= 400 else " MISSED")
+        out.append(f"| typed bus, {f.via} | {f.rtt_p50_us:.0f} | {f.rtt_p90_us:.0f} | {f.rtt_p99_us:.0f} | "
+                   f"{f.rtt_lost} | {f.rtt_p50_us / pct(raw, 50):.2f} | {target}{met} |")
+    out += ["", "640x480 mono8 CameraFrames from a child process (best effort; shared memory for "
+            "payloads >= 64 KiB when available), one-way latency on the shared monotonic clock:", "",
+            "| path | sent | received | rate (frames/s) | one-way p50 (ms) | p99 (ms) | target |",
+            "|---|---:|---:|---:|---:|---:|---|"]
+    for label, f in (("peer, paced 150 Hz", peer), ("router, paced 150 Hz", router),
+                     ("peer, paced 1000 Hz (flood)", flood)):
+        met = "" if "flood" in label else (" ok" if f.frames_rate_hz >= 100 and f.frame_p99_ms <= 5 else " MISSED")
+        out.append(f"| {label} | {f.frames_sent} | {f.frames_received} | {f.frames_rate_hz:.0f} | "
+                   f"{f.frame_p50_ms:.2f} | {f.frame_p99_ms:.2f} | "
+                   f"{'' if 'flood' in label else '>= 100/s, p99 <= 5 ms'}{met} |")
+    out += ["", "msgspec MessagePack vs stdlib json (encode + decode, best of 5):", ""]
+    out += codec_table()
+    print("\n".join(out))
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 3 and sys.argv[1] == "--rawpong":
+        _rawpong(sys.argv[2])
+    else:
+        main()
