@@ -52,7 +52,9 @@ class FusionCore:
         self.attitude = AttitudeHistory()
         self.counts: Counter[str] = Counter()
         self.nis = NisMonitor(3, cfg.consistency.window, cfg.consistency.bound_prob)
-        self.honesty = NisMonitor(3, cfg.consistency.window, cfg.consistency.bound_prob)
+        # VO covariance honesty: blocks of 2 windows at 99.9 % (a latching test must not
+        # fire by chance over a long flight; a covariance 10x too small fails its first block)
+        self.honesty = NisMonitor(3, 2 * cfg.consistency.window, 0.999)
         self.trust_vo_covariance = True
         self.last_vo_ns: int | None = None
         self.last_nis = 0.0
@@ -161,12 +163,11 @@ class FusionCore:
         return QUALITY_OK
 
     def _frames(self, fresh: list[Measurement]) -> list[StateEstimate]:
-        """Monitors fed with first-time VO fusions; one frame estimate per fused VO estimate."""
+        """Monitors fed with first-time VO fusions; one frame estimate per VO estimate with
+        a prior (a gated one too: the state at t_s,k from IMU alone, quality degraded)."""
         if self.filter.counts["reinit"] != self._reinits_seen:
             self._reinits_seen = self.filter.counts["reinit"]
-            self.nis.clear()
-            self.honesty.clear()
-            self.trust_vo_covariance = True
+            self.nis.clear()  # the filter restarted; the VO honesty record stays
         out = []
         for m in fresh:
             if m.kind != "vo" or m.x_post is None:
@@ -175,19 +176,23 @@ class FusionCore:
                 self._monitor(m)
             if m.fused:
                 self.last_vo_ns = m.t_ns if self.last_vo_ns is None else max(self.last_vo_ns, m.t_ns)
-                quality = max(self._quality(m.t_ns), QUALITY_DEGRADED if m.quality else QUALITY_OK)
-                out.append(self._estimate(m.t_ns, m.x_post, m.p_post, "frame", m.nis_pos, quality,
-                                          m.frame_seq, m.mode_id))
+            quality = self._quality(m.t_ns)
+            if m.quality or not m.fused:
+                quality = max(quality, QUALITY_DEGRADED)
+            out.append(self._estimate(m.t_ns, m.x_post, m.p_post, "frame", m.nis_pos, quality,
+                                      m.frame_seq, m.mode_id))
         return out
 
     def _monitor(self, m: Measurement) -> None:
         self.nis.add(m.nis_pos)
         self.last_nis = m.nis_pos
-        if m.own_covariance:
+        if m.own_covariance and self.trust_vo_covariance:
             self.honesty.add(m.nis_pos)
             if self.honesty.too_high:
                 self.trust_vo_covariance = False
                 self.counts["vo_covariance_dishonest"] += 1
+            if self.honesty.full:
+                self.honesty.clear()
 
     @staticmethod
     def _estimate(t_ns: int, x: np.ndarray, p: np.ndarray, kind: str, nis: float, quality: int,
