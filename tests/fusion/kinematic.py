@@ -10,8 +10,12 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from schemas import AttitudeSample, ImuSample, RangeSample, VoEstimate
+from schemas.profile import load_profile
 from services.fusion.model import G_NED
 
+PROFILE = load_profile("deploy/profiles/paper-odroid-svo.toml")
+SIGMA_M = np.array(PROFILE.mode(0).sigma_m)
+SIGMA_V = np.array(PROFILE.mode(0).sigma_vel_mps)
 IMU_PERIOD_NS = 4_000_000      # 250 Hz
 FRAME_PERIOD_NS = 48_000_000   # VO every 12 IMU samples
 RANGE_PERIOD_NS = 20_000_000   # 50 Hz

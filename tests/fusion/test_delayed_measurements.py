@@ -2,14 +2,10 @@
 import numpy as np
 import pytest
 
-from schemas.profile import load_profile
 from services.fusion.config import FusionConfig
 from services.fusion.core import FusionCore
-from tests.fusion.kinematic import ACCEL_BIAS, delayed, replay, sensor_stream, truth
+from tests.fusion.kinematic import PROFILE, SIGMA_M, SIGMA_V, ACCEL_BIAS, delayed, replay, sensor_stream, truth
 
-PROFILE = load_profile("deploy/profiles/paper-odroid-svo.toml")
-SIGMA_M = np.array(PROFILE.mode(0).sigma_m)
-SIGMA_V = np.array(PROFILE.mode(0).sigma_vel_mps)
 
 
 @pytest.fixture(scope="module")

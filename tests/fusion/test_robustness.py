@@ -15,11 +15,8 @@ from services.fusion.config import FusionConfig
 from services.fusion.core import FusionCore
 from services.fusion.measurements import range_measurement
 from services.fusion.model import quat_to_matrix
-from tests.fusion.kinematic import delayed, replay, sensor_stream
+from tests.fusion.kinematic import PROFILE, SIGMA_M, SIGMA_V, delayed, replay, sensor_stream
 
-PROFILE = load_profile("deploy/profiles/paper-odroid-svo.toml")
-SIGMA_M = np.array(PROFILE.mode(0).sigma_m)
-SIGMA_V = np.array(PROFILE.mode(0).sigma_vel_mps)
 
 
 @pytest.fixture(scope="module")
