@@ -1,0 +1,121 @@
+"""Configuration of the contract MPC (deploy/mpc.toml): flight volume, input limits,
+disturbance and error models, cost weights, solver settings. Units in every field name."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Literal
+
+import msgspec
+from msgspec import Meta
+
+from schemas.stack import load_toml_struct
+
+Pos = Annotated[float, Meta(gt=0.0)]
+NonNeg = Annotated[float, Meta(ge=0.0)]
+Vec3 = tuple[float, float, float]
+
+
+class FlightVolume(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """State constraint set X (a box in NED). Altitude = -z, so z in [-alt_max, -alt_min]."""
+
+    north_min_m: float = -2.5
+    north_max_m: float = 2.5
+    east_min_m: float = -2.5
+    east_max_m: float = 2.5
+    altitude_min_m: NonNeg = 0.2
+    altitude_max_m: Pos = 2.5
+    speed_max_mps: Pos = 2.0  # per axis (the box |v_i| <= speed_max)
+
+
+class InputLimits(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """Input constraint set U: |roll|, |pitch| <= tilt_max_rad; thrust_accel within limits."""
+
+    tilt_max_rad: Pos = 0.5235987755982988  # 30 deg
+    thrust_accel_min_mps2: float = -4.0
+    thrust_accel_max_mps2: float = 4.0
+
+
+class ErrorModel(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """How the estimation error enters the disturbance w_hat = w + A e_k - e_{k+1} (eq. 9).
+
+    kind = "independent": the report's set W_hat = W + A E(eps_k) + (-E(eps)), errors
+    independent worst cases every frame. kind = "increment" (ours): the error changes by
+    at most a bounded increment per frame, |e_{k+1} - e_k|_i <= f_i * max(eps_k, eps)_i
+    + (eps_k - eps)_i^+, so W_hat = W + (A - I) E(eps_k) + (-D); f = pos/vel fractions.
+    process_accel_mps2: bound on the continuous acceleration disturbance w_c per axis.
+    """
+
+    kind: Literal["independent", "increment"] = "increment"
+    pos_increment_fraction: NonNeg = 0.1
+    vel_increment_fraction: NonNeg = 0.05
+    process_accel_mps2: NonNeg = 0.2
+
+
+class CostWeights(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """Stage cost (x - x_ref)' Q (x - x_ref) + u' R u (diagonal) + alpha * power [W]."""
+
+    q_pos: Vec3 = (10.0, 10.0, 10.0)
+    q_vel: Vec3 = (1.0, 1.0, 1.0)
+    r_input: Vec3 = (1.0, 1.0, 0.05)
+    alpha: NonNeg = 0.0
+
+
+class GainSearch(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """Candidate gains K(delta) (eq. 14-15): closed-loop poles (0, r_fast, r_slow) per axis,
+    chosen on a grid to keep the tightening of eq. (13) small (the report's nilpotent remark)."""
+
+    pole_grid: list[float] = msgspec.field(
+        default_factory=lambda: [0.0, 0.2, 0.4, 0.55, 0.7, 0.8, 0.85, 0.9, 0.93, 0.96])
+
+
+class SampcConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """Chance constraints (Sec. VI / XI): risk zeta split evenly over the rows of Z."""
+
+    zeta: Annotated[float, Meta(gt=0.0, le=1.0)] = 0.82
+    bound: Literal["chebyshev", "hoeffding", "bernstein"] = "hoeffding"
+
+
+class SolverConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """OSQP settings (polish off, eps ~1e-4, warm start)."""
+
+    eps_abs: Pos = 1e-4
+    eps_rel: Pos = 1e-4
+    max_iter: Annotated[int, Meta(ge=10)] = 4000
+    check_termination: Annotated[int, Meta(ge=1)] = 10
+    rho: Pos = 0.1
+    polish: bool = False
+
+
+class MpcConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """The whole MPC config.
+
+    horizon_steps: N (the QP has inputs u_0..u_N, states x_1..x_{N+1}).
+    controller: "rampc", "sampc", "error_aware", "fixed_rmpc", "classical".
+    fixed_mode: the mode of the two baselines. initial_mode: (delta_0, eps_0).
+    profile_path: contract profile (relative to the working directory).
+    cache_dir: where the offline sets are cached ("" disables the cache).
+    hover_thrust_frac: not used by the MPC; the bridge maps thrust_accel with it.
+    error_aware_weight: scale of the expected error cost added per mode (error_aware).
+    """
+
+    profile_path: str = "deploy/profiles/paper-odroid-svo.toml"
+    horizon_steps: Annotated[int, Meta(ge=2, le=60)] = 15
+    controller: Literal["rampc", "sampc", "error_aware", "fixed_rmpc", "classical"] = "rampc"
+    fixed_mode: Annotated[int, Meta(ge=0)] = 3
+    initial_mode: Annotated[int, Meta(ge=0)] = 3
+    trajectory: str = "deploy/trajectories/hourglass.toml"
+    gravity_mps2: Pos = 9.81
+    cache_dir: str = "~/.cache/contractflight/mpc"
+    error_aware_weight: NonNeg = 1.0
+    volume: FlightVolume = msgspec.field(default_factory=FlightVolume)
+    inputs: InputLimits = msgspec.field(default_factory=InputLimits)
+    errors: ErrorModel = msgspec.field(default_factory=ErrorModel)
+    cost: CostWeights = msgspec.field(default_factory=CostWeights)
+    gains: GainSearch = msgspec.field(default_factory=GainSearch)
+    sampc: SampcConfig = msgspec.field(default_factory=SampcConfig)
+    solver: SolverConfig = msgspec.field(default_factory=SolverConfig)
+
+
+def load_mpc_config(path: str | Path) -> MpcConfig:
+    """Read deploy/mpc.toml (or another file); errors name the file and field."""
+    return load_toml_struct(path, MpcConfig)

@@ -1,0 +1,77 @@
+"""Candidate feedback gains K(delta) of eq. (14)-(15), one per axis and mode.
+
+The report asks for K_j that stabilise the nominal system "as fast as possible so that the
+sets Z_j shrink as little as possible" and remarks that a nilpotent K_j stops the
+shrinking after M steps. A deadbeat gain is not the whole answer here: cancelling a
+velocity kick fast costs input, and the input tightening is the l1-norm of the input
+response. So the closed-loop poles (0, r1, r2) of the 3-state augmented axis model are
+placed by Ackermann's formula and (r1, r2) chosen on a grid to maximise the smallest
+remaining fraction of the p, v and u ranges after the tightening over the horizon and
+the terminal tail (r1 = r2 = 0 is the nilpotent gain).
+"""
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from services.mpc.polytope import GeneratorSet
+from services.mpc.sets import AxisModel
+
+
+def ackermann(a: np.ndarray, b: np.ndarray, poles: tuple[float, ...]) -> np.ndarray:
+    """K (n,) such that eig(A + b K) = poles (single input), Ackermann's formula."""
+    n = a.shape[0]
+    ctrb = np.column_stack([np.linalg.matrix_power(a, i) @ b for i in range(n)])
+    coeffs = np.poly(poles)  # s^n + c1 s^{n-1} + ... + cn
+    phi = sum(c * np.linalg.matrix_power(a, n - i) for i, c in enumerate(coeffs))
+    e_last = np.zeros(n)
+    e_last[-1] = 1.0
+    return -e_last @ np.linalg.solve(ctrb, phi)
+
+
+def closed_loop(am: AxisModel, k: np.ndarray) -> np.ndarray:
+    """Phi = A_hat + B_hat K (the L_{j+1} = Phi L_j recursion of eq. 15)."""
+    return am.a_hat + np.outer(am.b_hat, k)
+
+
+def response_margins(phi: np.ndarray, f_hat: np.ndarray, w: GeneratorSet,
+                     steps: int) -> np.ndarray:
+    """(steps, 3): h_{L_l F W_hat}(e_i) for l = 0..steps-1, with L_l = Phi^l."""
+    out = np.zeros((steps, phi.shape[0]))
+    l_mat = np.eye(phi.shape[0])
+    eye = np.eye(phi.shape[0])
+    for l in range(steps):
+        out[l] = w.mapped(l_mat @ f_hat).support(eye)
+        l_mat = phi @ l_mat
+    return out
+
+
+def gain_score(am: AxisModel, k: np.ndarray, w: GeneratorSet, half_widths: np.ndarray,
+               e_r: np.ndarray, tail_steps: int,
+               switches: tuple[GeneratorSet, ...] = ()) -> float:
+    """Smallest remaining fraction of the (p, v, u) half-ranges after E, all of W_hat and
+    the worst single mode-switch term of eq. (13b)."""
+    phi = closed_loop(am, k)
+    if np.max(np.abs(np.linalg.eigvals(phi))) >= 1.0:
+        return -np.inf
+    same = response_margins(phi, am.f_hat, w, tail_steps)
+    total = same.sum(axis=0)
+    for sw in switches:
+        extra = response_margins(phi, am.f_hat, sw, tail_steps // 4) - same[: tail_steps // 4]
+        total = np.maximum(total, same.sum(axis=0) + extra.max(axis=0))
+    total[:2] += e_r
+    return float(np.min((half_widths - total) / half_widths))
+
+
+def choose_gain(am: AxisModel, w: GeneratorSet, half_widths: np.ndarray, e_r: np.ndarray,
+                grid: list[float], tail_steps: int = 200,
+                switches: tuple[GeneratorSet, ...] = ()) -> tuple[np.ndarray, float]:
+    """Best (K, score) over poles (0, r1, r2), r1 <= r2 from the grid."""
+    best_k, best_score = None, -np.inf
+    for r1, r2 in itertools.combinations_with_replacement(sorted(grid), 2):
+        k = ackermann(am.a_hat, am.b_hat, (0.0, r1, r2))
+        score = gain_score(am, k, w, half_widths, e_r, tail_steps, switches)
+        if score > best_score:
+            best_k, best_score = k, score
+    return best_k, best_score

@@ -1,0 +1,170 @@
+"""Offline design of every mode pair: models, candidate gains, tightened boxes Z_j,
+invariant sets C and terminal sets Z_f (the report's Appendix X-A/B), per axis.
+
+A ``Design`` holds, for each (current mode i, horizon mode j), the boxes of
+Z_j(eps_i, eps_j) for j = 0..N over (p, v, u) per axis and the terminal polytopes
+Z_f(eps_i, eps_j). ``kind`` selects what the margins account for:
+"robust" (eq. 13, RAMPC / fixed-mode RMPC / error-aware), "stochastic" (eq. 32-33,
+SAMPC), "classical" (zero delay, no W, no E: the separation-of-concerns baseline).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Literal
+
+import numpy as np
+
+from schemas.profile import ContractProfile, Mode
+from services.mpc.config import MpcConfig
+from services.mpc.discretisation import DelayModel, discretise
+from services.mpc.gains import choose_gain, closed_loop
+from services.mpc.invariant import EmptySetError, robust_invariant, terminal_set
+from services.mpc.model import continuous_model
+from services.mpc.polytope import GeneratorSet, HPolytope
+from services.mpc.sets import AXES, AxisModel, axis_model, error_box, w_hat, z_box
+from services.mpc.tightening import margins
+
+Kind = Literal["robust", "stochastic", "classical"]
+MarginFn = Callable[[AxisModel, np.ndarray, Mode, Mode, int], np.ndarray]
+
+
+@dataclass
+class ModeDesign:
+    """One mode: delay model, per-axis models and gains K (3 axes x 3), invariant sets."""
+
+    mode_id: int
+    delta_s: float
+    power_w: float
+    model: DelayModel
+    axes: list[AxisModel]
+    gains: np.ndarray
+    invariant: list[HPolytope]
+
+
+@dataclass
+class PairSets:
+    """Sets for current mode i and horizon mode j: lo/hi (N+1, 3 axes, 3) over (p, v, u)."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    terminal: list[HPolytope]
+
+
+@dataclass
+class Design:
+    kind: str
+    horizon: int
+    period_s: float
+    modes: list[ModeDesign]
+    pairs: dict[tuple[int, int], PairSets]
+
+    def volume_m3(self, j: int) -> float:
+        """Volume of the position box of Z_N(eps_j, eps_j) [m^3]."""
+        ps = self.pairs[(j, j)]
+        return float(np.prod(ps.hi[-1, :, 0] - ps.lo[-1, :, 0]))
+
+
+def _w_pair(config: MpcConfig, kind: Kind, am: AxisModel, mk: Mode, m: Mode, axis: int,
+            period_s: float) -> GeneratorSet:
+    if kind == "classical":
+        return GeneratorSet(())
+    return w_hat(config, am, mk, m, axis, period_s)
+
+
+def robust_margins(config: MpcConfig, kind: Kind, period_s: float, horizon: int) -> MarginFn:
+    """Eq. (13) margins (zero for the classical baseline)."""
+    def fn(am: AxisModel, k: np.ndarray, mk: Mode, m: Mode, axis: int) -> np.ndarray:
+        if kind == "classical":
+            return np.zeros((horizon + 1, 3))
+        w_same = _w_pair(config, kind, am, m, m, axis, period_s)
+        w_switch = _w_pair(config, kind, am, mk, m, axis, period_s)
+        return margins(am, k, w_same, w_switch, error_box(mk, axis)[0],
+                       error_box(m, axis)[0], horizon)
+    return fn
+
+
+def _mode_design(config: MpcConfig, kind: Kind, mode: Mode, period_s: float,
+                 others: list[Mode] = ()) -> ModeDesign:
+    a_c, b_c = continuous_model(config.gravity_mps2)
+    delta = 0.0 if kind == "classical" else mode.delta_s
+    model = discretise(a_c, b_c, period_s, delta)
+    axes, gains = [], []
+    for axis in range(3):
+        am = axis_model(model, axis)
+        lo, hi = z_box(config, axis)
+        w = _w_pair(config, kind, am, mode, mode, axis, period_s)
+        e_r = np.zeros(2) if kind == "classical" else error_box(mode, axis)[0]
+        sw = tuple(_w_pair(config, kind, am, mk, mode, axis, period_s) for mk in others
+                   if mk.id != mode.id)
+        k, _ = choose_gain(am, w, (hi - lo) / 2.0, e_r, config.gains.pole_grid, switches=sw)
+        axes.append(am)
+        gains.append(k)
+    return ModeDesign(mode.id, delta, mode.power_w, model, axes, np.array(gains), [])
+
+
+def hover_point(config: MpcConfig, axis: int) -> np.ndarray:
+    """z_c = (centre of the position range, 0, 0): the hover equilibrium the terminal
+    law kappa(z) = K (z - z_c) of eq. (17) regulates to (an equilibrium of eq. 10)."""
+    lo, hi = z_box(config, axis)
+    return np.array([(lo[0] + hi[0]) / 2.0, 0.0, 0.0])
+
+
+def _check_boxes(lo: np.ndarray, hi: np.ndarray, mk: Mode, m: Mode) -> None:
+    bad = np.argwhere(hi - lo <= 0.0)
+    if bad.size:
+        j, axis, comp = bad[0]
+        name = ("position", "velocity", "input")[comp]
+        raise EmptySetError(
+            f"mode {m.id} (from mode {mk.id}): tightened {name} range on axis {AXES[axis]} "
+            f"is empty at step j={j}: [{lo[j, axis, comp]:.3f}, {hi[j, axis, comp]:.3f}]")
+
+
+def build_design(profile: ContractProfile, config: MpcConfig, kind: Kind,
+                 margin_fn: MarginFn | None = None) -> Design:
+    """All modes and mode pairs; raises EmptySetError naming the mode when a set is empty."""
+    period, n = profile.frame_period_s, config.horizon_steps
+    modes = profile.usable_modes()
+    fn = margin_fn or robust_margins(config, kind, period, n)
+    designs = [_mode_design(config, kind, m, period, modes) for m in modes]
+    pairs: dict[tuple[int, int], PairSets] = {}
+    for j, (m, d) in enumerate(zip(modes, designs)):
+        lo, hi = _pair_boxes(config, d, fn, m, m)
+        _check_boxes(lo, hi, m, m)
+        for axis, am in enumerate(d.axes):
+            phi = closed_loop(am, d.gains[axis])
+            l_n = np.linalg.matrix_power(phi, n)
+            w = _w_pair(config, kind, am, m, m, axis, period).mapped(l_n @ am.f_hat)
+            z_c = hover_point(config, axis)
+            try:
+                c0 = robust_invariant(phi, w, lo[-1, axis] - z_c, hi[-1, axis] - z_c)
+                d.invariant.append(HPolytope(c0.H, c0.h + c0.H @ z_c))
+            except EmptySetError as e:
+                raise EmptySetError(f"mode {m.id}: axis {AXES[axis]}: {e}") from None
+    for i, mk in enumerate(modes):
+        for j, (m, d) in enumerate(zip(modes, designs)):
+            lo, hi = _pair_boxes(config, d, fn, mk, m)
+            _check_boxes(lo, hi, mk, m)
+            terms = []
+            for axis, am in enumerate(d.axes):
+                l_n = np.linalg.matrix_power(closed_loop(am, d.gains[axis]), n)
+                w = _w_pair(config, kind, am, mk, m, axis, period)
+                zf = terminal_set(d.invariant[axis], l_n, am.f_hat, w)
+                if zf.is_empty():
+                    raise EmptySetError(f"mode {m.id} (from mode {mk.id}): terminal set Z_f "
+                                        f"is empty on axis {AXES[axis]}")
+                terms.append(zf)
+            pairs[(i, j)] = PairSets(lo, hi, terms)
+    return Design(kind, n, period, designs, pairs)
+
+
+def _pair_boxes(config: MpcConfig, d: ModeDesign, fn: MarginFn, mk: Mode, m: Mode
+                ) -> tuple[np.ndarray, np.ndarray]:
+    n = config.horizon_steps
+    lo = np.zeros((n + 1, 3, 3))
+    hi = np.zeros((n + 1, 3, 3))
+    for axis, am in enumerate(d.axes):
+        z_lo, z_hi = z_box(config, axis)
+        mar = fn(am, d.gains[axis], mk, m, axis)
+        lo[:, axis] = z_lo[None, :] + mar
+        hi[:, axis] = z_hi[None, :] - mar
+    return lo, hi

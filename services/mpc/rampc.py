@@ -1,0 +1,62 @@
+"""Algorithm 1 of the report (RAMPC): solve the QP of eq. (12) for every allowed horizon
+mode (delta, eps) given the current mode (delta_k, eps_k), add alpha * (N+1) * power [W]
+(eq. 4) and any per-mode extra cost, and take the argmin: u_k and the contract for k+1.
+
+The same selector runs SAMPC (a stochastic design), the fixed-mode baselines (one
+allowed mode) and the error-aware variant (extra per-mode costs).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from services.mpc.config import MpcConfig
+from services.mpc.modesets import Design
+from services.mpc.qp import ModeQP, QpResult
+
+
+@dataclass
+class Selection:
+    """Result of one step: best horizon-mode index (or -1), per-mode totals and results."""
+
+    best: int
+    totals: np.ndarray
+    results: list[QpResult | None]
+
+
+class ModeSelector:
+    """Algorithm 1 over a Design. allowed: indices of horizon modes considered.
+
+    extra_cost: per-mode constant added to J* (zeros for RAMPC)."""
+
+    def __init__(self, design: Design, config: MpcConfig, allowed: list[int] | None = None,
+                 alpha: float | None = None, extra_cost: np.ndarray | None = None):
+        self.design = design
+        n_modes = len(design.modes)
+        self.allowed = list(range(n_modes)) if allowed is None else list(allowed)
+        self.alpha = config.cost.alpha if alpha is None else alpha
+        self.extra = np.zeros(n_modes) if extra_cost is None else np.asarray(extra_cost, float)
+        self.power_w = np.array([m.power_w for m in design.modes])
+        self.qps = {(i, j): ModeQP(design, i, j, config)
+                    for i in range(n_modes) for j in self.allowed}
+
+    def in_z0(self, x_hat: np.ndarray, u_prev: np.ndarray, i: int) -> bool:
+        """(x_hat, u_{-1}) in Z_0(eps_i) (eq. 13a): the QP's fixed initial point."""
+        ps = self.design.pairs[(i, self.allowed[0])]
+        z = np.stack([x_hat[0:3], x_hat[3:6], u_prev[[1, 0, 2]]], axis=1)  # (axis, comp)
+        return bool(np.all(z >= ps.lo[0] - 1e-9) and np.all(z <= ps.hi[0] + 1e-9))
+
+    def step(self, x_hat: np.ndarray, u_prev: np.ndarray, i: int, ref: np.ndarray) -> Selection:
+        """Solve every allowed mode from current mode index i; ref (N+1, 6)."""
+        n_modes = len(self.design.modes)
+        totals = np.full(n_modes, np.inf)
+        results: list[QpResult | None] = [None] * n_modes
+        for j in self.allowed:
+            res = self.qps[(i, j)].solve(x_hat, u_prev, ref)
+            results[j] = res
+            if res.ok:
+                n1 = self.design.horizon + 1
+                totals[j] = res.cost + self.alpha * n1 * self.power_w[j] + self.extra[j]
+        best = int(np.argmin(totals)) if np.isfinite(totals).any() else -1
+        return Selection(best, totals, results)

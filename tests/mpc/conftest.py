@@ -1,0 +1,32 @@
+"""Shared fixtures: the paper profile, the MPC config (sets cached in a session tmp dir)."""
+from __future__ import annotations
+
+import msgspec
+import pytest
+
+from schemas.profile import load_profile
+from services.mpc.config import load_mpc_config
+from services.mpc.controller import load_design
+
+PROFILE = "deploy/profiles/paper-odroid-svo.toml"
+
+
+@pytest.fixture(scope="session")
+def profile():
+    return load_profile(PROFILE)
+
+
+@pytest.fixture(scope="session")
+def config(tmp_path_factory):
+    cfg = load_mpc_config("deploy/mpc.toml")
+    return msgspec.structs.replace(cfg, cache_dir=str(tmp_path_factory.mktemp("mpc-cache")))
+
+
+@pytest.fixture(scope="session")
+def robust(profile, config):
+    return load_design(profile, config, "robust")
+
+
+@pytest.fixture(scope="session")
+def stochastic(profile, config):
+    return load_design(profile, config, "stochastic")

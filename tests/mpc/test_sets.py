@@ -1,0 +1,86 @@
+"""Tightened sets of eq. (13), invariant/terminal sets of eq. (16)-(17), emptiness refusal."""
+from __future__ import annotations
+
+import msgspec
+import numpy as np
+import pytest
+
+from services.mpc.cli import main as mpc_main
+from services.mpc.gains import closed_loop
+from services.mpc.invariant import EmptySetError
+from services.mpc.modesets import build_design, hover_point
+from services.mpc.sets import error_box, w_hat
+
+
+def test_tightened_sets_shrink_monotonically(robust):
+    """Z_{j+1}(eps_k, eps) is a subset of Z_j(eps, eps) (eq. 13b) for every mode pair."""
+    for (i, j), ps in robust.pairs.items():
+        same = robust.pairs[(j, j)]
+        assert np.all(ps.lo[1:] >= same.lo[:-1] - 1e-12)
+        assert np.all(ps.hi[1:] <= same.hi[:-1] + 1e-12)
+        assert np.all(ps.hi > ps.lo)
+
+
+def test_tightening_matches_brute_force_sampled_disturbances(robust, profile, config):
+    """The margin of Z_N equals eps + the worst case of sum_l L_l F w_hat_l: random vertex
+    samples never exceed it and the sign-aligned vertex sequence attains it."""
+    rng = np.random.default_rng(1)
+    n, j = robust.horizon, 3
+    mode = profile.usable_modes()[j]
+    md = robust.modes[j]
+    for axis in range(3):
+        am = md.axes[axis]
+        phi = closed_loop(am, md.gains[axis])
+        w = w_hat(config, am, mode, mode, axis, robust.period_s)
+        total = np.zeros((4000, 3))
+        for l in range(n):
+            samples = w.sample(rng, 4000, vertices=True)
+            total += samples @ (np.linalg.matrix_power(phi, l) @ am.f_hat).T
+        e = error_box(mode, axis)[0]
+        total[:, :2] += rng.choice([-1, 1], size=(4000, 2)) * e
+        m_n = (robust.pairs[(j, j)].hi[0, axis] + np.r_[e, 0]) - robust.pairs[(j, j)].hi[n, axis]
+        assert np.all(np.abs(total).max(axis=0) <= m_n + 1e-9)
+        for comp in range(3):  # the aligned vertex sequence attains the margin exactly
+            c = np.eye(3)[comp]
+            reach = sum(np.abs(c @ np.linalg.matrix_power(phi, l) @ am.f_hat @ g.m) @ g.r
+                        for l in range(n) for g in w.gens)
+            assert reach + (e[comp] if comp < 2 else 0.0) == pytest.approx(m_n[comp], rel=1e-9)
+
+
+def test_invariant_set_is_robustly_invariant_under_sampled_disturbances(robust, profile, config):
+    rng = np.random.default_rng(2)
+    j = 0
+    md, mode = robust.modes[j], profile.usable_modes()[j]
+    for axis in range(3):
+        am, c_set = md.axes[axis], md.invariant[axis]
+        phi = closed_loop(am, md.gains[axis])
+        l_n = np.linalg.matrix_power(phi, robust.horizon)
+        zc = hover_point(config, axis)
+        lo, hi = c_set.bounding_box()
+        pts = rng.uniform(lo, hi, size=(20000, 3))
+        inside = pts[np.all(pts @ c_set.H.T <= c_set.h, axis=1)]
+        assert len(inside) > 100
+        w = w_hat(config, am, mode, mode, axis, robust.period_s)
+        d = w.sample(rng, len(inside), vertices=True) @ (l_n @ am.f_hat).T
+        nxt = (inside - zc) @ phi.T + zc + d
+        assert np.all(nxt @ c_set.H.T <= c_set.h + 1e-9)
+
+
+def test_report_error_model_with_paper_velocity_bounds_is_refused(profile, config):
+    cfg = msgspec.structs.replace(config, cache_dir="",
+                                  errors=msgspec.structs.replace(config.errors, kind="independent"))
+    with pytest.raises(EmptySetError, match="mode 0 .*input range.*empty"):
+        build_design(profile, cfg, "robust")
+
+
+def test_cli_sets_prints_volumes_and_refuses_empty_sets(capsys, config, tmp_path):
+    import tomli_w
+    cfg_path = tmp_path / "mpc.toml"
+    cfg_path.write_text(tomli_w.dumps(msgspec.to_builtins(config)))
+    assert mpc_main(["sets", "--profile", "deploy/profiles/paper-odroid-svo.toml",
+                     "--config", str(cfg_path)]) == 0
+    out = capsys.readouterr().out
+    assert "volume Z_N (m^3)" in out and out.count("\n| ") >= 5
+    assert mpc_main(["sets", "--profile", "deploy/profiles/paper-odroid-svo.toml",
+                     "--config", str(cfg_path), "--error-model", "independent"]) == 2
+    assert "refused" in capsys.readouterr().err
