@@ -1,0 +1,346 @@
+"""The sim's MAVLink autopilot endpoint: pymavlink (MAVLink 2) over the links of
+mavlink_links.py, answering like PX4 or ArduPilot (see autopilot.py for the rules).
+
+Handled: HEARTBEAT (peer seen), COMMAND_LONG / COMMAND_INT (ARM_DISARM, DO_SET_MODE,
+NAV_LAND, SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL, REQUEST_MESSAGE,
+REQUEST_AUTOPILOT_CAPABILITIES; every command gets a COMMAND_ACK, unknown ones
+UNSUPPORTED), SET_MODE, SET_ATTITUDE_TARGET (type_mask: bits 0-2 ignore body rates,
+bit 5 thrust_body given, bit 6 ignore thrust, bit 7 ignore attitude), PARAM_REQUEST_LIST /
+PARAM_REQUEST_READ / PARAM_SET, TIMESYNC (tc1 = 0 requests get tc1 = our time in ns),
+REQUEST_DATA_STREAM (ArduPilot only). Telemetry streams are per peer, rates from
+mavlink_telemetry.DEFAULT_RATES_HZ until SET_MESSAGE_INTERVAL changes them.
+Signing (MAVLink 2): with a key every outgoing message is signed and incoming unsigned
+or badly signed messages are dropped (only RADIO_STATUS may come unsigned), counted in
+``rejected_unsigned``. Undecodable bytes are dropped and counted in ``bad_data``.
+"""
+from __future__ import annotations
+
+import hashlib
+import logging
+import struct
+import time
+
+import msgspec
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from services.runtime.ratelog import RateLimitedLog
+from services.sim import mavlink_telemetry as tel
+from services.sim.flight_modes import px4_custom_mode
+from services.sim.simulator import Simulator
+
+log = logging.getLogger(__name__)
+_rlog = RateLimitedLog(log, 1.0)
+
+FORCE_DISARM_MAGIC = 21196
+SIGNING_EPOCH_S = 1420070400  # MAVLink 2 signing timestamps: 10 us units since 2015-01-01
+MAX_PACKETS_PER_POLL = 500
+
+
+class EndpointConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """system_id / component_id of the autopilot. signing_key: 64 hex chars (32 bytes) or
+    any passphrase (SHA-256 of it, as MAVProxy's ``signing setup`` does); "" = unsigned.
+    signing_link_id: our link id in signatures."""
+
+    system_id: int = 1
+    component_id: int = 1
+    signing_key: str = ""
+    signing_link_id: int = 0
+
+
+def signing_key_bytes(text: str) -> bytes | None:
+    """32-byte key from 64 hex chars, else SHA-256 of the passphrase; None for ""."""
+    if not text:
+        return None
+    try:
+        raw = bytes.fromhex(text)
+        if len(raw) == 32:
+            return raw
+    except ValueError:
+        pass
+    return hashlib.sha256(text.encode()).digest()
+
+
+class _PeerStreams(msgspec.Struct):
+    """Per-peer telemetry schedule: msg id -> interval [ns] and next due time [ns]."""
+
+    interval_ns: dict[int, int]
+    due_ns: dict[int, int]
+
+
+class MavlinkEndpoint:
+    """``poll()`` handles every pending packet; ``send_due()`` sends due telemetry.
+    Both act at the simulator's current time (sim.now_ns)."""
+
+    def __init__(self, sim: Simulator, links: list, cfg: EndpointConfig | None = None) -> None:
+        self.sim = sim
+        self.links = links
+        self.cfg = cfg or EndpointConfig()
+        self._key = signing_key_bytes(self.cfg.signing_key)
+        self.received = 0
+        self.bad_data = 0
+        self.rejected_unsigned = 0
+        self.ignored = 0
+        self._handlers = {
+            "COMMAND_LONG": self._on_command_long, "COMMAND_INT": self._on_command_int,
+            "SET_MODE": self._on_set_mode, "SET_ATTITUDE_TARGET": self._on_attitude_target,
+            "PARAM_REQUEST_LIST": self._on_param_list, "PARAM_REQUEST_READ": self._on_param_read,
+            "PARAM_SET": self._on_param_set, "TIMESYNC": self._on_timesync,
+            "REQUEST_DATA_STREAM": self._on_request_data_stream, "HEARTBEAT": lambda m, p: None,
+        }
+
+    # -- per-peer parser and schedule -----------------------------------------------------
+    def _parser(self, peer) -> mav.MAVLink:
+        if peer.parser is None:
+            p = mav.MAVLink(None, srcSystem=self.cfg.system_id, srcComponent=self.cfg.component_id)
+            p.robust_parsing = True
+            if self._key is not None:
+                p.signing.secret_key = self._key
+                p.signing.link_id = self.cfg.signing_link_id
+                p.signing.sign_outgoing = True
+                p.signing.timestamp = int((time.time() - SIGNING_EPOCH_S) * 1e5)
+                p.signing.allow_unsigned_callback = lambda _m, msg_id: msg_id == mav.MAVLINK_MSG_ID_RADIO_STATUS
+            peer.parser = p
+            now = self.sim.now_ns
+            iv = {k: int(1e9 / hz) for k, hz in tel.DEFAULT_RATES_HZ.items()}
+            peer.state = _PeerStreams(interval_ns=iv, due_ns={k: now for k in iv})
+        return peer.parser
+
+    def _send(self, link, peer, msg) -> None:
+        if msg is None or peer.address is None:
+            return
+        link.send(peer, msg.pack(self._parser(peer)))
+
+    # -- receive ----------------------------------------------------------------------------
+    def poll(self) -> int:
+        """Read and handle everything pending on every link; returns packets handled."""
+        n = 0
+        for link in self.links:
+            for peer, data, addr in link.receive()[:MAX_PACKETS_PER_POLL]:
+                parser = self._parser(peer)
+                if link.kind == "udp":
+                    _start_datagram(parser)
+                before = parser.signing.reject_count + parser.signing.badsig_count
+                try:
+                    msgs = parser.parse_buffer(data) or []
+                except Exception as e:  # pymavlink raises on some malformed input: drop it
+                    self.bad_data += 1
+                    _rlog.warning("parse", "undecodable MAVLink bytes dropped: %s", e)
+                    continue
+                self.rejected_unsigned += parser.signing.reject_count + parser.signing.badsig_count - before
+                if addr != peer.address and any(m.get_type() != "BAD_DATA" for m in msgs):
+                    link.adopt(peer, addr)
+                for msg in msgs:
+                    n += 1
+                    self._dispatch(link, peer, msg)
+        return n
+
+    def _dispatch(self, link, peer, msg) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            if "signature" in str(getattr(msg, "reason", "")).lower():
+                return  # already counted in rejected_unsigned
+            self.bad_data += 1
+            return
+        self.received += 1
+        target = getattr(msg, "target_system", 0)
+        if target not in (0, self.cfg.system_id):
+            self.ignored += 1
+            return
+        handler = self._handlers.get(kind)
+        if handler is None:
+            return
+        try:
+            handler(msg, (link, peer))
+        except (ValueError, TypeError, OverflowError) as e:  # a well-framed message with bad fields
+            self.bad_data += 1
+            _rlog.warning("handler", "%s ignored: %s", kind, e)
+
+    # -- setpoints ----------------------------------------------------------------------------
+    def _on_attitude_target(self, m, lp) -> None:
+        tm = int(m.type_mask)
+        q = None if tm & 0x80 else tuple(float(c) for c in m.q)
+        rates = None
+        if q is None and (tm & 0x07) != 0x07:
+            rates = tuple(0.0 if tm & (1 << i) else float(r) for i, r in
+                          enumerate((m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate)))
+        thrust = None
+        if not tm & 0x40:
+            thrust = -float(m.thrust_body[2]) if tm & 0x20 else float(m.thrust)
+        self.sim.autopilot.attitude_target(self.sim.now_ns, q_wxyz=q, rates_radps=rates, thrust=thrust)
+
+    # -- commands -------------------------------------------------------------------------------
+    def _on_command_long(self, m, lp) -> None:
+        params = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
+        self._command(lp, m.command, params, m.get_srcSystem(), m.get_srcComponent())
+
+    def _on_command_int(self, m, lp) -> None:
+        params = (m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), m.z)
+        self._command(lp, m.command, params, m.get_srcSystem(), m.get_srcComponent())
+
+    def _command(self, lp, cmd: int, p, src_sys: int, src_comp: int) -> None:
+        result, text = self._run_command(lp, int(cmd), p)
+        link, peer = lp
+        self._send(link, peer, mav.MAVLink_command_ack_message(int(cmd), result, 0, 0, src_sys, src_comp))
+        if text:
+            self._statustext(lp, text, mav.MAV_SEVERITY_WARNING)
+
+    def _run_command(self, lp, cmd: int, p) -> tuple[int, str]:
+        """(MAV_RESULT, text for a STATUSTEXT or "")."""
+        ap, now = self.sim.autopilot, self.sim.now_ns
+        if cmd == mav.MAV_CMD_COMPONENT_ARM_DISARM:
+            res = ap.arm(now, p[0] > 0.5, force=int(p[1]) == FORCE_DISARM_MAGIC)
+        elif cmd == mav.MAV_CMD_DO_SET_MODE:
+            if ap.personality == "px4":
+                custom = px4_custom_mode(int(p[1]), int(p[2]))
+            else:
+                custom = int(p[1])
+            res = ap.set_mode(now, custom)
+        elif cmd == mav.MAV_CMD_NAV_LAND:
+            res = ap.land(now)
+        elif cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self._set_interval(lp[1], int(p[0]), p[1]), ""
+        elif cmd == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
+            iv = lp[1].state.interval_ns.get(int(p[0]), -1) if lp[1].state else -1
+            us = -1 if iv < 0 else iv // 1000
+            self._send(*lp, mav.MAVLink_message_interval_message(int(p[0]), us))
+            return mav.MAV_RESULT_ACCEPTED, ""
+        elif cmd == mav.MAV_CMD_REQUEST_MESSAGE:
+            return self._request_message(lp, int(p[0])), ""
+        elif cmd == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._send(*lp, tel.autopilot_version(self.sim))
+            return mav.MAV_RESULT_ACCEPTED, ""
+        else:
+            return mav.MAV_RESULT_UNSUPPORTED, ""
+        if res.accepted:
+            return mav.MAV_RESULT_ACCEPTED, ""
+        return (mav.MAV_RESULT_UNSUPPORTED if res.unsupported else mav.MAV_RESULT_DENIED), res.reason
+
+    def _on_set_mode(self, m, lp) -> None:
+        res = self.sim.autopilot.set_mode(self.sim.now_ns, int(m.custom_mode))
+        result = mav.MAV_RESULT_ACCEPTED if res.accepted else mav.MAV_RESULT_DENIED
+        self._send(*lp, mav.MAVLink_command_ack_message(mav.MAVLINK_MSG_ID_SET_MODE, result, 0, 0,
+                                                        m.get_srcSystem(), m.get_srcComponent()))
+        if not res.accepted:
+            self._statustext(lp, res.reason, mav.MAV_SEVERITY_WARNING)
+
+    # -- streams --------------------------------------------------------------------------------
+    def _set_interval(self, peer, msg_id: int, interval_us: float) -> int:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: -1 stop, 0 default, > 0 the interval [us]."""
+        st = peer.state
+        if msg_id not in tel.BUILDERS or st is None:
+            return mav.MAV_RESULT_UNSUPPORTED
+        if interval_us < 0:
+            st.interval_ns.pop(msg_id, None)
+        elif interval_us == 0:
+            st.interval_ns[msg_id] = int(1e9 / tel.DEFAULT_RATES_HZ[msg_id])
+        else:
+            st.interval_ns[msg_id] = max(int(interval_us * 1000), 1_000_000)  # at most 1 kHz
+        st.due_ns[msg_id] = self.sim.now_ns
+        return mav.MAV_RESULT_ACCEPTED
+
+    def _request_message(self, lp, msg_id: int) -> int:
+        if msg_id == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            self._send(*lp, tel.autopilot_version(self.sim))
+        elif msg_id in tel.BUILDERS:
+            self._send(*lp, tel.BUILDERS[msg_id](self.sim))
+        else:
+            return mav.MAV_RESULT_UNSUPPORTED
+        return mav.MAV_RESULT_ACCEPTED
+
+    _DATA_STREAMS = {
+        mav.MAV_DATA_STREAM_RAW_SENSORS: (mav.MAVLINK_MSG_ID_HIGHRES_IMU,),
+        mav.MAV_DATA_STREAM_EXTENDED_STATUS: (mav.MAVLINK_MSG_ID_SYS_STATUS, mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE),
+        mav.MAV_DATA_STREAM_POSITION: (mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED,),
+        mav.MAV_DATA_STREAM_EXTRA1: (mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION),
+        mav.MAV_DATA_STREAM_EXTRA3: (mav.MAVLINK_MSG_ID_DISTANCE_SENSOR,),
+    }
+
+    def _on_request_data_stream(self, m, lp) -> None:
+        """ArduPilot's legacy stream groups (PX4 ignores REQUEST_DATA_STREAM)."""
+        if self.sim.autopilot.personality != "ardupilot":
+            return
+        if m.req_stream_id == mav.MAV_DATA_STREAM_ALL:
+            ids = [i for g in self._DATA_STREAMS.values() for i in g]
+        else:
+            ids = list(self._DATA_STREAMS.get(m.req_stream_id, ()))
+        for msg_id in ids:
+            rate = float(m.req_message_rate)
+            self._set_interval(lp[1], msg_id, 1e6 / rate if m.start_stop and rate > 0 else -1)
+
+    def send_due(self) -> int:
+        """Send every stream due on every peer, and the autopilot's new STATUSTEXTs."""
+        now, sent, cache = self.sim.now_ns, 0, {}
+        events = self.sim.autopilot.events
+        texts, events[:] = list(events), []
+        for link in self.links:
+            for peer in link.peers():
+                self._parser(peer)
+                st = peer.state
+                for msg_id, iv in st.interval_ns.items():
+                    if now < st.due_ns.get(msg_id, now):
+                        continue
+                    st.due_ns[msg_id] = max(st.due_ns.get(msg_id, now) + iv, now - iv)
+                    if msg_id not in cache:
+                        cache[msg_id] = tel.BUILDERS[msg_id](self.sim)
+                    self._send(link, peer, cache[msg_id])
+                    sent += 1
+                for text in texts:
+                    self._statustext((link, peer), text, mav.MAV_SEVERITY_INFO)
+        return sent
+
+    def _statustext(self, lp, text: str, severity: int) -> None:
+        self._send(*lp, mav.MAVLink_statustext_message(severity, text[:50].encode(), 0, 0))
+
+    # -- parameters and time ----------------------------------------------------------------------
+    def _param_value(self, name: str):
+        store = self.sim.autopilot.params
+        spec, value = store.specs[name], store[name]
+        ptype = mav.MAV_PARAM_TYPE_INT32 if spec.kind == "int" else mav.MAV_PARAM_TYPE_REAL32
+        if spec.kind == "int" and self.sim.autopilot.personality == "px4":
+            value = struct.unpack("<f", struct.pack("<i", int(value)))[0]  # PX4 bytewise encoding
+        names = store.names()
+        return mav.MAVLink_param_value_message(name.encode(), value, ptype, len(names), names.index(name))
+
+    def _on_param_list(self, m, lp) -> None:
+        for name in self.sim.autopilot.params.names():
+            self._send(*lp, self._param_value(name))
+
+    def _on_param_read(self, m, lp) -> None:
+        names = self.sim.autopilot.params.names()
+        name = _param_name(m.param_id)
+        if m.param_index >= 0:
+            name = names[m.param_index] if m.param_index < len(names) else ""
+        if name in names:
+            self._send(*lp, self._param_value(name))
+
+    def _on_param_set(self, m, lp) -> None:
+        store = self.sim.autopilot.params
+        name = _param_name(m.param_id)
+        if name not in store.specs:
+            self._statustext(lp, f"unknown parameter {name}", mav.MAV_SEVERITY_WARNING)
+            return
+        value = float(m.param_value)
+        if store.specs[name].kind == "int" and self.sim.autopilot.personality == "px4":
+            value = float(struct.unpack("<i", struct.pack("<f", m.param_value))[0])
+        if not store.set(name, value):
+            self._statustext(lp, f"{name}: value {value:g} refused", mav.MAV_SEVERITY_WARNING)
+        self._send(*lp, self._param_value(name))  # echo the value now in force
+
+    def _on_timesync(self, m, lp) -> None:
+        if m.tc1 == 0:
+            self._send(*lp, mav.MAVLink_timesync_message(self.sim.now_ns, m.ts1))
+
+
+def _start_datagram(parser: mav.MAVLink) -> None:
+    """A UDP datagram holds whole messages: drop any partial frame left by the previous one
+    (a truncated datagram must not swallow the start of the next)."""
+    parser.buf = bytearray()
+    parser.buf_index = 0
+    parser.expected_length = mav.HEADER_LEN_V1 + 2
+    parser.have_prefix_error = False
+
+
+def _param_name(raw) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return raw.split("\x00", 1)[0].strip()

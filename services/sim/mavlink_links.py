@@ -1,0 +1,162 @@
+"""Byte transports of the sim's MAVLink endpoint: UDP the way PX4 SITL does it, TCP the
+way ArduPilot SITL does it. No MAVLink here: each peer's bytes go to its own parser.
+
+- ``UdpLink(local_port, remote)``: bound to 127.0.0.1:local_port (0 = ephemeral); sends to
+  ``remote`` (PX4 SITL: from 18570 to the GCS on 14550, from 14580 to the offboard API on
+  14540) until a valid MAVLink message arrives from elsewhere, then answers that sender
+  (PX4 learns the remote port; junk from a stranger does not steal the link).
+- ``TcpServerLink(port)``: listens on host:port (ArduPilot SITL: 5760) and serves every
+  connected client; a client that hangs up or errors is dropped.
+
+All sockets are non-blocking; ``fileno()``s are given to the runner's selector.
+"""
+from __future__ import annotations
+
+import logging
+import socket
+
+log = logging.getLogger(__name__)
+
+MAX_DATAGRAM = 65535
+
+
+class Peer:
+    """One remote end: its address and its own parser state (set by the endpoint)."""
+
+    def __init__(self, address) -> None:
+        self.address = address
+        self.parser = None
+        self.state = None
+
+
+class UdpLink:
+    """One UDP socket; exactly one peer (the configured or the last-heard remote)."""
+
+    kind = "udp"
+
+    def __init__(self, local_port: int = 0, remote: tuple[str, int] | None = None,
+                 host: str = "127.0.0.1") -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.sock.bind((host, local_port))
+        self.sock.setblocking(False)
+        self.peer = Peer(remote)
+        self.errors = 0
+
+    @property
+    def local_address(self) -> tuple[str, int]:
+        return self.sock.getsockname()
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def peers(self) -> list[Peer]:
+        return [self.peer] if self.peer.address is not None else []
+
+    def receive(self) -> list[tuple[Peer, bytes, tuple]]:
+        out = []
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                return out
+            except OSError as e:  # e.g. ICMP port unreachable surfacing as ECONNREFUSED
+                self.errors += 1
+                log.debug("udp receive error: %s", e)
+                return out
+            out.append((self.peer, data, addr))
+
+    def adopt(self, peer: Peer, addr) -> None:
+        """Answer addr from now on (it sent a valid MAVLink message)."""
+        peer.address = addr
+
+    def send(self, peer: Peer, data: bytes) -> None:
+        try:
+            self.sock.sendto(data, peer.address)
+        except OSError:  # nobody listening yet, buffer full: a datagram is lost, as on a radio
+            self.errors += 1
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class TcpServerLink:
+    """A listening TCP socket and its connected clients (one Peer each)."""
+
+    kind = "tcp"
+
+    def __init__(self, port: int = 0, host: str = "127.0.0.1") -> None:
+        self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.server.bind((host, port))
+        self.server.listen(4)
+        self.server.setblocking(False)
+        self.clients: dict[socket.socket, Peer] = {}
+        self.errors = 0
+
+    @property
+    def local_address(self) -> tuple[str, int]:
+        return self.server.getsockname()
+
+    def fileno(self) -> int:
+        return self.server.fileno()
+
+    def filenos(self) -> list[int]:
+        return [self.server.fileno(), *(c.fileno() for c in self.clients)]
+
+    def peers(self) -> list[Peer]:
+        return list(self.clients.values())
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                conn, addr = self.server.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            conn.setblocking(False)
+            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self.clients[conn] = Peer(addr)
+            log.info("tcp client %s:%d connected", *addr)
+
+    def receive(self) -> list[tuple[Peer, bytes, tuple]]:
+        self._accept()
+        out = []
+        for conn, peer in list(self.clients.items()):
+            while True:
+                try:
+                    data = conn.recv(MAX_DATAGRAM)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    data = b""
+                if not data:
+                    self._drop(conn)
+                    break
+                out.append((peer, data, peer.address))
+        return out
+
+    def _drop(self, conn: socket.socket) -> None:
+        peer = self.clients.pop(conn, None)
+        conn.close()
+        if peer is not None:
+            log.info("tcp client %s:%d left", *peer.address)
+
+    def adopt(self, peer: Peer, addr) -> None:
+        """TCP peers are their connection; nothing to learn."""
+
+    def send(self, peer: Peer, data: bytes) -> None:
+        for conn, p in list(self.clients.items()):
+            if p is peer:
+                try:
+                    conn.sendall(data)
+                except BlockingIOError:  # client not reading: this message is lost
+                    self.errors += 1
+                except OSError:
+                    self.errors += 1
+                    self._drop(conn)
+
+    def close(self) -> None:
+        for conn in list(self.clients):
+            conn.close()
+        self.clients.clear()
+        self.server.close()
