@@ -14,6 +14,7 @@ import sys
 #: subcommand -> (module with main(argv), one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("services.runtime.demo", "set-up check and demo flight; prints the result"),
+    "up": ("services.runtime.launcher", "start a stack's services (--stack FILE) and supervise them"),
     "router": ("services.runtime.router_cmd", "run a Zenoh router in-process (stands in for zenohd)"),
     "echo": ("services.runtime.echo_cmd", "print live messages of a topic, decoded (like ros2 topic echo)"),
     "status": ("services.runtime.status_cmd", "live table of every node's health and liveliness"),

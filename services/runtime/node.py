@@ -48,6 +48,8 @@ from services.runtime.stats import Stats
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 #: default bound of a subscription queue [messages]
 DEFAULT_QUEUE = 64
+#: ``on_command`` returns this to answer later with ``Node.reply`` (e.g. after a device's ack)
+DEFERRED = ("deferred", "")
 
 
 class NoConfig(msgspec.Struct):
@@ -124,6 +126,18 @@ class Node:
             raise ValueError(f"timer period must be > 0 s, got {period_s}")
         self._timers.append(_Timer(period_ns, self.clock.now_ns() + period_ns, fn))
 
+    def at(self, t_ns: int, fn: Callable[[int], None]) -> None:
+        """Call ``fn(now_ns)`` once, on the worker thread, as soon as the stack clock reaches
+        ``t_ns`` (the worker sleeps until exactly then: for logical-execution-time work).
+        Call it from the worker thread (setup, callbacks, timers)."""
+        self._timers.append(_Timer(0, int(t_ns), fn))
+
+    def reply(self, cmd: Command, ok: bool, text: str) -> None:
+        """Answer ``cmd`` on ``cmd/<service>/reply``; for verbs whose ``on_command``
+        returned ``DEFERRED`` (the runtime answers every other command itself)."""
+        self._reply_pub.put(CommandReply(stamp_ns=self.clock.now_ns(), request_id=cmd.request_id,
+                                         ok=ok, message=text))
+
     def stop(self) -> None:
         self.stop_event.set()
         self._inbox.wake()
@@ -174,7 +188,11 @@ class Node:
 
     def _run_due_timers(self, now: int) -> int | None:
         next_due = None
-        for t in self._timers:
+        for t in list(self._timers):
+            if t.next_ns <= now and t.period_ns == 0:  # one-shot (Node.at)
+                self._timers.remove(t)
+                self._guarded(t.fn, now)
+                continue
             if t.next_ns <= now:
                 self._guarded(t.fn, now)
                 t.next_ns += t.period_ns
@@ -210,6 +228,8 @@ class Node:
             ok, text = True, "shutting down"
         else:
             result = self.on_command(cmd)
+            if result is DEFERRED:
+                return
             ok, text = result if result is not None else (False, f"unknown verb {cmd.verb!r}")
         self._reply_pub.put(CommandReply(stamp_ns=self.clock.now_ns(), request_id=cmd.request_id,
                                          ok=ok, message=text))

@@ -176,8 +176,9 @@ class PongNode(Node):
         self.bus.subscribe(StateEstimate, echo.put)
 
 
-def _role_pong(connect: str) -> int:
-    return run_node(PongNode, ["--vehicle", VEHICLE, "--connect", connect])
+def _role_pong(argv: list[str]) -> int:
+    """The pong as a normal node: accepts every node option (--stack, --connect, ...)."""
+    return run_node(PongNode, ["--vehicle", VEHICLE, *argv], prog="contractflight selfcheck --role pong")
 
 
 def _role_frames(connect: str, n: int, rate_hz: float) -> int:
@@ -213,14 +214,15 @@ def main(argv: list[str]) -> int:
     p.add_argument("--pings", type=int, default=1000, help="round trips to time")
     p.add_argument("--frames", type=int, default=300, help="frames to send")
     p.add_argument("--frame-rate", type=float, default=150.0, help="frame send rate [Hz]")
-    p.add_argument("--role", choices=["check", "pong", "frames"], default="check",
+    p.add_argument("--role", choices=["check", "frames"], default="check",
                    help=argparse.SUPPRESS)
     p.add_argument("--connect", help=argparse.SUPPRESS)
     p.add_argument("--n", type=int, default=300, help=argparse.SUPPRESS)
     p.add_argument("--rate", type=float, default=150.0, help=argparse.SUPPRESS)
+    for i in range(len(argv) - 1):
+        if argv[i:i + 2] == ["--role", "pong"]:
+            return _role_pong(argv[:i] + argv[i + 2:])
     args = p.parse_args(argv)
-    if args.role == "pong":
-        return _role_pong(args.connect)
     if args.role == "frames":
         return _role_frames(args.connect, args.n, args.rate)
     f = run_selfcheck(args.via, args.pings, args.frames, args.frame_rate)

@@ -1,0 +1,166 @@
+"""`contractflight up --stack FILE`: start a stack's services as processes and supervise them.
+
+Starts the services in file order (a ``router`` service first, waiting until its endpoint
+accepts connections), watches their liveliness tokens and their processes, restarts the
+ones marked ``restart = true`` when they die (with back-off), and on SIGINT/SIGTERM stops
+them in reverse order: SIGTERM, then SIGKILL after ``--grace`` seconds.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from schemas.stack import ServiceSpec, StackConfig, StackError, load_stack
+from services.runtime.liveliness import LivelinessWatcher
+from services.runtime.node import install_signal_handlers
+from services.runtime.session import SessionConfigError, open_session
+
+log = logging.getLogger(__name__)
+
+#: restart back-off bounds [s]
+BACKOFF_MIN_S, BACKOFF_MAX_S = 0.5, 10.0
+
+
+class Child:
+    """One supervised service process."""
+
+    def __init__(self, spec: ServiceSpec, argv: list[str]) -> None:
+        self.spec, self.argv = spec, argv
+        self.proc: subprocess.Popen | None = None
+        self.restarts = 0
+        self.backoff_s = BACKOFF_MIN_S
+        self.next_start = 0.0
+
+    def start(self) -> None:
+        log.info("starting %s: %s", self.spec.name, " ".join(self.argv[2:]))
+        self.proc = subprocess.Popen(self.argv, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+
+def service_argv(spec: ServiceSpec, stack_path: Path) -> list[str]:
+    """The command line of one service of the stack."""
+    argv = [sys.executable, "-m", "services.runtime.cli", spec.command]
+    if spec.command != "router":
+        argv += ["--stack", str(stack_path)]
+        if spec.config:
+            argv += ["--config", str((stack_path.parent / spec.config).resolve())]
+    return argv + list(spec.args)
+
+
+def wait_for_endpoint(endpoint: str, timeout_s: float) -> bool:
+    """True once a tcp/HOST:PORT endpoint accepts a connection."""
+    if not endpoint.startswith("tcp/"):
+        return True
+    host, _, port = endpoint[4:].rpartition(":")
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            with socket.create_connection((host.strip("[]"), int(port)), timeout=0.5):
+                return True
+        except OSError:
+            time.sleep(0.1)
+    return False
+
+
+class Launcher:
+    def __init__(self, stack: StackConfig, stack_path: Path, grace_s: float = 3.0) -> None:
+        self.stack, self.grace_s = stack, grace_s
+        self.children = [Child(s, service_argv(s, stack_path)) for s in stack.services if s.enabled]
+        self.stop = threading.Event()
+
+    def run(self) -> int:
+        for child in self.children:
+            child.start()
+            if child.spec.command == "router":
+                endpoint = _router_endpoint(child.spec) or (self.stack.zenoh.connect or [""])[0]
+                if not wait_for_endpoint(endpoint, 10.0):
+                    log.error("router did not open %s within 10 s", endpoint)
+                    self.shutdown()
+                    return 1
+        try:
+            with open_session(self.stack.zenoh) as session:
+                watcher = LivelinessWatcher(session, self.stack.vehicle)
+                self._supervise()
+                watcher.close()
+        except SessionConfigError as e:
+            log.error("%s", e)
+        finally:
+            self.shutdown()
+        return 0
+
+    def _supervise(self) -> None:
+        while not self.stop.wait(0.1):
+            now = time.monotonic()
+            for child in self.children:
+                if child.alive() or child.proc is None:
+                    continue
+                rc = child.proc.returncode
+                if not child.spec.restart:
+                    if child.next_start == 0.0:
+                        log.error("%s exited with code %s (not restarted)", child.spec.name, rc)
+                        child.next_start = float("inf")
+                    continue
+                if child.next_start == 0.0:
+                    log.warning("%s exited with code %s; restarting in %.1f s", child.spec.name, rc,
+                                child.backoff_s)
+                    child.next_start = now + child.backoff_s
+                    child.backoff_s = min(child.backoff_s * 2, BACKOFF_MAX_S)
+                elif now >= child.next_start:
+                    child.restarts += 1
+                    child.next_start = 0.0
+                    child.start()
+
+    def shutdown(self) -> None:
+        for child in reversed(self.children):
+            if child.alive():
+                child.proc.terminate()
+        deadline = time.monotonic() + self.grace_s
+        for child in reversed(self.children):
+            if child.proc is None:
+                continue
+            try:
+                child.proc.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                log.warning("%s ignored SIGTERM for %.1f s: killing it", child.spec.name, self.grace_s)
+                child.proc.kill()
+                child.proc.wait()
+
+
+def _router_endpoint(spec: ServiceSpec) -> str:
+    args = list(spec.args)
+    for i, a in enumerate(args[:-1]):
+        if a == "--listen":
+            return args[i + 1]
+    return ""
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="contractflight up", description=__doc__.splitlines()[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--stack", required=True, metavar="FILE", help="stack file (deploy/stacks/*.toml)")
+    p.add_argument("--grace", type=float, default=3.0, help="seconds between SIGTERM and SIGKILL [s]")
+    p.add_argument("--only", action="append", metavar="SERVICE", help="start only these services")
+    args = p.parse_args(argv)
+    try:
+        stack = load_stack(args.stack)
+    except StackError as e:
+        log.error("%s", e)
+        return 2
+    if args.only:
+        unknown = set(args.only) - {s.name for s in stack.services}
+        if unknown:
+            log.error("stack %s has no service %s", args.stack, ", ".join(sorted(unknown)))
+            return 2
+        stack.services = [s for s in stack.services if s.name in args.only]
+    launcher = Launcher(stack, Path(args.stack).resolve(), args.grace)
+    install_signal_handlers(launcher.stop.set)
+    return launcher.run()
