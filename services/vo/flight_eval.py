@@ -28,29 +28,52 @@ class FlightResult(msgspec.Struct, kw_only=True):
     mode_id: np.ndarray
 
 
+class _Run:
+    """One VO over one flight, frame by frame, collecting per-frame rows."""
+
+    def __init__(self, flight: Flight, modes: dict[int, VoMode], mode_id: int, config: VoConfig | None) -> None:
+        self.vo = ContractVo(flight.camera, modes, config, initial_mode=mode_id,
+                             initial_position_ned_m=flight.frames[0].truth_position_ned_m)
+        self.rows: list[tuple] = []
+
+    def step(self, f) -> None:
+        c0 = time.thread_time()
+        est = self.vo.process(VoFrame(image=f.image, stamp_ns=f.stamp_ns, frame_seq=f.frame_seq,
+                                      q_wxyz=f.q_wxyz, range_m=f.range_m))
+        cpu = time.thread_time() - c0
+        pe = np.asarray(est.position_ned_m) - f.truth_position_ned_m
+        ve = np.asarray(est.velocity_ned_mps) - f.truth_velocity_ned_mps
+        if not est.has_velocity or est.quality == QUALITY_LOST:
+            ve = np.full(3, np.nan)
+        self.rows.append((pe, ve, est.compute_time_s, cpu, est.quality, est.deadline_met, est.n_features, est.mode_id))
+
+    def result(self) -> FlightResult:
+        cols = list(zip(*self.rows))
+        return FlightResult(pos_err=np.array(cols[0]), vel_err=np.array(cols[1]), compute_s=np.array(cols[2]),
+                            cpu_s=np.array(cols[3]), quality=np.array(cols[4]), deadline_met=np.array(cols[5]),
+                            n_features=np.array(cols[6]), mode_id=np.array(cols[7]))
+
+
 def run_vo_on_flight(flight: Flight, modes: dict[int, VoMode], mode_id: int,
                      config: VoConfig | None = None, mode_schedule: dict[int, int] | None = None) -> FlightResult:
     """VO over every frame of a flight, started at the true initial position.
 
     mode_schedule: {frame index: mode id} contracts issued before that frame is processed.
     """
-    first = flight.frames[0]
-    vo = ContractVo(flight.camera, modes, config, initial_mode=mode_id,
-                    initial_position_ned_m=first.truth_position_ned_m)
-    rows = []
+    run = _Run(flight, modes, mode_id, config)
     for i, f in enumerate(flight.frames):
         if mode_schedule and i in mode_schedule:
-            vo.request_mode(mode_schedule[i], f.frame_seq)
-        c0 = time.thread_time()
-        est = vo.process(VoFrame(image=f.image, stamp_ns=f.stamp_ns, frame_seq=f.frame_seq,
-                                 q_wxyz=f.q_wxyz, range_m=f.range_m))
-        cpu = time.thread_time() - c0
-        pe = np.asarray(est.position_ned_m) - f.truth_position_ned_m
-        ve = np.asarray(est.velocity_ned_mps) - f.truth_velocity_ned_mps
-        if not est.has_velocity or est.quality == QUALITY_LOST:
-            ve = np.full(3, np.nan)
-        rows.append((pe, ve, est.compute_time_s, cpu, est.quality, est.deadline_met, est.n_features, est.mode_id))
-    cols = list(zip(*rows))
-    return FlightResult(pos_err=np.array(cols[0]), vel_err=np.array(cols[1]), compute_s=np.array(cols[2]),
-                        cpu_s=np.array(cols[3]), quality=np.array(cols[4]), deadline_met=np.array(cols[5]),
-                        n_features=np.array(cols[6]), mode_id=np.array(cols[7]))
+            run.vo.request_mode(mode_schedule[i], f.frame_seq)
+        run.step(f)
+    return run.result()
+
+
+def run_modes_interleaved(flight: Flight, modes: list[VoMode], config: VoConfig | None = None) -> list[FlightResult]:
+    """One independent VO per mode, all fed each frame in turn, so that every mode's
+    compute time is measured under the same machine load (a shared machine's load
+    drifts over seconds; interleaving keeps the modes' timings comparable)."""
+    runs = [_Run(flight, {m.mode_id: m}, m.mode_id, config) for m in modes]
+    for f in flight.frames:
+        for run in runs:
+            run.step(f)
+    return [run.result() for run in runs]

@@ -1,0 +1,67 @@
+"""`contractflight profile`: profile the VO over recorded flights (or freshly generated
+synthetic sim flights) and write the contract profile + the two PNG figures."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from schemas.profile import save_profile
+from schemas.stack import load_toml_struct
+from services.vo.flight_replay import load_flight
+from services.vo.profile_plots import plot_compute_cdf, plot_error_delay
+from services.vo.profiler import ProfilerConfig, profile_flights
+from services.vo.synth_flight import SynthFlightConfig, record_synthetic_flight
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="contractflight profile", description=__doc__)
+    p.add_argument("datasets", nargs="*", help="data set files (.cfrec) from `contractflight record`")
+    p.add_argument("--synthetic", type=int, default=0, metavar="N",
+                   help="generate N random synthetic sim flights (renderer + smooth trajectories) first")
+    p.add_argument("--duration", type=float, default=20.0, help="synthetic flight length [s]")
+    p.add_argument("--seed", type=int, default=100, help="first seed of the synthetic flights")
+    p.add_argument("--workdir", default="build/vo-datasets", help="where synthetic flights are written")
+    p.add_argument("--config", help="ProfilerConfig TOML (knob grid, watts per core)")
+    p.add_argument("--watts-per-core", type=float, help="CPU power while computing [W] (overrides config)")
+    p.add_argument("--name", default="sim-vo", help="profile name")
+    p.add_argument("--out", default="deploy/profiles/sim-vo.toml", help="profile TOML to write")
+    p.add_argument("--plots", default="", help="directory for the PNG figures (default: beside --out)")
+    return p
+
+
+def main(argv: list[str]) -> int:
+    args = _parser().parse_args(argv)
+    config = load_toml_struct(args.config, ProfilerConfig) if args.config else ProfilerConfig()
+    if args.watts_per_core is not None:
+        config.watts_per_core_w = args.watts_per_core
+    paths = [Path(d) for d in args.datasets]
+    if args.synthetic:
+        work = Path(args.workdir)
+        work.mkdir(parents=True, exist_ok=True)
+        for k in range(args.synthetic):
+            path = work / f"synth-{args.seed + k}.cfrec"
+            print(f"recording synthetic flight {k + 1}/{args.synthetic} -> {path}", file=sys.stderr)
+            record_synthetic_flight(path, SynthFlightConfig(duration_s=args.duration), args.seed + k)
+            paths.append(path)
+    if not paths:
+        print("contractflight profile: give data set files or --synthetic N", file=sys.stderr)
+        return 2
+    flights = [load_flight(p) for p in paths]
+    dataset = (f"{len(flights)} flights, {sum(len(f.frames) for f in flights)} frames: "
+               + ", ".join(p.name for p in paths))
+    profile, runs = profile_flights(flights, config, args.name, dataset,
+                                    progress=lambda s: print(s, file=sys.stderr, flush=True))
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_profile(profile, out)
+    plots = Path(args.plots) if args.plots else out.parent
+    plots.mkdir(parents=True, exist_ok=True)
+    fig9 = plot_error_delay(profile, plots / f"{args.name}-error-delay.png")
+    fig17 = plot_compute_cdf(runs, plots / f"{args.name}-compute-cdf.png")
+    for m in profile.modes:
+        print(f"mode {m.id}: #C={m.knobs.n_corners:4d} delta={m.delta_s * 1e3:6.2f} ms "
+              f"eps={m.epsilon_m * 100:5.2f} cm eps_v={m.epsilon_vel_mps:.3f} m/s "
+              f"E={m.energy_per_frame_j * 1e3:.2f} mJ{'  dominated' if m.dominated else ''}")
+    print(f"wrote {out}, {fig9}, {fig17}")
+    return 0
