@@ -1,0 +1,41 @@
+"""Build the simulated vehicle and its MAVLink links from a SimConfig (shared by the
+Zenoh node and the standalone command)."""
+from __future__ import annotations
+
+import logging
+
+from services.sim.config import SimConfig
+from services.sim.mavlink_endpoint import MavlinkEndpoint
+from services.sim.mavlink_links import TcpServerLink, UdpLink
+from services.sim.simulator import Simulator, SimOptions
+from services.sim.vehicle import DEFAULT_VEHICLE_FILE, load_vehicle
+
+log = logging.getLogger(__name__)
+
+
+def build_simulator(cfg: SimConfig) -> Simulator:
+    vehicle = load_vehicle(cfg.vehicle_file or DEFAULT_VEHICLE_FILE)
+    return Simulator(vehicle, SimOptions(personality=cfg.personality, seed=cfg.seed,
+                                         camera_enabled=cfg.camera_enabled,
+                                         camera_rate_hz=cfg.camera_rate_hz, camera=cfg.camera))
+
+
+def build_links(cfg: SimConfig) -> list:
+    """The personality's SITL ports (see LinksConfig)."""
+    lc = cfg.links
+    use = lc.use if lc.use != "auto" else ("udp" if cfg.personality == "px4" else "tcp")
+    links: list = []
+    if use in ("udp", "both"):
+        links.append(UdpLink(lc.gcs_local_port, (lc.host, lc.gcs_remote_port), lc.host))
+        links.append(UdpLink(lc.offboard_local_port, (lc.host, lc.offboard_remote_port), lc.host))
+        log.info("MAVLink UDP: to %s:%d (GCS) from %d, to %s:%d (offboard) from %d", lc.host,
+                 lc.gcs_remote_port, links[0].local_address[1], lc.host, lc.offboard_remote_port,
+                 links[1].local_address[1])
+    if use in ("tcp", "both"):
+        links.append(TcpServerLink(lc.tcp_port, lc.host))
+        log.info("MAVLink TCP server on %s:%d", lc.host, links[-1].local_address[1])
+    return links
+
+
+def build_endpoint(cfg: SimConfig, sim: Simulator) -> MavlinkEndpoint:
+    return MavlinkEndpoint(sim, build_links(cfg), cfg.mavlink)

@@ -1,0 +1,50 @@
+"""Config of the ``sim`` service (TOML via --config), with units in every field.
+
+personality: "px4" or "ardupilot". vehicle_file: vehicle TOML ("" = the default
+deploy/vehicles/hexrotor.toml). clock: "realtime" (paced by the wall clock at ``speed``
+sim s per wall s) or "lockstep" (time moves only on a ``step`` command and is published
+on the clock topic). seed: wind/sensor/camera noise seed.
+camera_enabled / camera_rate_hz [Hz] / camera: the downward camera and its renderer.
+truth_rate_hz: GroundTruth publication rate on sim/truth [Hz].
+links: where the MAVLink endpoint listens/sends (see LinksConfig).
+"""
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import msgspec
+from msgspec import Meta
+
+from services.sim.camera_render import CameraRenderConfig
+from services.sim.mavlink_endpoint import EndpointConfig
+
+Port = Annotated[int, Meta(ge=0, le=65535)]
+
+
+class LinksConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """MAVLink transports. PX4 SITL: UDP from gcs_local_port to gcs_remote_port (14550)
+    and from offboard_local_port to offboard_remote_port (14540). ArduPilot SITL: a TCP
+    server on tcp_port (5760). 0 as a local port = ephemeral; enable flags pick links;
+    "auto" picks per personality (px4: both UDP, ardupilot: TCP)."""
+
+    host: str = "127.0.0.1"
+    use: Literal["auto", "udp", "tcp", "both"] = "auto"
+    gcs_local_port: Port = 18570
+    gcs_remote_port: Port = 14550
+    offboard_local_port: Port = 14580
+    offboard_remote_port: Port = 14540
+    tcp_port: Port = 5760
+
+
+class SimConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    personality: Literal["px4", "ardupilot"] = "px4"
+    vehicle_file: str = ""
+    clock: Literal["realtime", "lockstep"] = "realtime"
+    speed: Annotated[float, Meta(gt=0.0, le=100.0)] = 1.0
+    seed: int = 0
+    camera_enabled: bool = True
+    camera_rate_hz: Annotated[float, Meta(gt=0.0, le=200.0)] = 20.0
+    camera: CameraRenderConfig = msgspec.field(default_factory=CameraRenderConfig)
+    truth_rate_hz: Annotated[float, Meta(gt=0.0, le=1000.0)] = 50.0
+    links: LinksConfig = msgspec.field(default_factory=LinksConfig)
+    mavlink: EndpointConfig = msgspec.field(default_factory=EndpointConfig)

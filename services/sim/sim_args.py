@@ -1,0 +1,59 @@
+"""Command-line overrides of SimConfig, shared by the Zenoh node and ``--no-bus``."""
+from __future__ import annotations
+
+import argparse
+
+import msgspec
+
+from services.sim.config import SimConfig
+
+
+def add_sim_arguments(parser: argparse.ArgumentParser) -> None:
+    g = parser.add_argument_group("simulation (override the --config file)")
+    g.add_argument("--personality", choices=["px4", "ardupilot"],
+                   help="autopilot to imitate: px4 (UDP 14550 GCS + 14540 offboard) or ardupilot (TCP 5760)")
+    g.add_argument("--no-bus", action="store_true",
+                   help="MAVLink only: do not open a Zenoh session (no truth/camera topics)")
+    g.add_argument("--lockstep", action="store_true",
+                   help="time moves only on `step` commands on cmd/sim; published on the clock topic")
+    g.add_argument("--speed", type=float, help="real-time pacing factor (sim s per wall s)")
+    g.add_argument("--no-camera", action="store_true", help="do not render the downward camera")
+    g.add_argument("--vehicle-file", metavar="TOML", help="vehicle file (default deploy/vehicles/hexrotor.toml)")
+    g.add_argument("--seed", type=int, help="noise seed")
+    g.add_argument("--links", choices=["auto", "udp", "tcp", "both"], help="MAVLink transports")
+    g.add_argument("--gcs-port", type=int, metavar="PORT", help="UDP port of the ground station (14550)")
+    g.add_argument("--offboard-port", type=int, metavar="PORT", help="UDP port of the offboard API (14540)")
+    g.add_argument("--udp-local-ports", type=int, nargs=2, metavar=("GCS", "OFFBOARD"),
+                   help="our UDP source ports (18570 14580; 0 = ephemeral)")
+    g.add_argument("--tcp-port", type=int, metavar="PORT", help="TCP server port (5760; 0 = ephemeral)")
+    g.add_argument("--signing-key", metavar="KEY",
+                   help="MAVLink 2 signing key: 64 hex chars or a passphrase; unsigned input is then ignored")
+
+
+def apply_sim_arguments(cfg: SimConfig, args: argparse.Namespace) -> SimConfig:
+    """cfg with every option that was given on the command line applied."""
+    rep = msgspec.structs.replace
+    get = lambda name: getattr(args, name, None)  # noqa: E731
+    if get("personality"):
+        cfg = rep(cfg, personality=args.personality)
+    if get("lockstep"):
+        cfg = rep(cfg, clock="lockstep")
+    if get("speed"):
+        cfg = rep(cfg, speed=args.speed)
+    if get("no_camera"):
+        cfg = rep(cfg, camera_enabled=False)
+    if get("vehicle_file"):
+        cfg = rep(cfg, vehicle_file=args.vehicle_file)
+    if get("seed") is not None:
+        cfg = rep(cfg, seed=args.seed)
+    links = cfg.links
+    for opt, field in (("links", "use"), ("gcs_port", "gcs_remote_port"),
+                       ("offboard_port", "offboard_remote_port"), ("tcp_port", "tcp_port")):
+        if get(opt) is not None:
+            links = rep(links, **{field: getattr(args, opt)})
+    if get("udp_local_ports"):
+        links = rep(links, gcs_local_port=args.udp_local_ports[0], offboard_local_port=args.udp_local_ports[1])
+    cfg = rep(cfg, links=links)
+    if get("signing_key"):
+        cfg = rep(cfg, mavlink=rep(cfg.mavlink, signing_key=args.signing_key))
+    return msgspec.convert(msgspec.to_builtins(cfg), SimConfig)  # re-validate the overrides
