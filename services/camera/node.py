@@ -1,0 +1,101 @@
+"""Camera ingest node: OpenCV VideoCapture (reader thread, newest frame wins, drops
+counted) or the sim camera topic -> stamped rectified mono8 CameraFrame + CameraInfo."""
+from __future__ import annotations
+
+import threading
+
+from schemas.messages import CameraFrame, CameraInfo
+from services.camera.calibration import load_calibration
+from services.camera.ingest import FrameIngest, IngestConfig, exposure_stamp_ns
+from services.camera.video_source import VideoSource
+from services.runtime.node import Node, run_node
+
+
+class CameraNode(Node):
+    """Camera ingest (OpenCV device/file/URL or the sim camera)."""
+
+    service = "camera"
+    config_type = IngestConfig
+
+    def setup(self) -> None:
+        c = self.config
+        self.frame_pub = self.publisher("camera/frame")
+        self.info_pub = self.publisher("camera/info")
+        self.ingest: FrameIngest | None = None
+        self.seq = 0
+        self.dropped = 0
+        self._last_stamp = None
+        if c.calibration:
+            self._start_ingest(load_calibration(c.calibration))
+        if c.source == "sim":
+            self.subscribe("sim/camera_info", self.on_sim_info, latest=True)
+            self.subscribe("sim/camera", self.on_sim_frame, latest=True)
+            return
+        self.source = VideoSource(c.source, c.use_device_timestamp)
+        self._slot: tuple | None = None
+        self._lock = threading.Lock()
+        self._reader = threading.Thread(target=self._read_loop, name="camera-reader", daemon=True)
+        self._reader.start()
+        self.every(0.002, self.poll)
+        self.every(1.0, lambda now: self.ingest and self.info_pub.put(self.ingest.info))
+
+    def _start_ingest(self, info: CameraInfo) -> None:
+        self.ingest = FrameIngest(info, self.config.width_px, self.config.camera_id)
+        self.info_pub.put(self.ingest.info)
+
+    def _read_loop(self) -> None:
+        while not self.stop_event.is_set():
+            got = self.source.read()
+            if got is None:
+                self.ratelog.warning("eof", "source %s gave no frame", self.config.source)
+                self.stop_event.wait(0.05)
+                continue
+            with self._lock:
+                self.dropped += self._slot is not None
+                self._slot = (got[0], got[1], self.clock.now_ns())
+
+    def poll(self, now_ns: int) -> None:
+        with self._lock:
+            slot, self._slot = self._slot, None
+        if slot is None:
+            return
+        image, device_ns, arrival_ns = slot
+        if self.ingest is None:
+            h, w = image.shape[:2]
+            self._start_ingest(CameraInfo(width=w, height=h, k=(float(w), 0, (w - 1) / 2, 0, float(w), (h - 1) / 2, 0, 0, 1),
+                                          q_body_cam=self.config.q_body_cam, rectified=True))
+        self._publish(image, exposure_stamp_ns(arrival_ns, self.config.latency_s, device_ns))
+
+    def on_sim_info(self, info: CameraInfo) -> None:
+        if self.ingest is None:
+            self._start_ingest(info)
+
+    def on_sim_frame(self, frame: CameraFrame) -> None:
+        if self.ingest is None:
+            return
+        import numpy as np
+
+        image = np.frombuffer(frame.data, np.uint8).reshape(frame.height, frame.step)[:, :frame.width]
+        self._publish(image, frame.stamp_ns)
+
+    def _publish(self, image, stamp_ns: int) -> None:
+        c = self.config
+        if c.max_rate_hz > 0 and self._last_stamp is not None and stamp_ns - self._last_stamp < 1e9 / c.max_rate_hz:
+            self.dropped += 1
+            return
+        try:
+            msg = self.ingest.process(image, stamp_ns, self.seq)
+        except ValueError as e:
+            self.health.error(str(e))
+            return
+        self._last_stamp = stamp_ns
+        self.seq += 1
+        self.frame_pub.put(msg)
+
+    def teardown(self) -> None:
+        if self.config.source != "sim":
+            self.source.close()
+
+
+def main(argv: list[str]) -> int:
+    return run_node(CameraNode, argv)

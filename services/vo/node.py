@@ -1,0 +1,103 @@
+"""VO node: CameraFrame + fcu attitude/range + Contract -> VoEstimate (the contract VO),
+or GroundTruth + Contract -> VoEstimate (the truth-injected estimator, released at
+exactly stamp + delta on the stack clock)."""
+from __future__ import annotations
+
+import math
+import time
+from typing import Literal
+
+import msgspec
+import numpy as np
+
+from schemas.messages import AttitudeSample, CameraFrame, CameraInfo, Contract, GroundTruth, RangeSample, VoEstimate
+from schemas.profile import load_profile
+from services.runtime.node import Node, run_node
+from services.vo.contract_vo import ContractVo, VoFrame
+from services.vo.injected import InjectedConfig, InjectedEstimator
+from services.vo.vo_config import VoConfig, modes_from_profile
+
+
+class VoNodeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """estimator: "vo" (visual odometry) or "injected" (truth + profiled delay/error).
+    profile: contract profile TOML (modes: knobs, delta, sigma). initial_mode: first mode.
+    frame_topic / info_topic: where frames and their CameraInfo come from.
+    seed: RNG seed of the injected errors. initial_position_ned_m: VO start [m]."""
+
+    estimator: Literal["vo", "injected"] = "vo"
+    profile: str = "deploy/profiles/sim-vo.toml"
+    initial_mode: int = 0
+    frame_topic: str = "camera/frame"
+    info_topic: str = "camera/info"
+    seed: int = 0
+    initial_position_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    vo: VoConfig = msgspec.field(default_factory=VoConfig)
+    injected: InjectedConfig = msgspec.field(default_factory=InjectedConfig)
+
+
+class VoNode(Node):
+    """Contract visual odometry / truth-injected contract estimator."""
+
+    service = "vo"
+    config_type = VoNodeConfig
+
+    def setup(self) -> None:
+        c = self.config
+        self.profile = load_profile(c.profile)
+        self.pub = self.publisher(VoEstimate)
+        self.subscribe(Contract, self.on_contract)
+        self.vo: ContractVo | None = None
+        self.injected: InjectedEstimator | None = None
+        if c.estimator == "injected":
+            self.injected = InjectedEstimator(self.profile, np.random.default_rng(c.seed), c.injected, c.initial_mode)
+            self.subscribe(GroundTruth, self.on_truth)
+            return
+        self.attitude: AttitudeSample | None = None
+        self.range_m = math.nan
+        self.subscribe(c.info_topic, self.on_info, latest=True)
+        self.subscribe(AttitudeSample, self.on_attitude, latest=True)
+        self.subscribe(RangeSample, self.on_range, latest=True)
+        self.subscribe(c.frame_topic, self.on_frame, latest=True)
+
+    def on_contract(self, msg: Contract) -> None:
+        try:
+            target = self.injected or self.vo
+            if target is not None:
+                target.request_mode(msg.mode_id, msg.from_frame_seq)
+        except KeyError as e:
+            self.health.error(str(e))
+
+    def on_info(self, info: CameraInfo) -> None:
+        if self.vo is None:
+            self.vo = ContractVo(info, modes_from_profile(self.profile), self.config.vo,
+                                 self.config.initial_mode, self.config.initial_position_ned_m)
+
+    def on_attitude(self, msg: AttitudeSample) -> None:
+        self.attitude = msg
+
+    def on_range(self, msg: RangeSample) -> None:
+        self.range_m = msg.distance_m
+
+    def on_frame(self, frame: CameraFrame) -> None:
+        arrival = time.perf_counter()
+        if self.vo is None or self.attitude is None:
+            self.ratelog.warning("wait", "frame dropped: no CameraInfo or attitude yet")
+            return
+        image = np.frombuffer(frame.data, np.uint8).reshape(frame.height, frame.step)[:, :frame.width]
+        est = self.vo.process(VoFrame(image=image, stamp_ns=frame.stamp_ns, frame_seq=frame.seq,
+                                      q_wxyz=self.attitude.q_wxyz, range_m=self.range_m, arrival_s=arrival))
+        self.pub.put(est)
+        self.health.flag("deadline_missed", not est.deadline_met)
+
+    def on_truth(self, truth: GroundTruth) -> None:
+        if self.injected.on_truth(truth) is not None:
+            release = self.injected.next_release_ns()
+            self.at(release, self.release)
+
+    def release(self, now_ns: int) -> None:
+        for est in self.injected.due(now_ns):
+            self.pub.put(est)
+
+
+def main(argv: list[str]) -> int:
+    return run_node(VoNode, argv)

@@ -1,0 +1,37 @@
+"""`contractflight profile` writes a valid profile and the two figures; the committed
+sim profile meets the issue's shape (>= 4 non-dominated modes, delta spanning >= 2x)."""
+from __future__ import annotations
+
+from schemas.profile import load_profile
+from schemas.profile import Knobs
+from services.vo.profile_cli import main
+from services.vo.profiler import ProfilerConfig
+
+
+def test_profile_cli_on_a_sim_data_set_writes_a_loadable_profile_and_plots(tmp_path):
+    import tomli_w
+    import msgspec
+
+    cfg = ProfilerConfig(knobs=[Knobs(n_corners=20), Knobs(n_corners=80), Knobs(n_corners=200)])
+    (tmp_path / "p.toml").write_text(tomli_w.dumps(msgspec.to_builtins(cfg)))
+    out = tmp_path / "prof" / "test.toml"
+    rc = main(["--synthetic", "2", "--duration", "3", "--workdir", str(tmp_path / "ds"),
+               "--config", str(tmp_path / "p.toml"), "--name", "test", "--out", str(out)])
+    assert rc == 0
+    profile = load_profile(out)
+    assert [m.knobs.n_corners for m in sorted(profile.modes, key=lambda m: m.knobs.n_corners)] == [20, 80, 200]
+    assert profile.measurement.power_source == "cpu_time_x_watts"
+    assert all(0 < m.delta_s < profile.frame_period_s and m.epsilon_m > 0 and m.energy_per_frame_j > 0
+               for m in profile.modes)
+    for fig in ("test-error-delay.png", "test-compute-cdf.png"):
+        assert (out.parent / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_committed_sim_profile_has_four_non_dominated_modes_spanning_2x():
+    profile = load_profile("deploy/profiles/sim-vo.toml")
+    usable = profile.usable_modes()
+    assert len(usable) >= 4
+    deltas = [m.delta_s for m in usable]
+    assert max(deltas) >= 2 * min(deltas)
+    for m in profile.modes:
+        assert m.dominated == any(o.delta_s < m.delta_s and o.epsilon_m < m.epsilon_m for o in profile.modes)
