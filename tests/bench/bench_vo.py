@@ -1,0 +1,112 @@
+"""Benchmark: contract VO compute time per mode at 640x480, camera ingest overhead and
+the sim camera renderer. Run: .venv/bin/python -m tests.bench.bench_vo"""
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from schemas.messages import CameraInfo
+from schemas.profile import load_profile
+from services.camera.ingest import FrameIngest
+from services.sim.camera_render import GroundCamera
+from services.vo.flight_eval import run_modes_interleaved
+from services.vo.flight_replay import load_flight
+from services.vo.synth_flight import SynthFlightConfig, record_synthetic_flight
+from services.vo.vo_config import VoMode
+
+PROFILE = "deploy/profiles/sim-vo.toml"
+
+
+def _pct(x) -> tuple[float, float, float]:
+    return tuple(float(v) * 1e3 for v in np.percentile(np.asarray(x), [50, 90, 99]))
+
+
+def _plain_cv2(frames, n_corners: int) -> list[float]:
+    """Reference: detect + KLT + RANSAC homography, no anytime checks, no refinement."""
+    out, prev, pts = [], None, None
+    for f in frames:
+        t0 = time.perf_counter()
+        if prev is not None and pts is not None and len(pts) >= 8:
+            nxt, st, _ = cv2.calcOpticalFlowPyrLK(prev, f.image, pts, None, winSize=(21, 21), maxLevel=3)
+            good = st.ravel() == 1
+            if good.sum() >= 4:
+                cv2.findHomography(pts[good], nxt[good], cv2.RANSAC, 2.0)
+            pts = nxt[good].reshape(-1, 1, 2)
+        if pts is None or len(pts) < 0.7 * n_corners:
+            pts = cv2.goodFeaturesToTrack(f.image, n_corners, 0.01, 8)
+        prev = f.image
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def _vo_section(flight) -> list[str]:
+    profile = load_profile(PROFILE)
+    modes = [VoMode(mode_id=m.id, knobs=m.knobs, deadline_s=0.045) for m in profile.modes]
+    results = run_modes_interleaved(flight, modes)
+    rows = ["| mode | #C | p50 ms | p90 ms | p99 ms | plain cv2 p90 ms | ratio p90 |", "|---|---|---|---|---|---|---|"]
+    for m, r in zip(modes, results):
+        ref = _pct(_plain_cv2(flight.frames, m.knobs.n_corners))
+        p = _pct(r.compute_s[3:])
+        rows.append(f"| {m.mode_id} | {m.knobs.n_corners} | {p[0]:.2f} | {p[1]:.2f} | {p[2]:.2f} | {ref[1]:.2f} | {p[1] / ref[1]:.2f} |")
+    return rows
+
+
+def _ingest_section(flight) -> list[str]:
+    info = CameraInfo(width=640, height=480, k=(400.0, 0, 319.5, 0, 400.0, 239.5, 0, 0, 1), d=[-0.2, 0.05, 0, 0, 0])
+    ingest, half = FrameIngest(info), FrameIngest(info, width_px=320)
+    bgr = [cv2.cvtColor(f.image, cv2.COLOR_GRAY2BGR) for f in flight.frames[:100]]
+    rows = ["| stage | p50 ms | p90 ms | p99 ms |", "|---|---|---|---|"]
+    for name, fn in (("ingest BGR->mono8+undistort", lambda im, k: ingest.process(im, 0, k)),
+                     ("ingest BGR->mono8+undistort+downsize 320", lambda im, k: half.process(im, 0, k)),
+                     ("reference: cv2.cvtColor only", lambda im, k: cv2.cvtColor(im, cv2.COLOR_BGR2GRAY))):
+        ts = []
+        for k, im in enumerate(bgr):
+            t0 = time.perf_counter()
+            fn(im, k)
+            ts.append(time.perf_counter() - t0)
+        p = _pct(ts)
+        rows.append(f"| {name} | {p[0]:.3f} | {p[1]:.3f} | {p[2]:.3f} |")
+    return rows
+
+
+def _render_section() -> list[str]:
+    cam = GroundCamera()
+    rng = np.random.default_rng(0)
+    ts, ref = [], []
+    for k in range(300):
+        p, q = np.array([0.01 * k, 0.005 * k, -1.0 - 0.01 * k]), np.array([1.0, 0.0, 0.0, 0.0])
+        t0 = time.perf_counter()
+        cam.render(p, q, rng)
+        ts.append(time.perf_counter() - t0)
+        H = np.linalg.inv(cam.image_from_ground(p, q))
+        t0 = time.perf_counter()
+        cv2.warpPerspective(cam.pyramid[0], H, (640, 480), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+        ref.append(time.perf_counter() - t0)
+    a, b = _pct(ts), _pct(ref)
+    return ["| renderer | p50 ms | p90 ms | p99 ms |", "|---|---|---|---|",
+            f"| GroundCamera.render 640x480 | {a[0]:.2f} | {a[1]:.2f} | {a[2]:.2f} |",
+            f"| reference: one cv2.warpPerspective | {b[0]:.2f} | {b[1]:.2f} | {b[2]:.2f} |",
+            f"| ratio p50 | {a[0] / b[0]:.2f} | | |"]
+
+
+def main() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.cfrec"
+        record_synthetic_flight(path, SynthFlightConfig(duration_s=10.0), seed=42)
+        flight = load_flight(path)
+    lines = ["## VO", "",
+             "Contract VO compute time per frame (frame arrival to estimate, 640x480, 10 s synthetic",
+             "flight at 1 m, modes of deploy/profiles/sim-vo.toml run interleaved), against a plain",
+             "cv2 detect+KLT+RANSAC pipeline at the same #C measured in the same run.",
+             "Targets: best mode p90 <= 15 ms, fastest mode p90 <= 5 ms; ingest <= 1 ms per frame;",
+             "renderer p50 <= 1 ms, p99 <= 5 ms.", ""]
+    lines += _vo_section(flight) + [""] + _ingest_section(flight) + [""] + _render_section()
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
