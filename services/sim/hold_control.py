@@ -18,7 +18,7 @@ from services.sim.quaternion import from_euler
 from services.sim.vehicle import GRAVITY_MPS2, HoldGains
 
 MAX_HORIZONTAL_SPEED_MPS = 2.0
-MAX_VERTICAL_SPEED_MPS = 1.5
+MAX_VERTICAL_SPEED_MPS = 3.0
 
 
 class HoldController:
@@ -32,16 +32,27 @@ class HoldController:
     def __init__(self, gains: HoldGains) -> None:
         self.g = gains
         self._iz = 0.0
+        self._climb_target_d: float | None = None
 
     def reset(self) -> None:
         self._iz = 0.0
+        self._climb_target_d = None
 
     def _vertical(self, st: BodyState, dt_s: float, target_d, vd_sp) -> float:
         """Down acceleration setpoint [m/s^2] from the position or speed setpoint."""
         g = self.g
+        z = st.position_ned_m[2]
         if target_d is not None:
-            vd_sp = g.pos_p_vertical_per_s * (target_d - st.position_ned_m[2])
-        vd_sp = max(-MAX_VERTICAL_SPEED_MPS, min(MAX_VERTICAL_SPEED_MPS, vd_sp or 0.0))
+            self._climb_target_d = None
+            vd_sp = g.pos_p_vertical_per_s * (target_d - z)
+        else:
+            # a climb rate moves a position target (ArduPilot set_pos_target_z_from_climb_rate),
+            # so climb rate 0 holds altitude instead of drifting; the leash stops wind-up
+            vd_sp = vd_sp or 0.0
+            t = z if self._climb_target_d is None else self._climb_target_d + vd_sp * dt_s
+            self._climb_target_d = max(z - 0.5, min(z + 0.5, t))
+            vd_sp = vd_sp + g.pos_p_vertical_per_s * (self._climb_target_d - z)
+        vd_sp = max(-MAX_VERTICAL_SPEED_MPS, min(MAX_VERTICAL_SPEED_MPS, vd_sp))
         e = vd_sp - st.velocity_ned_mps[2]
         if not st.on_ground:
             self._iz = max(-3.0, min(3.0, self._iz + g.vel_i_vertical_per_s2 * e * dt_s))
