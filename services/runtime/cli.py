@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "profile": ("services.vo.profile_cli", "profile the VO over a data set; write the contract profile"),
     "record": ("services.vo.record_cli", "record frames, IMU, range and truth from the bus to a data set"),
     "fusion": ("services.fusion.cli", "UKF state fusion with delayed VO measurements"),
+    "experiment": ("services.experiment.cli", "the report's Sec. VIII in lockstep SITL: grid of settings, report"),
     "mpc": ("services.mpc.cli", "contract MPC (RAMPC / SAMPC / baselines); `mpc sets` prints tightened sets"),
 }
 

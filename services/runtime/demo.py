@@ -19,7 +19,8 @@ def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="contractflight demo", description=__doc__.splitlines()[0])
     p.add_argument("--no-flight", action="store_true", help="only the bus self-check")
     args, rest = p.parse_known_args(argv)
-    logging.getLogger("services.runtime.liveliness").setLevel(logging.WARNING)
+    for name in ("services.runtime.liveliness", "services.sim"):
+        logging.getLogger(name).setLevel(logging.WARNING)
     print("contractflight demo: 1) bus self-check between two processes (peer to peer, then "
           "through a router)", flush=True)
     ok = True

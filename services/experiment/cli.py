@@ -1,0 +1,85 @@
+"""`contractflight experiment`: the report's Section VIII in SITL (DESIGN.md §7).
+
+Flies every setting of the grid (both baselines at each fixed mode; RAMPC, SAMPC and the
+error-aware selection at each alpha) on each trajectory and seed, in lockstep, and
+writes the report: REPORT.md with the J_true / energy / mode-fraction tables, a JSON of
+every flight's score, and PNG plots (J_true vs energy per trajectory; one flight's
+tracking, mode and cost over time).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import msgspec
+
+from services.experiment.config import FlightConfig, Setting, default_grid
+from services.experiment.flight import fly
+from services.experiment.report import aggregate, markdown_table, plot_flight, plot_performance
+
+
+def run_grid(settings: list[Setting], trajectories: list[str], seeds: list[int], out: Path,
+             base: FlightConfig) -> list:
+    out.mkdir(parents=True, exist_ok=True)
+    scores, total, t0 = [], len(settings) * len(trajectories) * len(seeds), time.monotonic()
+    done = 0
+    for traj in trajectories:
+        for setting in settings:
+            for seed in seeds:
+                cfg = msgspec.structs.replace(base, trajectory=traj, seed=seed)
+                score, log = fly(setting, cfg)
+                scores.append(score)
+                done += 1
+                eta = (time.monotonic() - t0) / done * (total - done)
+                print(f"[{done}/{total}] {Path(traj).stem:<10} {setting.label:<24} seed {seed}: "
+                      f"J_true {score.j_true:.3f}  energy {score.energy_j:.2f} J  "
+                      f"rms {score.rms_pos_m * 100:.1f} cm  (eta {eta:.0f} s)", flush=True)
+                if seed == seeds[0] and setting.controller in ("rampc", "sampc") and setting.alpha == 0.001:
+                    plot_flight(log.arrays(), f"{setting.label}, {Path(traj).stem}",
+                                out / f"flight-{Path(traj).stem}-{setting.controller}.png")
+    return scores
+
+
+def write_report(scores: list, out: Path, note: str) -> Path:
+    agg = aggregate(scores)
+    trajs = sorted({s.trajectory for s in scores})
+    parts = ["# Experiment report", "", note, ""]
+    for traj in trajs:
+        parts += [markdown_table(agg, traj), ""]
+        png = out / f"performance-{traj}.png"
+        plot_performance(agg, traj, png)
+        parts += [f"![J_true vs energy, {traj}]({png.name})", ""]
+    (out / "scores.json").write_bytes(msgspec.json.format(msgspec.json.encode(scores)))
+    path = out / "REPORT.md"
+    path.write_text("\n".join(parts))
+    return path
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="contractflight experiment", description=__doc__.splitlines()[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--trajectory", action="append", help="trajectory files (default: hourglass and spiral)")
+    p.add_argument("--seeds", type=int, default=2, help="flights per setting (the report flew 2)")
+    p.add_argument("--alphas", type=float, nargs="+", default=[0.0, 0.001, 0.01, 0.1, 1.0],
+                   help="alpha values [1/W] for RAMPC / SAMPC / error-aware")
+    p.add_argument("--controllers", nargs="+", help="only these controller kinds")
+    p.add_argument("--out", default="out/experiment", help="report directory")
+    args = p.parse_args(argv)
+    trajs = args.trajectory or ["deploy/trajectories/hourglass.toml", "deploy/trajectories/spiral.toml"]
+    grid = default_grid(tuple(args.alphas))
+    if args.controllers:
+        grid = [s for s in grid if s.controller in args.controllers]
+    out = Path(args.out)
+    scores = run_grid(grid, trajs, list(range(args.seeds)), out, FlightConfig())
+    note = (f"{len(scores)} lockstep SITL flights ({args.seeds} seeds per setting), truth-injected "
+            "contract estimator with the paper profile, UKF fusion, LET actuation. J_true is "
+            "eq. (8) on the true state; energy is sum of power(delta_k) * delta_k.")
+    path = write_report(scores, out, note)
+    print(f"report: {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

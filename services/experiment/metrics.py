@@ -1,0 +1,48 @@
+"""Scores of a flight: J_true (the report's eq. (8)) and estimator energy (DESIGN.md §7)."""
+from __future__ import annotations
+
+import msgspec
+import numpy as np
+
+
+class FlightScore(msgspec.Struct, kw_only=True):
+    """J_true: time average of (x - x_ref)' Q (x - x_ref) + u' R u on the TRUE state.
+    energy_j: sum over frames of power(delta_k) * delta_k [J]. mode_fraction: per mode id.
+    rms_pos_m / max_pos_m: true position error [m]. violations: steps with the true state
+    outside X or the input outside U. late: setpoints applied after apply_at_ns.
+    fallbacks / infeasible: MPC steps that used a fallback / had no feasible mode."""
+
+    label: str
+    trajectory: str
+    seed: int
+    steps: int
+    duration_s: float
+    j_true: float
+    energy_j: float
+    mode_fraction: dict[int, float]
+    rms_pos_m: float
+    max_pos_m: float
+    violations: int
+    fallbacks: int
+    infeasible: int
+    late: int
+    mean_solve_ms: float
+
+
+def j_true(x: np.ndarray, x_ref: np.ndarray, u: np.ndarray, q: np.ndarray, r: np.ndarray,
+           period_s: float) -> float:
+    """Eq. (8): (1/T_max) sum_k (x_k - x_ref_k)' Q (x_k - x_ref_k) + u_k' R u_k, with
+    T_max = steps * h. x, x_ref: (K, 6); u: (K, 3); q: (6,) and r: (3,) diagonals."""
+    e = x - x_ref
+    stage = np.einsum("ki,i,ki->k", e, q, e) + np.einsum("ki,i,ki->k", u, r, u)
+    return float(stage.sum() / (len(stage) * period_s))
+
+
+def estimator_energy(modes: np.ndarray, delta_s: dict[int, float], power_w: dict[int, float]) -> float:
+    """Sum over frames of power(delta_k) * delta_k [J]."""
+    return float(sum(power_w[int(m)] * delta_s[int(m)] for m in modes))
+
+
+def mode_fractions(modes: np.ndarray, mode_ids: list[int]) -> dict[int, float]:
+    n = max(len(modes), 1)
+    return {m: float(np.count_nonzero(modes == m)) / n for m in mode_ids}

@@ -1,0 +1,102 @@
+"""The experiment report: the table of J_true and estimator energy per setting, the
+fraction of time in each mode (the report's Tables II-V), and plots like its Figs. 12-16."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from services.experiment.metrics import FlightScore
+
+
+def aggregate(scores: list[FlightScore]) -> dict[tuple[str, str], dict]:
+    """Mean over seeds per (trajectory, setting label)."""
+    groups: dict[tuple[str, str], list[FlightScore]] = {}
+    for s in scores:
+        groups.setdefault((s.trajectory, s.label), []).append(s)
+    out = {}
+    for key, ss in groups.items():
+        modes = sorted(ss[0].mode_fraction)
+        out[key] = {
+            "j_true": float(np.mean([s.j_true for s in ss])),
+            "j_std": float(np.std([s.j_true for s in ss])),
+            "energy_j": float(np.mean([s.energy_j for s in ss])),
+            "rms_pos_m": float(np.mean([s.rms_pos_m for s in ss])),
+            "max_pos_m": float(max(s.max_pos_m for s in ss)),
+            "violations": int(sum(s.violations for s in ss)),
+            "fallbacks": int(sum(s.fallbacks for s in ss)),
+            "late": int(sum(s.late for s in ss)),
+            "flights": len(ss),
+            "modes": {m: float(np.mean([s.mode_fraction[m] for s in ss])) for m in modes},
+        }
+    return out
+
+
+def markdown_table(agg: dict[tuple[str, str], dict], trajectory: str) -> str:
+    rows = [(label, v) for (traj, label), v in agg.items() if traj == trajectory]
+    if not rows:
+        return ""
+    modes = sorted(rows[0][1]["modes"])
+    best_base = min((v["j_true"] for l, v in rows if l.startswith(("fixed_rmpc", "classical"))), default=None)
+    head = ("| setting | J_true | ± | vs best baseline | energy (J) | rms err (m) | max err (m) | "
+            + " | ".join(f"mode {m}" for m in modes) + " | X/U viol. | fallbacks |")
+    lines = [f"### {trajectory}", "", head, "|" + "---|" * (9 + len(modes))]
+    for label, v in sorted(rows, key=lambda r: r[0]):
+        rel = f"{100 * (v['j_true'] / best_base - 1):+.1f} %" if best_base else ""
+        lines.append(f"| {label} | {v['j_true']:.3f} | {v['j_std']:.3f} | {rel} | {v['energy_j']:.2f} | "
+                     f"{v['rms_pos_m']:.3f} | {v['max_pos_m']:.3f} | "
+                     + " | ".join(f"{v['modes'][m]:.2f}" for m in modes)
+                     + f" | {v['violations']} | {v['fallbacks']} |")
+    return "\n".join(lines)
+
+
+def plot_performance(agg: dict[tuple[str, str], dict], trajectory: str, path: Path) -> None:
+    """J_true against estimator energy per setting (the report's Figs. 12-13)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 5))
+    colours = {"fixed_rmpc": "tab:gray", "classical": "black", "rampc": "tab:blue",
+               "sampc": "tab:orange", "error_aware": "tab:green"}
+    for (traj, label), v in agg.items():
+        if traj != trajectory:
+            continue
+        kind = label.split()[0]
+        ax.errorbar(v["energy_j"], v["j_true"], yerr=v["j_std"], fmt="o", color=colours.get(kind, "tab:red"))
+        ax.annotate(label, (v["energy_j"], v["j_true"]), fontsize=7, xytext=(3, 3), textcoords="offset points")
+    ax.set_xlabel("estimator energy over the flight [J]")
+    ax.set_ylabel("J_true (eq. 8)")
+    ax.set_title(f"control performance vs estimator energy: {trajectory}")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_flight(log_arrays: dict[str, np.ndarray], title: str, path: Path) -> None:
+    """Reference vs true position per axis, and the mode and tracking cost over time
+    (the report's Figs. 14-16)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = log_arrays["t_s"]
+    fig, axes = plt.subplots(5, 1, figsize=(8, 10), sharex=True)
+    for i, name in enumerate(("north [m]", "east [m]", "altitude [m]")):
+        sign = -1.0 if i == 2 else 1.0
+        axes[i].plot(t, sign * log_arrays["x_ref"][:, i], "r--", label="reference")
+        axes[i].plot(t, sign * log_arrays["x_true"][:, i], "b", label="true")
+        axes[i].set_ylabel(name)
+    axes[0].legend(fontsize=8)
+    axes[3].step(t, log_arrays["mode"], where="post")
+    axes[3].set_ylabel("mode")
+    axes[4].plot(t, log_arrays["tracking_cost"])
+    axes[4].set_ylabel("tracking cost")
+    axes[4].set_xlabel("time [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
