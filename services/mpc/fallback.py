@@ -21,11 +21,17 @@ def input_bounds(config: MpcConfig) -> tuple[np.ndarray, np.ndarray]:
             np.array([t, t, config.inputs.thrust_accel_max_mps2]))
 
 
+#: clipping by less than this (the QP's solver tolerance scale) is not reported
+CLAMP_REPORT_TOL = 1e-3
+
+
 def clamp_input(u: np.ndarray, config: MpcConfig) -> tuple[np.ndarray, bool]:
-    """(u clamped to U, whether clamping changed it)."""
+    """(u clamped to U, whether clamping changed it by more than CLAMP_REPORT_TOL).
+    u_0 may sit on the boundary of U (Z_1 does not tighten u), so OSQP's tolerance-level
+    excursions are clipped silently."""
     lo, hi = input_bounds(config)
     out = np.clip(u, lo, hi)
-    return out, bool(np.any(out != u))
+    return out, bool(np.any(np.abs(out - u) > CLAMP_REPORT_TOL))
 
 
 def estimate_is_valid(x_hat: np.ndarray) -> bool:

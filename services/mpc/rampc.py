@@ -41,11 +41,11 @@ class ModeSelector:
         self.qps = {(i, j): ModeQP(design, i, j, config)
                     for i in range(n_modes) for j in self.allowed}
 
-    def in_z0(self, x_hat: np.ndarray, u_prev: np.ndarray, i: int) -> bool:
-        """(x_hat, u_{-1}) in Z_0(eps_i) (eq. 13a): the QP's fixed initial point."""
+    def in_z0(self, x_hat: np.ndarray, u_prev: np.ndarray, i: int, tol: float = 1e-3) -> bool:
+        """(x_hat, u_{-1}) in Z_0(eps_i) (eq. 13a), up to the solver tolerance scale."""
         ps = self.design.pairs[(i, self.allowed[0])]
         z = np.stack([x_hat[0:3], x_hat[3:6], u_prev[[1, 0, 2]]], axis=1)  # (axis, comp)
-        return bool(np.all(z >= ps.lo[0] - 1e-9) and np.all(z <= ps.hi[0] + 1e-9))
+        return bool(np.all(z >= ps.lo[0] - tol) and np.all(z <= ps.hi[0] + tol))
 
     def step(self, x_hat: np.ndarray, u_prev: np.ndarray, i: int, ref: np.ndarray) -> Selection:
         """Solve every allowed mode from current mode index i; ref (N+1, 6)."""

@@ -32,10 +32,16 @@ def test_pitch_up_accelerates_south_and_roll_right_accelerates_east():
     assert (b_c[3:] @ [0, 0, 1.0])[2] < 0
 
 
-def fine_integral(a_c, b_c, t0, t1, period, n=20001):
+def fine_integral(a_c, b_c, t0, t1, period, n=4001):
+    """Trapezoid rule on n points of e^{A_c (T - t)} B_c (stepped by e^{-A_c h})."""
     ts = np.linspace(t0, t1, n)
-    vals = np.array([expm(a_c * (period - t)) @ b_c for t in ts])
-    return np.trapezoid(vals, ts, axis=0)
+    step = expm(-a_c * (ts[1] - ts[0])) if n > 1 else np.eye(a_c.shape[0])
+    cur = expm(a_c * (period - t0))
+    vals = []
+    for _ in ts:
+        vals.append(cur @ b_c)
+        cur = cur @ step
+    return np.trapezoid(np.array(vals), ts, axis=0)
 
 
 @pytest.mark.parametrize("delta", [0.0, 0.01, 0.024, 0.03, 0.038, 0.05])

@@ -1,0 +1,59 @@
+"""The OSQP problem equals an independent cvxpy formulation of eq. (12) to solver tolerance."""
+from __future__ import annotations
+
+import cvxpy as cp
+import msgspec
+import numpy as np
+import pytest
+
+from services.mpc.model import AXIS_INPUT
+from services.mpc.qp import ModeQP, cost_matrices
+from services.mpc.reference import spiral
+
+
+def cvxpy_qp(design, i, j, config, x_hat, u_prev, ref):
+    n = design.horizon
+    mi, mj = design.modes[i].model, design.modes[j].model
+    q_mat, r_mat = cost_matrices(config)
+    x = cp.Variable((n + 2, 6))
+    u = cp.Variable((n + 1, 3))
+    sets = design.pairs[(i, j)]
+    cons = [x[0] == x_hat, x[1] == mi.a @ x_hat + mi.b1 @ u_prev + mi.b2 @ u[0]]
+    for k in range(1, n + 1):
+        cons.append(x[k + 1] == mj.a @ x[k] + mj.b1 @ u[k - 1] + mj.b2 @ u[k])
+        for axis in range(3):
+            z = cp.hstack([x[k, axis], x[k, 3 + axis], u[k - 1, AXIS_INPUT[axis]]])
+            cons += [z >= sets.lo[k, axis], z <= sets.hi[k, axis]]
+    for axis, zf in enumerate(sets.terminal):
+        z = cp.hstack([x[n + 1, axis], x[n + 1, 3 + axis], u[n, AXIS_INPUT[axis]]])
+        cons.append(zf.H @ z <= zf.h)
+    cost = sum(cp.quad_form(x[k] - ref[k], q_mat) for k in range(n + 1))
+    cost += sum(cp.quad_form(u[k], r_mat) for k in range(n + 1))
+    prob = cp.Problem(cp.Minimize(cost), cons)
+    prob.solve(solver=cp.CLARABEL)
+    return prob.value, u.value
+
+
+@pytest.mark.parametrize("pair", [(3, 3), (0, 3), (2, 1)])
+def test_osqp_solution_equals_cvxpy(robust, config, pair):
+    tight = msgspec.structs.replace(config, solver=msgspec.structs.replace(
+        config.solver, eps_abs=1e-8, eps_rel=1e-8, polish=True, max_iter=20000))
+    qp = ModeQP(robust, *pair, tight)
+    ref = spiral().horizon(2.0, robust.horizon, robust.period_s)
+    x_hat = np.array([1.0, 0.5, -1.2, -0.4, 0.6, 0.1])
+    u_prev = np.array([0.05, -0.1, 0.3])
+    res = qp.solve(x_hat, u_prev, ref)
+    value, u = cvxpy_qp(robust, *pair, tight, x_hat, u_prev, ref)
+    assert res.ok
+    assert res.cost == pytest.approx(value, rel=1e-5, abs=1e-6)
+    np.testing.assert_allclose(res.u, u, atol=1e-4)
+
+
+def test_default_solver_settings_stay_close_to_cvxpy(robust, config):
+    qp = ModeQP(robust, 1, 1, config)
+    ref = spiral().horizon(5.0, robust.horizon, robust.period_s)
+    x_hat = np.array([0.3, -0.2, -1.0, 0.2, 0.0, 0.0])
+    res = qp.solve(x_hat, np.zeros(3), ref)
+    value, u = cvxpy_qp(robust, 1, 1, config, x_hat, np.zeros(3), ref)
+    assert res.cost == pytest.approx(value, rel=1e-2)
+    np.testing.assert_allclose(res.u[0], u[0], atol=5e-3)
