@@ -1,0 +1,73 @@
+"""Multi-host behaviour with Linux network namespaces (what containers are made of): a
+router on "host A", a node on "host B" reaching it over a veth link, and tools on A that
+see B's node (liveliness + Health) through the router. Skipped without root / iproute2."""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import uuid
+
+import pytest
+
+pytestmark = pytest.mark.netns
+
+NEEDS = os.geteuid() == 0 and shutil.which("ip") is not None
+
+
+def _ip(*args: str) -> None:
+    subprocess.run(["ip", *args], check=True, capture_output=True, timeout=10)
+
+
+@pytest.fixture
+def two_hosts():
+    if not NEEDS:
+        pytest.skip("needs root and iproute2 (ip netns)")
+    tag = uuid.uuid4().hex[:6]
+    a, b = f"cfa{tag}", f"cfb{tag}"
+    subnet = f"10.251.{int(tag[:2], 16)}"
+    try:
+        _ip("netns", "add", a)
+        _ip("netns", "add", b)
+    except subprocess.CalledProcessError as e:
+        pytest.skip(f"cannot create network namespaces here: {e.stderr.decode().strip()}")
+    try:
+        _ip("link", "add", f"va{tag}", "type", "veth", "peer", "name", f"vb{tag}")
+        _ip("link", "set", f"va{tag}", "netns", a)
+        _ip("link", "set", f"vb{tag}", "netns", b)
+        for ns, dev, addr in ((a, f"va{tag}", f"{subnet}.1/24"), (b, f"vb{tag}", f"{subnet}.2/24")):
+            _ip("-n", ns, "addr", "add", addr, "dev", dev)
+            _ip("-n", ns, "link", "set", dev, "up")
+            _ip("-n", ns, "link", "set", "lo", "up")
+        yield a, b, f"{subnet}.1"
+    finally:
+        for ns in (a, b):
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=10)
+
+
+def _in_ns(ns: str, *args: str, **kw) -> subprocess.Popen:
+    env = dict(os.environ, CF_LOG="INFO", PYTHONUNBUFFERED="1")
+    return subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, "-m", "services.runtime.cli", *args],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kw)
+
+
+def test_a_node_on_another_host_is_seen_through_the_router(two_hosts):
+    a, b, router_ip = two_hosts
+    ep = f"tcp/{router_ip}:7447"
+    router = _in_ns(a, "router", "--listen", ep, "--vehicle", "selfcheck")
+    pong = None
+    try:
+        pong = _in_ns(b, "selfcheck", "--role", "pong", "--connect", ep)
+        status = subprocess.run(
+            ["ip", "netns", "exec", a, sys.executable, "-m", "services.runtime.cli", "status", "--once",
+             "--wait", "6", "--vehicle", "selfcheck", "--connect", ep],
+            capture_output=True, text=True, timeout=60)
+        rows = [l for l in status.stdout.splitlines() if l.startswith("selfcheck-pong")]
+        assert rows, status.stdout + status.stderr
+        assert " yes " in rows[0] and "running" in rows[0]
+    finally:
+        for p in (pong, router):
+            if p is not None:
+                p.terminate()
+                p.wait(10)
