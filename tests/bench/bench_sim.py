@@ -1,0 +1,118 @@
+"""Sim benchmarks (issue 3): lockstep real-time factor of the whole simulated vehicle
+(physics 500 Hz RK4, attitude loop 250 Hz, IMU 250 Hz, range 20 Hz, a 20 Hz setpoint
+client) with the downward camera on and off; render time per frame; and the cost of one
+physics step on plain floats against the same RK4 written on numpy arrays (reference)."""
+from __future__ import annotations
+
+import time
+
+import cv2
+import numpy as np
+
+from services.sim.physics import HexrotorPhysics
+from services.sim.simulator import Simulator, SimOptions
+from services.sim.vehicle import GRAVITY_MPS2, VehicleConfig
+from tests.bench.machine import describe
+from tests.sim.hover_client import hold_command
+
+SIM_SECONDS = 20.0
+TARGET_RTF_CAMERA = 20.0
+TARGET_RTF_NO_CAMERA = 50.0
+TARGET_RENDER_P50_MS, TARGET_RENDER_P99_MS = 1.0, 5.0
+
+
+def lockstep_rtf(camera: bool) -> tuple[float, Simulator]:
+    """Sim seconds per wall second of a hover at 1 m driven like the experiment runner."""
+    sim = Simulator(VehicleConfig(), SimOptions(camera_enabled=camera, seed=0))
+    sim.start_offboard()
+    hover = sim.autopilot.hover_thrust
+    t0 = time.perf_counter()
+    start = sim.now_ns
+    while sim.now_ns - start < SIM_SECONDS * 1e9:
+        t = sim.truth()
+        r, p, thr = hold_command(t.position_ned_m, t.velocity_ned_mps, (0.0, 0.0, -1.0), hover)
+        sim.set_attitude_target(r, p, 0.0, thr, apply_at_ns=sim.now_ns + 30_000_000)
+        sim.step_to(sim.now_ns + 50_000_000)
+        sim.drain_imu()
+        sim.drain_frames()
+    return SIM_SECONDS / (time.perf_counter() - t0), sim
+
+
+def _numpy_deriv(s: np.ndarray, thrust: float, tau: np.ndarray, m: float, j: np.ndarray) -> np.ndarray:
+    """The same rigid-body derivative as physics.py, written on numpy arrays (reference)."""
+    v, q, w = s[3:6], s[6:10], s[10:13]
+    qw, qx, qy, qz = q
+    z_body = np.array([2 * (qx * qz + qw * qy), 2 * (qy * qz - qw * qx), 1 - 2 * (qx * qx + qy * qy)])
+    acc = -thrust * z_body / m + np.array([0.0, 0.0, GRAVITY_MPS2])
+    omega = np.array([[0, -w[0], -w[1], -w[2]], [w[0], 0, w[2], -w[1]],
+                      [w[1], -w[2], 0, w[0]], [w[2], w[1], -w[0], 0]])
+    dw = (tau - np.cross(w, j * w)) / j
+    return np.concatenate([v, acc, 0.5 * omega @ q, dw])
+
+
+def physics_step_us(n: int = 3000) -> tuple[float, float]:
+    """(plain-float step, numpy-array RK4 reference) [us per step]."""
+    v = VehicleConfig()
+    phys = HexrotorPhysics(v.airframe)
+    phys.reset((0.0, 0.0, -5.0), rotor_cmd=[0.7] * 6)
+    cmds = [0.7] * 6
+    t0 = time.perf_counter()
+    for _ in range(n):
+        phys.step(0.002, cmds)
+    plain = (time.perf_counter() - t0) / n * 1e6
+    s = np.zeros(13)
+    s[6] = 1.0
+    j, tau, h = np.array(v.airframe.inertia_kgm2), np.zeros(3), 0.002
+    t0 = time.perf_counter()
+    for _ in range(n):
+        k1 = _numpy_deriv(s, 14.7, tau, 1.5, j)
+        k2 = _numpy_deriv(s + 0.5 * h * k1, 14.7, tau, 1.5, j)
+        k3 = _numpy_deriv(s + 0.5 * h * k2, 14.7, tau, 1.5, j)
+        k4 = _numpy_deriv(s + h * k3, 14.7, tau, 1.5, j)
+        s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        s[6:10] /= np.linalg.norm(s[6:10])
+    ref = (time.perf_counter() - t0) / n * 1e6
+    return plain, ref
+
+
+def bare_warp_ms(n: int = 200) -> float:
+    """Reference: one cv2.warpPerspective of a 640x480 mono8 image, nothing else [ms p50]."""
+    src = np.random.default_rng(0).integers(0, 255, (480, 640), dtype=np.uint8)
+    hmat = np.array([[1.0, 0.01, 3.0], [0.0, 1.0, 2.0], [0.0, 0.0, 1.0]])
+    out = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        cv2.warpPerspective(src, hmat, (640, 480))
+        out.append(time.perf_counter() - t0)
+    return float(np.median(out) * 1e3)
+
+
+def main() -> None:
+    rtf_off, _ = lockstep_rtf(camera=False)
+    rtf_on, sim_cam = lockstep_rtf(camera=True)
+    render = np.array(sim_cam.render_times_s) * 1e3
+    r50, r99 = float(np.percentile(render, 50)), float(np.percentile(render, 99))
+    plain_us, numpy_us = physics_step_us()
+    warp_ms = bare_warp_ms()
+    ok = lambda c: "met" if c else "NOT met"  # noqa: E731
+    print("## Sim\n")
+    print(f"Machine: {describe()}.\n")
+    print(f"Lockstep hover at 1 m for {SIM_SECONDS:.0f} s of simulated time: physics RK4 500 Hz, attitude "
+          "loop 250 Hz, IMU 250 Hz, range 20 Hz, a 20 Hz setpoint client with LET apply_at; camera "
+          f"640x480 at 20 Hz ({len(render)} frames).\n")
+    print("| figure | value | reference (same run) | ratio | target |")
+    print("|---|---|---|---|---|")
+    print(f"| lockstep real-time factor, camera off | {rtf_off:.0f}x | real time 1x | {rtf_off:.0f} | "
+          f">= {TARGET_RTF_NO_CAMERA:.0f}x: {ok(rtf_off >= TARGET_RTF_NO_CAMERA)} |")
+    print(f"| lockstep real-time factor, camera on | {rtf_on:.0f}x | real time 1x | {rtf_on:.0f} | "
+          f">= {TARGET_RTF_CAMERA:.0f}x: {ok(rtf_on >= TARGET_RTF_CAMERA)} |")
+    print(f"| render time per frame p50 | {r50:.2f} ms | bare warpPerspective 640x480 {warp_ms:.2f} ms | "
+          f"{r50 / warp_ms:.1f} | <= {TARGET_RENDER_P50_MS:.0f} ms: {ok(r50 <= TARGET_RENDER_P50_MS)} |")
+    print(f"| render time per frame p99 | {r99:.2f} ms | - | - | <= {TARGET_RENDER_P99_MS:.0f} ms: "
+          f"{ok(r99 <= TARGET_RENDER_P99_MS)} |")
+    print(f"| one physics step (RK4, plain floats) | {plain_us:.1f} us | same RK4 on numpy arrays "
+          f"{numpy_us:.1f} us | {numpy_us / plain_us:.1f}x faster | - |")
+
+
+if __name__ == "__main__":
+    main()
