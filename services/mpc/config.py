@@ -81,7 +81,7 @@ class SolverConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     eps_abs: Pos = 1e-4
     eps_rel: Pos = 1e-4
     max_iter: Annotated[int, Meta(ge=10)] = 4000
-    check_termination: Annotated[int, Meta(ge=1)] = 10
+    check_termination: Annotated[int, Meta(ge=1)] = 5
     rho: Pos = 0.1
     polish: bool = False
 
