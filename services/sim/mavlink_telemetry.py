@@ -48,7 +48,10 @@ def heartbeat(sim: Simulator):
 
 
 def sys_status(sim: Simulator):
-    return mav.MAVLink_sys_status_message(SENSOR_BITS, SENSOR_BITS, SENSOR_BITS, 150, 16200, -1, 100,
+    # geofence "healthy" (no breach) although none is present: ground stations read a
+    # missing health bit as a fence breach
+    health = SENSOR_BITS | mav.MAV_SYS_STATUS_GEOFENCE
+    return mav.MAVLink_sys_status_message(SENSOR_BITS, SENSOR_BITS, health, 150, 16200, -1, 100,
                                           0, 0, 0, 0, 0, 0)
 
 
