@@ -27,6 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "fusion": ("services.fusion.cli", "UKF state fusion with delayed VO measurements"),
     "experiment": ("services.experiment.cli", "the report's Sec. VIII in lockstep SITL: grid of settings, report"),
     "mpc": ("services.mpc.cli", "contract MPC (RAMPC / SAMPC / baselines); `mpc sets` prints tightened sets"),
+    "bridge": ("bridge.cli", "MAVLink bridge to PX4/ArduPilot: setpoints out, telemetry in, failsafe"),
 }
 
 

@@ -1,0 +1,119 @@
+"""The bridge's config (deploy/bridge.toml; docs/bridge.md explains every field).
+
+Units are in the field names. Loaded with ``schemas.stack.load_toml_struct``.
+"""
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+import msgspec
+from msgspec import Meta
+
+PosFloat = Annotated[float, Meta(gt=0.0)]
+Fraction = Annotated[float, Meta(ge=0.0, le=1.0)]
+
+
+class LinkConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """The MAVLink connection.
+
+    url: pymavlink connection string: ``udpin:0.0.0.0:14540`` (PX4 SITL offboard port),
+    ``udpout:HOST:PORT``, ``tcp:127.0.0.1:5760`` (ArduPilot SITL), ``/dev/ttyACM0:921600``.
+    system_id / component_id: ours (MAV_COMP_ID_ONBOARD_COMPUTER = 191).
+    signing_key_file: file holding the MAVLink 2 signing key as 64 hex chars (32 bytes; any
+    other text is hashed with SHA-256, as MAVProxy's ``signing setup`` does); "" = unsigned.
+    signing_link_id: our link id in signatures.
+    heartbeat_period_s: our HEARTBEAT period [s]. connection_timeout_s: no autopilot
+    HEARTBEAT for this long -> disconnected [s].
+    """
+
+    url: str = "udpin:0.0.0.0:14540"
+    system_id: Annotated[int, Meta(ge=1, le=255)] = 1
+    component_id: Annotated[int, Meta(ge=1, le=255)] = 191
+    signing_key_file: str = ""
+    signing_link_id: Annotated[int, Meta(ge=0, le=255)] = 1
+    heartbeat_period_s: PosFloat = 1.0
+    connection_timeout_s: PosFloat = 3.0
+
+
+class SetpointConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """Input limits U (DESIGN.md §6 step 2) and the thrust model.
+
+    max_tilt_rad: |roll|, |pitch| clamp [rad] (30 deg). thrust_accel_min/max_mps2: clamp of
+    the specific-thrust deviation [m/s^2]. hover_thrust: normalised thrust that hovers
+    (PX4 MPC_THR_HOVER / ArduPilot MOT_THST_HOVER); hover_thrust_from_autopilot: read that
+    parameter at connection and use it instead. thrust_min/max: clamp of the 0..1 thrust.
+    gravity_mps2 [m/s^2].
+    ardupilot_thrust: "climb_rate" (ArduCopter default, GUID_OPTIONS bit 3 clear) or
+    "thrust" (bit 3 set). ardupilot_set_guid_options: PARAM_SET GUID_OPTIONS to match
+    ``ardupilot_thrust`` at connection. ardupilot_climb_gain_s: climb rate [m/s] per m/s^2
+    of thrust_accel in climb-rate mode [s]. ardupilot_speed_up/dn_mps: the autopilot's
+    WPNAV_SPEED_UP / WPNAV_SPEED_DN [m/s] (thrust 1 / 0 of the climb-rate scale).
+    """
+
+    max_tilt_rad: Annotated[float, Meta(gt=0.0, le=math.pi / 2)] = math.radians(30.0)
+    thrust_accel_min_mps2: float = -5.0
+    thrust_accel_max_mps2: float = 5.0
+    hover_thrust: Annotated[float, Meta(gt=0.0, lt=1.0)] = 0.5
+    hover_thrust_from_autopilot: bool = True
+    thrust_min: Fraction = 0.05
+    thrust_max: Fraction = 0.95
+    gravity_mps2: PosFloat = 9.80665
+    ardupilot_thrust: Literal["climb_rate", "thrust"] = "climb_rate"
+    ardupilot_set_guid_options: bool = False
+    ardupilot_climb_gain_s: PosFloat = 0.5
+    ardupilot_speed_up_mps: PosFloat = 2.5
+    ardupilot_speed_dn_mps: PosFloat = 1.5
+
+
+class FailsafeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """DESIGN.md §6 step 3.
+
+    stale_after_s: no new setpoint for this long -> level hover [s].
+    critical_services: liveliness tokens whose loss -> level hover.
+    safe_mode_after_s: time in level hover before asking for the autopilot's safe mode [s].
+    px4_safe_mode: "AUTO.LAND", "POSCTL", "ALTCTL" or "AUTO.LOITER".
+    ardupilot_safe_mode: "LAND", "ALT_HOLD" or "LOITER".
+    """
+
+    stale_after_s: PosFloat = 0.25
+    critical_services: list[str] = msgspec.field(default_factory=lambda: ["mpc", "fusion", "vo"])
+    safe_mode_after_s: Annotated[float, Meta(ge=0.0)] = 1.0
+    px4_safe_mode: Literal["AUTO.LAND", "POSCTL", "ALTCTL", "AUTO.LOITER"] = "AUTO.LAND"
+    ardupilot_safe_mode: Literal["LAND", "ALT_HOLD", "LOITER"] = "LAND"
+
+
+class TelemetryConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """Stream rates asked for with MAV_CMD_SET_MESSAGE_INTERVAL [Hz] (0 = leave as is).
+
+    timesync_period_s: TIMESYNC request period [s] (0 = never; the one-way filter only).
+    offset_window_s: window of the clock-offset minimum filters [s].
+    """
+
+    imu_hz: Annotated[float, Meta(ge=0.0)] = 200.0
+    attitude_hz: Annotated[float, Meta(ge=0.0)] = 100.0
+    range_hz: Annotated[float, Meta(ge=0.0)] = 20.0
+    sys_status_hz: Annotated[float, Meta(ge=0.0)] = 2.0
+    timesync_period_s: Annotated[float, Meta(ge=0.0)] = 1.0
+    offset_window_s: PosFloat = 10.0
+
+
+class BridgeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """The whole bridge.
+
+    stream_rate_hz: setpoint re-send rate between MPC outputs [Hz] (PX4 needs > 2 Hz).
+    status_period_s: fcu/status period [s]. command_timeout_s: COMMAND_ACK wait per try [s];
+    command_retries: re-sends after a timeout. offboard_prestream_s: setpoints streamed
+    before asking PX4 for OFFBOARD [s] (PX4 needs >= 1 s). queue_len: pending setpoints kept.
+    """
+
+    link: LinkConfig = msgspec.field(default_factory=LinkConfig)
+    setpoint: SetpointConfig = msgspec.field(default_factory=SetpointConfig)
+    failsafe: FailsafeConfig = msgspec.field(default_factory=FailsafeConfig)
+    telemetry: TelemetryConfig = msgspec.field(default_factory=TelemetryConfig)
+    stream_rate_hz: Annotated[float, Meta(ge=10.0, le=500.0)] = 50.0
+    status_period_s: PosFloat = 0.2
+    command_timeout_s: PosFloat = 1.0
+    command_retries: Annotated[int, Meta(ge=0, le=10)] = 2
+    offboard_prestream_s: Annotated[float, Meta(ge=0.0)] = 1.2
+    queue_len: Annotated[int, Meta(ge=1)] = 64

@@ -1,0 +1,120 @@
+"""MPC input u = [roll, pitch, thrust_accel] (+ yaw) -> SET_ATTITUDE_TARGET fields (core).
+
+DESIGN.md §2 and §6 step 2: every setpoint is checked (NaN/inf rejected and counted) and
+clamped to U again (|roll|, |pitch| <= max_tilt, thrust_accel and thrust within limits).
+
+Attitude: q = Rotation.from_euler("ZYX", [yaw, pitch, roll]), the body FRD -> NED rotation
+that SET_ATTITUDE_TARGET carries (MAVLink: w, x, y, z).
+
+Thrust, tilt-compensated: the vertical specific force of a multirotor with collective
+thrust T (normalised, linear in force, T_hover balancing g) at roll r and pitch p is
+g * (T / T_hover) * cos(r) cos(p); asking it to equal g + thrust_accel gives
+
+    T = T_hover * (g + thrust_accel) / (g * cos(r) * cos(p)),
+
+clamped to [thrust_min, thrust_max]. That is PX4's normalised thrust and ArduPilot's with
+GUID_OPTIONS bit 3 (SetAttitudeTarget_ThrustAsThrust). ArduPilot's default reads the field
+as a climb rate (ArduCopter GCS_MAVLink: 0.5 = hold, 1 = +WPNAV_SPEED_UP, 0 =
+-WPNAV_SPEED_DN); there u maps to climb = ardupilot_climb_gain_s * thrust_accel [m/s], and
+the field is 0.5 + climb / (2 * speed_up) (climbing) or 0.5 + climb / (2 * speed_dn).
+
+type_mask: ATTITUDE_TARGET_TYPEMASK_BODY_{ROLL,PITCH,YAW}_RATE_IGNORE (bits 0-2) set:
+attitude and thrust are used, body rates ignored.
+"""
+from __future__ import annotations
+
+import math
+
+import msgspec
+from scipy.spatial.transform import Rotation
+
+from bridge.config import SetpointConfig
+
+#: MAVLink ATTITUDE_TARGET_TYPEMASK: ignore body roll, pitch and yaw rate (bits 0, 1, 2)
+TYPE_MASK_ATTITUDE_THRUST = 0b0000_0111
+
+
+class MavSetpoint(msgspec.Struct, frozen=True, kw_only=True):
+    """SET_ATTITUDE_TARGET content. q_wxyz: body FRD -> NED; thrust: 0..1 in the
+    autopilot's semantics; roll/pitch/yaw_rad and thrust_accel_mps2: the clamped input."""
+
+    q_wxyz: tuple[float, float, float, float]
+    thrust: float
+    type_mask: int = TYPE_MASK_ATTITUDE_THRUST
+    roll_rad: float = 0.0
+    pitch_rad: float = 0.0
+    yaw_rad: float = 0.0
+    thrust_accel_mps2: float = 0.0
+
+
+class RejectedSetpoint(ValueError):
+    """A setpoint with a NaN or infinite field (DESIGN.md §6 step 2)."""
+
+
+def quaternion_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
+    """(w, x, y, z) of the ZYX Euler angles (yaw, pitch, roll): body FRD -> NED."""
+    x, y, z, w = Rotation.from_euler("ZYX", [yaw_rad, pitch_rad, roll_rad]).as_quat()
+    return (float(w), float(x), float(y), float(z))
+
+
+def _clamp(x: float, lo: float, hi: float) -> float:
+    return lo if x < lo else hi if x > hi else x
+
+
+class SetpointMapper:
+    """``map(roll, pitch, thrust_accel, yaw) -> MavSetpoint`` for one personality.
+
+    thrust_semantics: "thrust" (PX4, ArduPilot with GUID_OPTIONS bit 3) or "climb_rate".
+    Counters: ``rejected`` (NaN/inf), ``clamped`` (any field limited to U).
+    """
+
+    def __init__(self, cfg: SetpointConfig, thrust_semantics: str = "thrust") -> None:
+        if thrust_semantics not in ("thrust", "climb_rate"):
+            raise ValueError(f"thrust_semantics must be 'thrust' or 'climb_rate', not {thrust_semantics!r}")
+        self.cfg = cfg
+        self.semantics = thrust_semantics
+        self.rejected = 0
+        self.clamped = 0
+
+    @classmethod
+    def for_autopilot(cls, cfg: SetpointConfig, personality: str) -> "SetpointMapper":
+        """PX4 (and unknown autopilots): normalised thrust; ArduPilot: ``cfg.ardupilot_thrust``."""
+        return cls(cfg, cfg.ardupilot_thrust if personality == "ardupilot" else "thrust")
+
+    def map(self, roll_rad: float, pitch_rad: float, thrust_accel_mps2: float,
+            yaw_rad: float = 0.0) -> MavSetpoint:
+        """Check, clamp to U and convert; raises RejectedSetpoint (counted) on NaN/inf."""
+        vals = (roll_rad, pitch_rad, thrust_accel_mps2, yaw_rad)
+        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals):
+            self.rejected += 1
+            raise RejectedSetpoint(f"non-finite setpoint {vals}")
+        c = self.cfg
+        r = _clamp(float(roll_rad), -c.max_tilt_rad, c.max_tilt_rad)
+        p = _clamp(float(pitch_rad), -c.max_tilt_rad, c.max_tilt_rad)
+        a = _clamp(float(thrust_accel_mps2), c.thrust_accel_min_mps2, c.thrust_accel_max_mps2)
+        thrust, limited = self._thrust(r, p, a)
+        if limited or (r, p, a) != (roll_rad, pitch_rad, thrust_accel_mps2):
+            self.clamped += 1
+        return MavSetpoint(q_wxyz=quaternion_from_euler(r, p, yaw_rad), thrust=thrust, roll_rad=r,
+                           pitch_rad=p, yaw_rad=float(yaw_rad), thrust_accel_mps2=a)
+
+    def _thrust(self, r: float, p: float, a: float) -> tuple[float, bool]:
+        c = self.cfg
+        if self.semantics == "climb_rate":
+            climb = _clamp(c.ardupilot_climb_gain_s * a, -c.ardupilot_speed_dn_mps, c.ardupilot_speed_up_mps)
+            scale = c.ardupilot_speed_up_mps if climb >= 0.0 else c.ardupilot_speed_dn_mps
+            return _clamp(0.5 + climb / (2.0 * scale), 0.0, 1.0), False
+        raw = c.hover_thrust * (c.gravity_mps2 + a) / (c.gravity_mps2 * math.cos(r) * math.cos(p))
+        t = _clamp(raw, c.thrust_min, c.thrust_max)
+        return t, t != raw
+
+    def level_hover(self, yaw_rad: float = 0.0) -> MavSetpoint:
+        """Level attitude (yaw kept) with hover thrust (climb-rate semantics: 0.5 = hold)."""
+        thrust = 0.5 if self.semantics == "climb_rate" else self.cfg.hover_thrust
+        return MavSetpoint(q_wxyz=quaternion_from_euler(0.0, 0.0, yaw_rad), thrust=thrust, yaw_rad=yaw_rad)
+
+    def idle(self, yaw_rad: float = 0.0) -> MavSetpoint:
+        """Level, no lift: what is streamed on the ground before the MPC's first setpoint
+        (PX4 needs a stream before OFFBOARD). Climb-rate semantics: 0.5 (no climb)."""
+        thrust = 0.5 if self.semantics == "climb_rate" else 0.0
+        return MavSetpoint(q_wxyz=quaternion_from_euler(0.0, 0.0, yaw_rad), thrust=thrust, yaw_rad=yaw_rad)
