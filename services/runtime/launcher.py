@@ -48,12 +48,12 @@ class Child:
 
 def service_argv(spec: ServiceSpec, stack_path: Path) -> list[str]:
     """The command line of one service of the stack."""
-    argv = [sys.executable, "-m", "services.runtime.cli", spec.command]
+    argv = [sys.executable, "-m", "services.runtime.cli", spec.command, *spec.args]
     if spec.command != "router":
         argv += ["--stack", str(stack_path)]
         if spec.config:
             argv += ["--config", str((stack_path.parent / spec.config).resolve())]
-    return argv + list(spec.args)
+    return argv
 
 
 def wait_for_endpoint(endpoint: str, timeout_s: float) -> bool:
