@@ -211,3 +211,28 @@ def test_malformed_bytes_and_unknown_messages_are_counted_not_fatal(px4_bridge):
     h.bus.publisher(AttitudeSetpoint).put(_setpoint(0.11, time.monotonic_ns()))
     assert wait_until(lambda: _first_with_roll(peer, 0.11) is not None, 2)   # still working
     assert h.node.callback_errors == 0
+
+
+def test_contractflight_bridge_process_serves_and_stops_cleanly_on_sigterm():
+    from schemas.messages import VehicleStatus
+    from schemas.stack import ZenohConfig
+    from services.runtime.bus import Bus
+    from services.runtime.session import open_session
+    from tests.procs import free_endpoint, spawn, stop
+
+    port, ep = free_udp_port(), free_endpoint()
+    status = []
+    with open_session(ZenohConfig(listen=[ep], shm=False)) as session, PeerAutopilot(port) as peer:
+        bus = Bus(session, "bproc", shm=False)
+        bus.subscribe(VehicleStatus, status.append)
+        pub = bus.publisher(AttitudeSetpoint)
+        proc = spawn("bridge", "--config", "deploy/bridge.toml", "--url", f"udpin:127.0.0.1:{port}",
+                     "--connect", ep, "--vehicle", "bproc")
+        try:
+            assert wait_until(lambda: status and status[-1].autopilot == "px4", 20)
+            pub.put(_setpoint(0.09, time.monotonic_ns() + 20 * MS))
+            assert wait_until(lambda: _first_with_roll(peer, 0.09) is not None, 3)
+        finally:
+            rc, took = stop(proc)
+        bus.close()
+    assert rc == 0 and took < 3.0

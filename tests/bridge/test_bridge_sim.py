@@ -60,7 +60,7 @@ def test_ardupilot_sim_over_tcp_telemetry_on_fcu_topics_with_sane_stamps():
     for series in (imu, att, rng):
         lags = [(got - m.stamp_ns) / 1e6 for got, m in series[len(series) // 2:]]
         assert min(lags) > -0.1, lags[:10]                                # never in the future
-        assert sorted(lags)[len(lags) // 2] < 20, lags[:10]               # and recent
+        assert sorted(lags)[len(lags) // 2] < 60, lags[:10]               # recent (the range is 20 Hz)
         stamps = [m.stamp_ns for _, m in series]
         assert stamps == sorted(stamps)
     assert imu[-1][1].accel_mps2[2] == pytest.approx(-9.8, abs=0.5)      # at rest: -g on body z
