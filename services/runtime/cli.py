@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "router": ("services.runtime.router_cmd", "run a Zenoh router in-process (stands in for zenohd)"),
     "echo": ("services.runtime.echo_cmd", "print live messages of a topic, decoded (like ros2 topic echo)"),
     "status": ("services.runtime.status_cmd", "live table of every node's health and liveliness"),
+    "cmd": ("services.runtime.cmd_cmd", "send a command to a service (e.g. `cmd bridge arm`) and print the reply"),
     "selfcheck": ("services.runtime.selfcheck", "bus self-check: typed ping-pong between two processes"),
     "sim": ("services.sim.cli", "SITL hexrotor + autopilot (PX4/ArduPilot MAVLink) + downward camera"),
     "camera": ("services.camera.cli", "camera ingest (OpenCV device/file/URL or sim camera); calibrate"),

@@ -47,6 +47,9 @@ class SimNode(Node):
         self._truth_ns = int(1e9 / self.cfg.truth_rate_hz)
         self._next_truth = self._next_info = 0
         self._runner = None
+        # stamps go out on the stack clock (DESIGN.md §2): in real time the sim's own time
+        # (which its MAVLink side reports as time since boot) plus the stack time at start
+        self._stamp_offset_ns = self.clock.now_ns() - self.sim.now_ns if self.cfg.clock == "realtime" else 0
         if self.cfg.clock == "realtime":
             self._runner = RealTimeRunner(self.sim, self.endpoint, self.cfg.speed, on_tick=self._publish)
             self._runner_thread = threading.Thread(target=self._runner.run, args=(self.stop_event,),
@@ -58,14 +61,18 @@ class SimNode(Node):
     def _publish(self) -> None:
         sim = self.sim
         now = sim.now_ns
+        off = self._stamp_offset_ns
         if now >= self._next_truth:
             self._next_truth = now + self._truth_ns
-            self.truth_pub.put(sim.truth())
+            truth = sim.truth()
+            truth.stamp_ns += off
+            self.truth_pub.put(truth)
         for frame in sim.drain_frames():
+            frame.stamp_ns += off
             self.cam_pub.put(frame)
         if sim.camera is not None and now >= self._next_info:
             self._next_info = now + CAMERA_INFO_PERIOD_NS
-            info: CameraInfo = msgspec.structs.replace(sim.camera_info(), stamp_ns=now)
+            info: CameraInfo = msgspec.structs.replace(sim.camera_info(), stamp_ns=now + off)
             self.info_pub.put(info)
         sim.drain_imu()
         h = self.health
