@@ -1,0 +1,232 @@
+"""`contractflight vo` as a real process on a real Zenoh session: the truth-injected
+estimator (release time, error bound, contract switch), the contract VO on rendered
+frames (quality, accuracy, garbage input), and `contractflight record` read back."""
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import msgspec
+import numpy as np
+import tomli_w
+
+from schemas.messages import (AttitudeSample, CameraFrame, Contract, GroundTruth, ImuSample,
+                              RangeSample, VoEstimate)
+from schemas.profile import load_profile, save_profile
+from services.sim.camera_render import CameraRenderConfig, GroundCamera
+from services.vo.dataset import read_records
+from services.vo.flight_replay import load_flight
+from services.vo.node import VoNodeConfig
+from tests.bus_probe import BusProbe, wait_running
+from tests.procs import spawn, stop
+
+ROOT = Path(__file__).resolve().parents[2]
+PAPER_PROFILE = ROOT / "deploy/profiles/paper-odroid-svo.toml"
+SIM_PROFILE = ROOT / "deploy/profiles/sim-vo.toml"
+HOVER_NED_M = (1.0, 2.0, -1.0)
+LEVEL_Q = (1.0, 0.0, 0.0, 0.0)
+
+
+def _write_toml(path: Path, data: dict) -> str:
+    path.write_text(tomli_w.dumps(data))
+    return str(path)
+
+
+def _publish_hover_truth(pub, seconds: float, on_tick=None) -> list[int]:
+    """GroundTruth at 200 Hz stamped with the stack clock (monotonic) at publication;
+    returns the stamps [ns]."""
+    t_end = time.monotonic() + seconds
+    next_t = time.monotonic()
+    stamps = []
+    while time.monotonic() < t_end:
+        stamps.append(time.monotonic_ns())
+        pub.put(GroundTruth(stamp_ns=stamps[-1], position_ned_m=HOVER_NED_M,
+                            velocity_ned_mps=(0.0, 0.0, 0.0), q_wxyz=LEVEL_Q))
+        if on_tick is not None:
+            on_tick()
+        next_t += 0.005
+        time.sleep(max(0.0, next_t - time.monotonic()))
+    return stamps
+
+
+def test_injected_estimator_releases_truth_delta_late_within_epsilon_and_switches_at_from_frame_seq(tmp_path):
+    profile = load_profile(PAPER_PROFILE)
+    cfg = _write_toml(tmp_path / "injected.toml", {"estimator": "injected", "profile": str(PAPER_PROFILE),
+                                                    "initial_mode": 3, "seed": 3})
+    with BusProbe("vinj") as probe:
+        health = probe.health("vo")
+        out = probe.collect(VoEstimate)
+        truth_pub, contract_pub = probe.publisher(GroundTruth), probe.publisher(Contract)
+        proc = spawn("vo", "--config", cfg, "--vehicle", "vinj", "--connect", probe.endpoint)
+        try:
+            wait_running(health, proc)
+            switch = {}
+
+            def maybe_switch() -> None:  # once 20 estimates are out: mode 0 from 10 frames on
+                msgs = out.messages()
+                if not switch and len(msgs) >= 20:
+                    switch["from"] = msgs[-1].frame_seq + 10
+                    m0 = profile.mode(0)
+                    contract_pub.put(Contract(stamp_ns=time.monotonic_ns(), mode_id=0, from_frame_seq=switch["from"],
+                                              delta_s=m0.delta_s, epsilon_m=m0.epsilon_m))
+
+            truth_ns = _publish_hover_truth(truth_pub, 4.0, maybe_switch)
+            time.sleep(0.2)
+            assert proc.poll() is None
+        finally:
+            rc, _ = stop(proc)
+    assert rc == 0
+    got = out.snapshot()
+    ests = [m for _, m in got]
+    period_s = profile.frame_period_s
+    frame_instants = (ests[-1].stamp_ns - ests[0].stamp_ns) / 1e9 / period_s + 1
+    assert len(ests) >= 0.9 * frame_instants, "frame instants lost (a truth stall skips them, not this many)"
+    assert ests[-1].stamp_ns >= truth_ns[-1] - 2 * period_s * 1e9, "later frames never released"
+    assert all(e.source == "injected" and e.deadline_met for e in ests)
+    seqs = [e.frame_seq for e in ests]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs))), "one estimate per frame, none lost or repeated"
+    gaps_s = np.diff([e.stamp_ns for e in ests]) / 1e9
+    assert abs(np.median(gaps_s) - period_s) < 0.001, gaps_s  # stalls of the publisher shift single instants
+    # released at stamp + delta - the budget kept for fusion/MPC/bus downstream (if any)
+    lead_s = getattr(VoNodeConfig(), "downstream_budget_s", 0.0)
+    late_s = np.array([(t - e.stamp_ns) / 1e9 - (profile.mode(e.mode_id).delta_s - lead_s) for t, e in got])
+    assert late_s.min() >= 0.0, "released before stamp + delta - downstream budget"
+    assert np.median(late_s) < 0.02, f"median release {np.median(late_s) * 1e3:.1f} ms after stamp + delta"
+    for e in ests:
+        m = profile.mode(e.mode_id)
+        assert np.max(np.abs(np.subtract(e.position_ned_m, HOVER_NED_M))) <= m.epsilon_m
+        assert np.max(np.abs(e.velocity_ned_mps)) <= m.epsilon_vel_mps
+        assert e.deadline_s == m.delta_s
+    assert "from" in switch
+    assert {e.mode_id for e in ests if e.frame_seq < switch["from"]} == {3}
+    assert {e.mode_id for e in ests if e.frame_seq >= switch["from"]} == {0}
+    err = np.array([np.subtract(e.position_ned_m, HOVER_NED_M) for e in ests if e.mode_id == 3])
+    print(f"injected: {len(ests)} estimates, release after stamp+delta-{lead_s * 1e3:.0f}ms p50 {np.median(late_s) * 1e3:.2f} ms "
+          f"max {late_s.max() * 1e3:.2f} ms; mode 3 error std {err.std(0)} (profile {profile.mode(3).sigma_m})")
+
+
+def _relaxed_profile(path: Path, delta_s: float) -> str:
+    """The sim profile with every deadline set to delta_s: a shared, loaded machine must
+    not turn this accuracy test into a timing test (deadlines are the bench's job)."""
+    p = load_profile(SIM_PROFILE)
+    modes = [msgspec.structs.replace(m, delta_s=delta_s, dominated=False) for m in p.modes]
+    save_profile(msgspec.structs.replace(p, modes=modes), path)
+    return str(path)
+
+
+def _frame_msg(image: np.ndarray, stamp_ns: int) -> CameraFrame:
+    return CameraFrame(stamp_ns=stamp_ns, width=image.shape[1], height=image.shape[0], step=image.shape[1],
+                       data=image.tobytes())
+
+
+def _fly_frames(pubs: tuple, camera: GroundCamera, start_ned_m, velocity_ned_mps, n: int,
+                period_s: float = 0.05) -> dict[int, np.ndarray]:
+    """Render and publish n frames (+ level attitude and range) along a straight line at
+    constant velocity; returns the true position per CameraFrame seq."""
+    frame_pub, att_pub, range_pub = pubs
+    truth: dict[int, np.ndarray] = {}
+    next_t = time.monotonic()
+    for k in range(n):
+        p = np.add(start_ned_m, np.multiply(velocity_ned_mps, k * period_s))
+        stamp = time.monotonic_ns()
+        att_pub.put(AttitudeSample(stamp_ns=stamp, q_wxyz=LEVEL_Q))
+        range_pub.put(RangeSample(stamp_ns=stamp, distance_m=float(-p[2])))
+        truth[frame_pub.seq] = p
+        frame_pub.put(_frame_msg(camera.render(p, LEVEL_Q), stamp))
+        next_t += period_s
+        time.sleep(max(0.0, next_t - time.monotonic()))
+    return truth
+
+
+def test_vo_node_tracks_rendered_frames_and_survives_garbage_frames(tmp_path):
+    camera = GroundCamera(CameraRenderConfig(blur_sigma_px=0.6))
+    cfg = _write_toml(tmp_path / "vo.toml", {
+        "estimator": "vo", "profile": _relaxed_profile(tmp_path / "profile.toml", 0.04), "initial_mode": 4,
+        "frame_topic": "camera/frame", "info_topic": "camera/info", "initial_position_ned_m": [0.0, 0.0, -1.0]})
+    with BusProbe("vvo") as probe:
+        health = probe.health("vo")
+        out = probe.collect(VoEstimate)
+        info_pub = probe.publisher("camera/info")
+        pubs = (probe.publisher("camera/frame"), probe.publisher(AttitudeSample),
+                          probe.publisher(RangeSample))
+        proc = spawn("vo", "--config", cfg, "--vehicle", "vvo", "--connect", probe.endpoint)
+        try:
+            wait_running(health, proc)
+            info_pub.put(camera.camera_info())
+            time.sleep(0.3)
+            # hover 1 s, then 0.3 m/s north-east for 2 s
+            truth = _fly_frames(pubs, camera, (0.0, 0.0, -1.0), (0.0, 0.0, 0.0), 20)
+            truth |= _fly_frames(pubs, camera, (0.0, 0.0, -1.0), (0.2, 0.2, 0.0), 40)
+            time.sleep(0.5)
+            n_before = len(out.messages())
+            rng = np.random.default_rng(4)
+            for _ in range(50):
+                probe.put_raw("camera/frame", rng.bytes(int(rng.integers(0, 3000))))
+            time.sleep(0.3)
+            last = truth[max(truth)]
+            truth |= _fly_frames(pubs, camera, tuple(last + (0.01, 0.01, 0.0)), (0.2, 0.2, 0.0), 10)
+            assert health.wait_for(lambda h: h and h[-1].decode_errors >= 50, 5.0)
+            assert proc.poll() is None, "the node died"
+        finally:
+            rc, _ = stop(proc)
+    assert rc == 0
+    ests = out.messages()
+    h = health.messages()[-1]
+    assert h.decode_errors == 50, h
+    assert len(ests) - n_before >= 8, "estimates after the garbage"
+    assert len(ests) >= 0.9 * len(truth), f"{len(ests)} estimates for {len(truth)} frames"
+    assert all(e.source == "vo" and e.mode_id == 4 for e in ests)
+    tracked = [e for e in ests if e.frame_seq >= 3]
+    ok = [e for e in tracked if e.quality == 0]
+    assert len(ok) >= 0.9 * len(tracked), [e.quality for e in ests]
+    err = np.array([np.abs(np.subtract(e.position_ned_m, truth[e.frame_seq])) for e in ok])
+    p90 = np.percentile(err.max(axis=1), 90)
+    print(f"vo: {len(ests)} estimates / {len(truth)} frames, {len(ok)} ok, p90 |error|_inf {p90 * 100:.2f} cm, "
+          f"max {err.max() * 100:.2f} cm, compute p50 {np.median([e.compute_time_s for e in ests]) * 1e3:.1f} ms")
+    assert p90 <= 0.03, f"p90 position error {p90:.3f} m"
+
+
+def test_record_captures_bus_traffic_that_flight_replay_reads_back(tmp_path):
+    camera = GroundCamera(CameraRenderConfig(width_px=320, height_px=240, cx_px=159.5, cy_px=119.5))
+    out_file = tmp_path / "rec.cfrec"
+    n_frames, imu_per_frame = 30, 4
+    images = []
+    with BusProbe("vrec") as probe:
+        health = probe.health("record")
+        pubs = {t: probe.publisher(t) for t in ("sim/camera", "sim/camera_info", "fcu/imu", "fcu/attitude",
+                                                "fcu/range", "sim/truth")}
+        proc = spawn("record", "--out", str(out_file), "--duration", "5", "--vehicle", "vrec",
+                     "--connect", probe.endpoint)
+        try:
+            wait_running(health, proc)
+            pubs["sim/camera_info"].put(camera.camera_info())
+            for k in range(n_frames):
+                stamp = time.monotonic_ns()
+                p = (0.01 * k, 0.0, -1.0)
+                for j in range(imu_per_frame):
+                    pubs["fcu/imu"].put(ImuSample(stamp_ns=stamp + j, accel_mps2=(0.0, 0.0, -9.81),
+                                                  gyro_radps=(0.0, 0.0, 0.0)))
+                pubs["fcu/attitude"].put(AttitudeSample(stamp_ns=stamp, q_wxyz=LEVEL_Q))
+                pubs["fcu/range"].put(RangeSample(stamp_ns=stamp, distance_m=1.0))
+                pubs["sim/truth"].put(GroundTruth(stamp_ns=stamp, position_ned_m=p, velocity_ned_mps=(0.2, 0.0, 0.0),
+                                                  q_wxyz=LEVEL_Q))
+                images.append(camera.render(p, LEVEL_Q))
+                pubs["sim/camera"].put(_frame_msg(images[-1], stamp))
+                time.sleep(0.05)
+            rc = proc.wait(timeout=15)  # --duration stops it by itself
+        finally:
+            stop(proc)
+    assert rc == 0, proc.stdout.read()
+    counts: dict[str, int] = {}
+    for topic, _ in read_records(out_file):
+        counts[topic] = counts.get(topic, 0) + 1
+    assert counts == {"sim/camera_info": 1, "fcu/imu": n_frames * imu_per_frame, "fcu/attitude": n_frames,
+                      "fcu/range": n_frames, "sim/truth": n_frames, "sim/camera": n_frames}, counts
+    flight = load_flight(out_file)
+    assert len(flight.frames) == n_frames
+    assert (flight.camera.width, flight.camera.height) == (320, 240)
+    f = flight.frames[7]
+    assert f.image.shape == (240, 320) and f.range_m == 1.0
+    np.testing.assert_allclose(f.truth_position_ned_m, (0.07, 0.0, -1.0))
+    np.testing.assert_array_equal(f.image, images[7])
