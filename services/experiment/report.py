@@ -51,25 +51,29 @@ def markdown_table(agg: dict[tuple[str, str], dict], trajectory: str) -> str:
 
 
 def plot_performance(agg: dict[tuple[str, str], dict], trajectory: str, path: Path) -> None:
-    """J_true against estimator energy per setting (the report's Figs. 12-13)."""
+    """J_true against estimator energy per setting (the report's Figs. 12-13): all settings
+    on a log scale, and beside it the delay-aware controllers alone on a linear scale."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 5))
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5))
     colours = {"fixed_rmpc": "tab:gray", "classical": "black", "rampc": "tab:blue",
                "sampc": "tab:orange", "error_aware": "tab:green"}
-    for (traj, label), v in agg.items():
-        if traj != trajectory:
-            continue
-        kind = label.split()[0]
-        ax.errorbar(v["energy_j"], v["j_true"], yerr=v["j_std"], fmt="o", color=colours.get(kind, "tab:red"))
-        ax.annotate(label, (v["energy_j"], v["j_true"]), fontsize=7, xytext=(3, 3), textcoords="offset points")
-    ax.set_xlabel("estimator energy over the flight [J]")
-    ax.set_ylabel("J_true (eq. 8)")
-    ax.set_title(f"control performance vs estimator energy: {trajectory}")
-    ax.grid(alpha=0.3)
+    for ax, keep, scale in ((axes[0], lambda k: True, "log"), (axes[1], lambda k: k != "classical", "linear")):
+        for (traj, label), v in agg.items():
+            kind = label.split()[0]
+            if traj != trajectory or not keep(kind):
+                continue
+            ax.errorbar(v["energy_j"], v["j_true"], yerr=v["j_std"], fmt="o", color=colours.get(kind, "tab:red"))
+            ax.annotate(label, (v["energy_j"], v["j_true"]), fontsize=7, xytext=(3, 3), textcoords="offset points")
+        ax.set_xlabel("estimator energy over the flight [J]")
+        ax.set_ylabel(f"J_true (eq. 8), {scale} scale")
+        ax.set_yscale(scale)
+        ax.grid(alpha=0.3)
+    axes[0].set_title(f"{trajectory}: every setting")
+    axes[1].set_title(f"{trajectory}: delay-aware controllers")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
