@@ -76,12 +76,21 @@ class SampcConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 
 
 class SolverConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
-    """OSQP settings (polish off, eps ~1e-4, warm start)."""
+    """OSQP settings (polish off, eps ~1e-4, warm start).
+
+    check_termination: residuals checked every this many ADMM iterations.
+    adaptive_rho_interval: rho re-estimated every this many iterations (a fixed count;
+    0, OSQP's time-based choice, would make the iteration count depend on the load).
+    scaling: Ruiz equilibration passes at setup. Sweep on the spiral and hourglass
+    (docs/mpc.md): these defaults are within the noise of the best setting.
+    """
 
     eps_abs: Pos = 1e-4
     eps_rel: Pos = 1e-4
     max_iter: Annotated[int, Meta(ge=10)] = 4000
     check_termination: Annotated[int, Meta(ge=1)] = 5
+    adaptive_rho_interval: Annotated[int, Meta(ge=1)] = 50
+    scaling: Annotated[int, Meta(ge=0)] = 10
     rho: Pos = 0.1
     polish: bool = False
 

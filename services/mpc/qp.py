@@ -10,7 +10,8 @@ Decision vector y = [u_0 .. u_N, x_1 .. x_{N+1}] (3 (N+1) + 6 (N+1)), sparse for
 
 The (x_0 - r_0)' Q (x_0 - r_0) term is a constant added to the cost. The problem is set up
 once; each step changes only q (reference) and the first equality rows' bounds (x_hat,
-u_{-1}), warm-started from the previous solution.
+u_{-1}), warm-started from the previous solution (of the same horizon mode j: when the
+current mode i changes, from the previous step's (i_prev, j) solution).
 """
 from __future__ import annotations
 
@@ -104,40 +105,90 @@ def build_qp_data(design: Design, i: int, j: int, config: MpcConfig) -> QpData:
     return QpData(p_mat, a_mat, lo, hi, 6 * (n + 1), n, mi.a, mi.b1, q_mat)
 
 
+def tracking_terms(ref: np.ndarray, q_diag: np.ndarray, n_u: int, n_y: int
+                   ) -> tuple[np.ndarray, float]:
+    """The reference's part of eq. (12a) for y = [u; x_1..x_{N+1}]: q (n_y,) with
+    q[x_j] = -2 Q r_j, j = 1..N, and the constant sum_{j=1}^{N} r_j' Q r_j (Q diagonal).
+    ref: (N+1, 6) r_0..r_N. Shared by every QP of a step (Q does not depend on the mode)."""
+    q = np.zeros(n_y)
+    rq = ref[1:] * q_diag
+    q[n_u:n_u + rq.size] = -2.0 * rq.ravel()
+    return q, float((rq * ref[1:]).sum())
+
+
 class ModeQP:
-    """One OSQP problem for the pair (i, j), set up once."""
+    """One OSQP problem for the pair (i, j), set up once.
+
+    The per-step calls go to the OSQP extension object directly when it is there (the
+    Python wrapper's update() and solve() copy the vectors and rebuild an info namespace:
+    ~15 us per QP, a quarter of a step's Python overhead); otherwise to the public API."""
 
     def __init__(self, design: Design, i: int, j: int, config: MpcConfig):
         self.data = build_qp_data(design, i, j, config)
         self.n = design.horizon
+        self.n_u = 3 * (self.n + 1)
+        self.n_y = self.data.P.shape[0]
+        self.q_diag = np.diag(self.data.q_mat).copy()
         self._l = self.data.l.copy()
         self._u = self.data.u.copy()
-        self._q = np.zeros(self.data.P.shape[0])
         s = config.solver
         self.solver = osqp.OSQP()
-        self.solver.setup(self.data.P, self._q, self.data.A, self._l, self._u, verbose=False,
-                          eps_abs=s.eps_abs, eps_rel=s.eps_rel, max_iter=s.max_iter,
-                          polishing=s.polish, warm_starting=True, rho=s.rho,
-                          check_termination=s.check_termination)
+        self.solver.setup(self.data.P, np.zeros(self.n_y), self.data.A, self._l,
+                          self._u, verbose=False, eps_abs=s.eps_abs, eps_rel=s.eps_rel,
+                          max_iter=s.max_iter, polishing=s.polish, warm_starting=True, rho=s.rho,
+                          check_termination=s.check_termination, adaptive_rho=True,
+                          adaptive_rho_interval=s.adaptive_rho_interval, scaling=s.scaling)
+        ext = getattr(self.solver, "_solver", None)
+        self._ext = ext if all(hasattr(ext, a) for a in ("update_data_vec", "solve", "info",
+                                                        "solution")) else None
+        self.last_x: np.ndarray | None = None   # primal / dual of the last solve (warm starts)
+        self.last_y: np.ndarray | None = None
+        self.last_iter = 0
+
+    def first_state(self, x_hat: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """x_1's affine part A x_hat + B1(delta_i) u_{-1} (eq. 12c); the same for every j."""
+        return self.data.a @ x_hat + self.data.b1_first @ u_prev
 
     def solve(self, x_hat: np.ndarray, u_prev: np.ndarray, ref: np.ndarray) -> QpResult:
         """ref: (N+1, 6) reference states r_0..r_N."""
-        d, n = self.data, self.n
-        first = d.a @ x_hat + d.b1_first @ u_prev
+        q, const = tracking_terms(ref, self.q_diag, self.n_u, self.n_y)
+        e0 = x_hat - ref[0]
+        return self.solve_prepared(self.first_state(x_hat, u_prev), q,
+                                   const + float(e0 * self.q_diag @ e0))
+
+    def warm_start_from(self, other: "ModeQP") -> None:
+        """Start from another pair's last solution (same variables; the dual of rows the
+        two share, zero on the terminal rows when their counts differ)."""
+        if other.last_x is None:
+            return
+        y = other.last_y
+        if y.size != self._l.size:
+            shared = self.data.n_eq + 9 * self.n   # dynamics and box rows
+            y = np.r_[y[:shared], np.zeros(self._l.size - shared)]
+        (self._ext or self.solver).warm_start(other.last_x, y)
+
+    def solve_prepared(self, first: np.ndarray, q: np.ndarray, const: float) -> QpResult:
+        """Solve with x_1's affine part, the linear cost q and the constant cost given
+        (first_state, tracking_terms); const includes (x_0 - r_0)' Q (x_0 - r_0)."""
+        n = self.n
         self._l[:6] = first
         self._u[:6] = first
-        nu = 3 * (n + 1)
-        q = self._q
-        q[nu:nu + 6 * n] = (-2.0 * (ref[1:] @ d.q_mat)).ravel()
-        self.solver.update(q=q, l=self._l, u=self._u)
-        res = self.solver.solve(raise_error=False)
-        info = res.info
-        ok = info.status_val in (1, 2)  # solved, solved inaccurate
-        y = res.x
-        if not ok or y is None or not np.all(np.isfinite(y)):
+        if self._ext is not None:
+            self._ext.update_data_vec(q=q, l=self._l, u=self._u)
+            self._ext.solve()
+            info, y_x = self._ext.info, self._ext.solution
+        else:
+            self.solver.update(q=q, l=self._l, u=self._u)
+            res = self.solver.solve(raise_error=False)
+            info, y_x = res.info, res
+        x, y = y_x.x, y_x.y
+        self.last_iter = info.iter
+        ok = info.status_val in (1, 2) and x is not None and bool(np.isfinite(x).all())
+        if not ok:
+            self.last_x = self.last_y = None
             return QpResult(False, np.inf, np.zeros((n + 1, 3)), np.zeros((n + 1, 6)),
                             info.run_time, info.status)
-        e0 = x_hat - ref[0]
-        const = float(e0 @ d.q_mat @ e0) + float(np.einsum("ij,jk,ik->", ref[1:], d.q_mat, ref[1:]))
-        return QpResult(True, float(info.obj_val) + const, y[:nu].reshape(n + 1, 3),
-                        y[nu:].reshape(n + 1, 6), info.run_time, info.status)
+        self.last_x, self.last_y = x, y
+        nu = self.n_u
+        return QpResult(True, float(info.obj_val) + const, x[:nu].reshape(n + 1, 3),
+                        x[nu:].reshape(n + 1, 6), info.run_time, info.status)

@@ -13,7 +13,7 @@ import numpy as np
 
 from services.mpc.config import MpcConfig
 from services.mpc.modesets import Design
-from services.mpc.qp import ModeQP, QpResult
+from services.mpc.qp import ModeQP, QpResult, tracking_terms
 
 
 @dataclass
@@ -40,6 +40,9 @@ class ModeSelector:
         self.power_w = np.array([m.power_w for m in design.modes])
         self.qps = {(i, j): ModeQP(design, i, j, config)
                     for i in range(n_modes) for j in self.allowed}
+        self.last_i: int | None = None
+        self._n1 = design.horizon + 1
+        self._fixed = self.alpha * self._n1 * self.power_w + self.extra  # eq. (4) + extra
 
     def in_z0(self, x_hat: np.ndarray, u_prev: np.ndarray, i: int, tol: float = 1e-3) -> bool:
         """(x_hat, u_{-1}) in Z_0(eps_i) (eq. 13a), up to the solver tolerance scale."""
@@ -48,15 +51,29 @@ class ModeSelector:
         return bool(np.all(z >= ps.lo[0] - tol) and np.all(z <= ps.hi[0] + tol))
 
     def step(self, x_hat: np.ndarray, u_prev: np.ndarray, i: int, ref: np.ndarray) -> Selection:
-        """Solve every allowed mode from current mode index i; ref (N+1, 6)."""
+        """Solve every allowed mode from current mode index i; ref (N+1, 6).
+
+        The reference terms and x_1's affine part are the same for every horizon mode, so
+        they are computed once; when i changed, each (i, j) QP starts from the previous
+        step's (i_prev, j) solution instead of its own (older) one."""
         n_modes = len(self.design.modes)
         totals = np.full(n_modes, np.inf)
         results: list[QpResult | None] = [None] * n_modes
+        first_qp = self.qps[(i, self.allowed[0])]
+        q, const = tracking_terms(ref, first_qp.q_diag, first_qp.n_u, first_qp.n_y)
+        e0 = x_hat - ref[0]
+        const += float(e0 * first_qp.q_diag @ e0)
+        first = first_qp.first_state(x_hat, u_prev)
+        switched = self.last_i is not None and self.last_i != i
         for j in self.allowed:
-            res = self.qps[(i, j)].solve(x_hat, u_prev, ref)
+            qp = self.qps[(i, j)]
+            if switched:
+                qp.warm_start_from(self.qps[(self.last_i, j)])
+            res = qp.solve_prepared(first, q, const)
             results[j] = res
             if res.ok:
-                n1 = self.design.horizon + 1
-                totals[j] = res.cost + self.alpha * n1 * self.power_w[j] + self.extra[j]
+                totals[j] = res.cost + self._fixed[j]
+        self.last_i = i
         best = int(np.argmin(totals)) if np.isfinite(totals).any() else -1
         return Selection(best, totals, results)
+

@@ -58,6 +58,7 @@ class MinJerkTrajectory:
         self.coeffs = [quintic(self.positions[i], self.velocities[i], self.positions[i + 1],
                                self.velocities[i + 1], times[i + 1] - times[i])
                        for i in range(times.size - 1)]
+        self._coeff_stack = np.stack(self.coeffs)  # (segments, 6, dim) for horizon()
 
     @property
     def duration_s(self) -> float:
@@ -74,8 +75,19 @@ class MinJerkTrajectory:
         return np.r_[pw @ c, dpw @ c] if t_s <= self.times[-1] else np.r_[pw @ c, np.zeros(3)]
 
     def horizon(self, t_s: float, steps: int, period_s: float) -> np.ndarray:
-        """(steps + 1, 6) reference r_0..r_N at t_s + j T."""
-        return np.array([self.sample(t_s + j * period_s) for j in range(steps + 1)])
+        """(steps + 1, 6) reference r_0..r_N at t_s + j T: sample() at every time, vectorised
+        (the per-time loop took ~0.25 ms, a third of an MPC step)."""
+        t_req = t_s + period_s * np.arange(steps + 1)
+        t = np.clip(t_req, self.times[0], self.times[-1])
+        i = np.minimum(np.searchsorted(self.times, t, side="right") - 1, len(self.coeffs) - 1)
+        s = (t - self.times[i])[:, None]
+        c = self._coeff_stack[i]
+        pw = s ** np.arange(6)
+        dpw = np.zeros_like(pw)
+        dpw[:, 1:] = np.arange(1, 6) * s ** np.arange(5)
+        v = np.einsum("mk,mkd->md", dpw, c)
+        v[t_req > self.times[-1]] = 0.0
+        return np.hstack([np.einsum("mk,mkd->md", pw, c), v])
 
     def max_speed_mps(self, dt_s: float = 0.01) -> float:
         ts = np.arange(self.times[0], self.times[-1], dt_s)

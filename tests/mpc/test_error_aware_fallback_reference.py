@@ -113,3 +113,10 @@ def test_hourglass_and_spiral_match_design_and_their_files():
         loaded = load_trajectory(path)
         for t in np.linspace(0, gen.duration_s, 37):
             np.testing.assert_allclose(loaded.sample(t), gen.sample(t), atol=1e-3)
+
+
+def test_horizon_equals_sampling_each_time_before_during_and_after_the_trajectory():
+    for traj in (spiral(), hourglass()):
+        for t0 in np.linspace(-1.0, traj.times[-1] + 1.0, 120):
+            expected = np.array([traj.sample(t0 + j * 0.05) for j in range(16)])
+            np.testing.assert_allclose(traj.horizon(t0, 15, 0.05), expected, atol=1e-12)
