@@ -1,8 +1,18 @@
-"""Camera ingest node: OpenCV VideoCapture (reader thread, newest frame wins, drops
-counted) or the sim camera topic -> stamped rectified mono8 CameraFrame + CameraInfo."""
+"""Camera ingest node: OpenCV VideoCapture (reader thread, newest frame wins) or the sim
+camera topic -> stamped rectified mono8 CameraFrame + CameraInfo (re-sent every second
+for nodes that join later).
+
+Every source frame is counted in Health on the pseudo-topic ``source:<source>`` (in):
+``count`` frames read, ``drops`` frames not published: overwritten before the worker took
+them, above max_rate_hz, late (stamp not after the last published one), before any
+CameraInfo, or rejected by the ingest core. A video file is played at its own frame rate
+(CAP_PROP_FPS), as a camera would deliver it, not at decode speed."""
 from __future__ import annotations
 
 import threading
+import time
+
+import numpy as np
 
 from schemas.messages import CameraFrame, CameraInfo
 from services.camera.calibration import load_calibration
@@ -23,10 +33,11 @@ class CameraNode(Node):
         self.info_pub = self.publisher("camera/info")
         self.ingest: FrameIngest | None = None
         self.seq = 0
-        self.dropped = 0
+        self.frames = self.stats.counter(f"source:{c.source}", "in")
         self._last_stamp = None
         if c.calibration:
             self._start_ingest(load_calibration(c.calibration))
+        self.every(1.0, lambda now: self.ingest and self.info_pub.put(self.ingest.info))
         if c.source == "sim":
             self.subscribe("sim/camera_info", self.on_sim_info, latest=True)
             self.subscribe("sim/camera", self.on_sim_frame, latest=True)
@@ -37,21 +48,26 @@ class CameraNode(Node):
         self._reader = threading.Thread(target=self._read_loop, name="camera-reader", daemon=True)
         self._reader.start()
         self.every(0.002, self.poll)
-        self.every(1.0, lambda now: self.ingest and self.info_pub.put(self.ingest.info))
 
     def _start_ingest(self, info: CameraInfo) -> None:
         self.ingest = FrameIngest(info, self.config.width_px, self.config.camera_id)
         self.info_pub.put(self.ingest.info)
 
     def _read_loop(self) -> None:
+        period_s = self.source.file_period_s
+        next_t = time.monotonic()
         while not self.stop_event.is_set():
             got = self.source.read()
             if got is None:
                 self.ratelog.warning("eof", "source %s gave no frame", self.config.source)
                 self.stop_event.wait(0.05)
                 continue
+            if period_s:  # a file: deliver at its frame rate
+                next_t = max(next_t + period_s, time.monotonic() - period_s)
+                self.stop_event.wait(max(0.0, next_t - time.monotonic()))
             with self._lock:
-                self.dropped += self._slot is not None
+                self.frames.count += 1
+                self.frames.drops += self._slot is not None
                 self._slot = (got[0], got[1], self.clock.now_ns())
 
     def poll(self, now_ns: int) -> None:
@@ -71,21 +87,32 @@ class CameraNode(Node):
             self._start_ingest(info)
 
     def on_sim_frame(self, frame: CameraFrame) -> None:
+        self.frames.count += 1
         if self.ingest is None:
+            self.frames.drops += 1
+            self.ratelog.warning("noinfo", "sim frame dropped: no sim/camera_info yet")
             return
-        import numpy as np
-
-        image = np.frombuffer(frame.data, np.uint8).reshape(frame.height, frame.step)[:, :frame.width]
+        try:
+            image = np.frombuffer(frame.data, np.uint8).reshape(frame.height, frame.step)[:, :frame.width]
+        except ValueError as e:
+            self.frames.drops += 1
+            self.health.error(f"sim frame {frame.seq}: {e}")
+            return
         self._publish(image, frame.stamp_ns)
 
     def _publish(self, image, stamp_ns: int) -> None:
         c = self.config
+        if self._last_stamp is not None and stamp_ns <= self._last_stamp:
+            self.frames.drops += 1
+            self.ratelog.warning("late", "late frame dropped: stamp %d <= last %d", stamp_ns, self._last_stamp)
+            return
         if c.max_rate_hz > 0 and self._last_stamp is not None and stamp_ns - self._last_stamp < 1e9 / c.max_rate_hz:
-            self.dropped += 1
+            self.frames.drops += 1
             return
         try:
             msg = self.ingest.process(image, stamp_ns, self.seq)
         except ValueError as e:
+            self.frames.drops += 1
             self.health.error(str(e))
             return
         self._last_stamp = stamp_ns

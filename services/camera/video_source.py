@@ -1,6 +1,8 @@
 """OpenCV VideoCapture source: a device index, a video file, or a GStreamer/RTSP URL."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 
@@ -21,6 +23,9 @@ class VideoSource:
         self.cap = open_capture(source)
         self.use_device_timestamp = use_device_timestamp
         self.failures = 0
+        fps = self.cap.get(cv2.CAP_PROP_FPS) if Path(source).is_file() else 0.0
+        #: frame period of a video file [s] (0 for devices and streams, which pace themselves)
+        self.file_period_s = 1.0 / fps if fps > 0 else 0.0
 
     def read(self) -> tuple[np.ndarray, int | None] | None:
         ok, image = self.cap.read()

@@ -1,0 +1,107 @@
+"""`contractflight camera` as a real process on a real Zenoh session: ingest of a video
+file written with cv2.VideoWriter, and of the sim camera topic, with dropped and late
+frames counted in its Health."""
+from __future__ import annotations
+
+import time
+
+import cv2
+import numpy as np
+import tomli_w
+
+from schemas.messages import CameraFrame, CameraInfo
+from services.sim.camera_render import GroundCamera
+from tests.bus_probe import BusProbe, wait_running
+from tests.procs import spawn, stop
+
+LEVEL_Q = (1.0, 0.0, 0.0, 0.0)
+
+
+def _source_stats(health, source: str):
+    h = health.messages()[-1]
+    return next(t for t in h.topics if t.key == f"source:{source}")
+
+
+def test_camera_node_publishes_a_video_file_as_stamped_mono8_frames_with_camera_info(tmp_path):
+    camera = GroundCamera()
+    video = tmp_path / "flight.avi"
+    n, fps = 30, 20.0
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), fps, (640, 480))
+    for k in range(n):
+        writer.write(cv2.cvtColor(camera.render((0.02 * k, 0.0, -1.0), LEVEL_Q), cv2.COLOR_GRAY2BGR))
+    writer.release()
+    cfg = tmp_path / "camera.toml"
+    cfg.write_text(tomli_w.dumps({"source": str(video), "latency_s": 0.01, "width_px": 320}))
+    with BusProbe("vcam") as probe:
+        health = probe.health("camera")
+        frames, infos = probe.collect("camera/frame"), probe.collect("camera/info")
+        proc = spawn("camera", "--config", str(cfg), "--vehicle", "vcam", "--connect", probe.endpoint)
+        try:
+            wait_running(health, proc)  # the reader may start before the probe hears it: count from Health
+            assert health.wait_for(lambda h: any(t.key == f"source:{video}" and t.count >= n for t in h[-1].topics),
+                                   15.0), health.messages()[-1]
+            time.sleep(1.2)  # one more Health after the last frame
+            assert proc.poll() is None
+        finally:
+            rc, _ = stop(proc)
+    assert rc == 0
+    src = _source_stats(health, str(video))
+    got = frames.snapshot()
+    assert src.count == n
+    assert len(got) <= src.count - src.drops
+    assert len(got) >= 0.5 * n, f"{len(got)} of {n} frames published, {src.drops} dropped"
+    f: CameraFrame = got[-1][1]
+    assert (f.width, f.height, f.step, f.encoding, len(f.data)) == (320, 240, 320, "mono8", 320 * 240)
+    stamps = [m.stamp_ns for _, m in got]
+    assert all(b > a for a, b in zip(stamps, stamps[1:]))
+    assert all(m.stamp_ns <= t for t, m in got), "exposure stamp after arrival"
+    gaps = np.diff(stamps) / 1e9
+    assert abs(np.median(gaps) - 1 / fps) < 0.01, "file played at its own frame rate"
+    info: CameraInfo = infos.messages()[-1]
+    assert (info.width, info.height, info.rectified) == (320, 240, True)
+    assert info.k[0] == 320.0  # no calibration: pinhole f = native width 640, halved by the downsize
+    img = np.frombuffer(f.data, np.uint8).reshape(240, 320)
+    assert img.std() > 10, "a rendered ground, not a blank frame"
+    print(f"camera file: {src.count} read, {src.drops} dropped, {len(got)} received, "
+          f"median gap {np.median(gaps) * 1e3:.1f} ms")
+
+
+def test_camera_node_on_the_sim_topic_counts_frames_without_info_and_late_frames(tmp_path):
+    camera = GroundCamera()
+    cfg = tmp_path / "camera.toml"
+    cfg.write_text(tomli_w.dumps({"source": "sim"}))
+    with BusProbe("vsim") as probe:
+        health = probe.health("camera")
+        frames, infos = probe.collect("camera/frame"), probe.collect("camera/info")
+        frame_pub, info_pub = probe.publisher("sim/camera"), probe.publisher("sim/camera_info")
+        proc = spawn("camera", "--config", str(cfg), "--vehicle", "vsim", "--connect", probe.endpoint)
+        try:
+            wait_running(health, proc)
+            image = camera.render((0.0, 0.0, -1.0), LEVEL_Q)
+
+            def put(stamp_ns: int) -> None:
+                frame_pub.put(CameraFrame(stamp_ns=stamp_ns, width=640, height=480, step=640, data=image.tobytes()))
+                time.sleep(0.05)
+
+            put(1_000)  # before any CameraInfo: dropped
+            info_pub.put(camera.camera_info())
+            time.sleep(0.2)
+            t0 = time.monotonic_ns()
+            for k in range(10):
+                put(t0 + k * 50_000_000)
+            put(t0 + 3 * 50_000_000)  # late: older than the last published frame
+            for k in range(10, 15):
+                put(t0 + k * 50_000_000)
+            assert health.wait_for(lambda h: h[-1].uptime_s > 0 and any(
+                t.key == "source:sim" and t.count == 17 for t in h[-1].topics), 5.0)
+            time.sleep(1.1)  # camera/info re-sent every second
+            assert proc.poll() is None
+        finally:
+            rc, _ = stop(proc)
+    assert rc == 0
+    src = _source_stats(health, "sim")
+    assert (src.count, src.drops) == (17, 2)
+    stamps = [m.stamp_ns for m in frames.messages()]
+    assert stamps == [t0 + k * 50_000_000 for k in range(15)]
+    assert len(infos.messages()) >= 2
+    assert infos.messages()[-1].k == camera.camera_info().k
