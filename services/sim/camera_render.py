@@ -9,6 +9,13 @@ tile wraps, so the ground is infinite. Then exposure gain jitter, optional Gauss
 and additive noise taken from a precomputed noise bank (drawing 300k normals per frame
 would cost more than the warp).
 
+Speed (tests/bench/bench_sim.py): the texel map is shifted by whole tiles so that the
+frame's footprint starts inside the tile, and each level carries ``texture_margin_px``
+texels of wrap-around (services/sim/ground_texture.py); when the footprint fits, the
+warp reads real texels only and never takes OpenCV's per-pixel BORDER_WRAP path. Frames
+that see the sky or a footprint wider than the margin use BORDER_WRAP (same pixels,
+slower). The post-warp steps work in place on the warped frame.
+
 Conventions (DESIGN.md §2): position NED [m], q_wxyz body FRD -> world NED; the camera
 optical frame is x right, y down, z along the optical axis; ``q_body_cam`` rotates it
 into body FRD (default: optical axis along body +z, image top towards body +x).
@@ -43,6 +50,10 @@ class CameraRenderConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=Tru
     exposure_jitter: std of the multiplicative exposure gain (0.02 = 2 %).
     min_altitude_m: altitudes below this are rendered as this (camera on the ground).
     sky_gray: value of pixels whose ray misses the ground (above the horizon).
+    texture_margin_px: wrap-around texels stored right of / below every pyramid level so
+        that footprints up to tile + margin wide warp without border handling (speed
+        only, the image is the same; memory (tile + margin)^2 bytes per level). A nadir
+        640x480 footprint is < 1280 texels wide at any altitude below the top level.
     """
 
     fx_px: float = 400.0
@@ -62,6 +73,7 @@ class CameraRenderConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=Tru
     exposure_jitter: float = 0.01
     min_altitude_m: float = 0.05
     sky_gray: int = 255
+    texture_margin_px: int = 1536
 
 
 def _quat_wxyz_to_matrix(q_wxyz: np.ndarray) -> np.ndarray:
@@ -85,11 +97,16 @@ class GroundCamera:
         self.K = np.array([[c.fx_px, 0.0, c.cx_px], [0.0, c.fy_px, c.cy_px], [0.0, 0.0, 1.0]])
         self.R_bc = _quat_wxyz_to_matrix(np.asarray(c.q_body_cam))
         self.t_bc = np.asarray(c.t_body_cam_m, dtype=float)
-        self.pyramid = texture_pyramid(c.seed, c.texture_size_px, c.texture_m_per_px, c.shapes_per_m2)
+        self._padded = texture_pyramid(c.seed, c.texture_size_px, c.texture_m_per_px, c.shapes_per_m2,
+                                       margin_px=max(c.texture_margin_px, 0))
+        #: the tiles themselves (views into the padded levels), texel (col, row)
+        self.pyramid = tuple(lvl[:lvl.shape[0] - max(c.texture_margin_px, 0),
+                                 :lvl.shape[1] - max(c.texture_margin_px, 0)] for lvl in self._padded)
         self.rng = np.random.default_rng(c.seed + 1)
-        corners_px = np.array([[0, 0, 1], [c.width_px - 1, 0, 1],
-                               [0, c.height_px - 1, 1], [c.width_px - 1, c.height_px - 1, 1.0]]).T
-        self._corner_rays = np.linalg.inv(self.K) @ corners_px
+        self._corners_px = np.array([[0, 0, 1], [c.width_px - 1, 0, 1],
+                                     [0, c.height_px - 1, 1], [c.width_px - 1, c.height_px - 1, 1.0]]).T
+        self._K_inv = np.linalg.inv(self.K)
+        self._corner_rays = self._K_inv @ self._corners_px
         self._noise_pos, self._noise_neg = self._make_noise_bank(np.random.default_rng(c.seed + 2))
 
     def _make_noise_bank(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -139,20 +156,41 @@ class GroundCamera:
         # texel (col, row) -> ground: x north = row * s, y east = col * s
         T_gt = np.array([[0.0, s, 0.0], [s, 0.0, 0.0], [0.0, 0.0, 1.0]])
         H_ti = np.linalg.inv(H_ig @ T_gt)  # image -> texel (the map warpPerspective samples)
-        img = cv2.warpPerspective(self.pyramid[level], H_ti, (c.width_px, c.height_px),
-                                  flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                                  borderMode=cv2.BORDER_WRAP)
         R_wc = _quat_wxyz_to_matrix(q) @ self.R_bc
-        if np.any((R_wc @ self._corner_rays)[2] <= 1e-3):
+        sky = bool(np.any((R_wc @ self._corner_rays)[2] <= 1e-3))
+        img = self._warp(level, H_ti, sky)
+        if sky:
             self._paint_sky(img, R_wc)
         return img
 
-    def _paint_sky(self, img: np.ndarray, R_wc: np.ndarray) -> None:
-        """Pixels whose ray goes above the horizon see the sky, not a mirrored ground."""
+    def _warp(self, level: int, H_ti: np.ndarray, sky: bool) -> np.ndarray:
+        """Warp of pyramid level ``level`` by H_ti (image -> texel), shifted by whole tiles
+        so the footprint starts inside the tile; in-bounds fast path when it fits the margin."""
         c = self.config
-        u, v = np.meshgrid(np.arange(c.width_px), np.arange(c.height_px))
-        rays = np.linalg.inv(self.K) @ np.stack((u.ravel(), v.ravel(), np.ones(u.size)))
-        img.reshape(-1)[(R_wc @ rays)[2] <= 1e-3] = c.sky_gray
+        tile = self.pyramid[level]
+        n_rows, n_cols = tile.shape
+        src, border = tile, cv2.BORDER_WRAP
+        corners = H_ti @ self._corners_px
+        if not sky and np.all(corners[2] > 0):
+            col, row = corners[0] / corners[2], corners[1] / corners[2]
+            c0, r0 = math.floor(col.min() / n_cols) * n_cols, math.floor(row.min() / n_rows) * n_rows
+            H_ti = np.array([[1.0, 0.0, -c0], [0.0, 1.0, -r0], [0.0, 0.0, 1.0]]) @ H_ti
+            padded = self._padded[level]
+            if col.max() - c0 + 2 < padded.shape[1] and row.max() - r0 + 2 < padded.shape[0]:
+                src, border = padded, cv2.BORDER_REPLICATE
+        return cv2.warpPerspective(src, H_ti, (c.width_px, c.height_px),
+                                   flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=border)
+
+    def _paint_sky(self, img: np.ndarray, R_wc: np.ndarray) -> None:
+        """Pixels whose ray goes above the horizon see the sky, not a mirrored ground.
+
+        The ray's world z is linear in the pixel: z(u, v) = a u + b v + d with
+        (a, b, d) = row 2 of R_wc K^-1, so the sky is a half-plane of the image.
+        """
+        c = self.config
+        a, b, d = (R_wc @ self._K_inv)[2]
+        z = a * np.arange(c.width_px)[None, :] + (b * np.arange(c.height_px) + d)[:, None]
+        img[z <= 1e-3] = c.sky_gray
 
     def render(self, position_ned_m: np.ndarray, q_wxyz: np.ndarray,
                rng: np.random.Generator | None = None) -> np.ndarray:
@@ -162,12 +200,13 @@ class GroundCamera:
         img = self.render_clean(position_ned_m, q_wxyz)
         if c.exposure_jitter > 0:
             gain = 1.0 + c.exposure_jitter * float(rng.standard_normal())
-            img = cv2.convertScaleAbs(img, alpha=gain, beta=0.0)
+            cv2.convertScaleAbs(img, dst=img, alpha=gain, beta=0.0)
         if c.blur_sigma_px > 0:
-            img = cv2.GaussianBlur(img, (0, 0), c.blur_sigma_px)
+            cv2.GaussianBlur(img, (0, 0), c.blur_sigma_px, dst=img)
         if c.noise_std > 0:
             k = int(rng.integers(0, self._NOISE_BANK))
             dy, dx = (int(v) for v in rng.integers(0, self._NOISE_PAD, 2))
             win = (slice(dy, dy + c.height_px), slice(dx, dx + c.width_px))
-            img = cv2.subtract(cv2.add(img, self._noise_pos[k][win]), self._noise_neg[k][win])
+            cv2.add(img, self._noise_pos[k][win], dst=img)
+            cv2.subtract(img, self._noise_neg[k][win], dst=img)
         return img

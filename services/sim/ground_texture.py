@@ -4,7 +4,11 @@ over a smooth background, so that corners exist from 0.3 m to tens of metres of 
 
 The texture tiles seamlessly (shapes near an edge are drawn wrapped), so the ground is
 infinite when sampled with ``cv2.BORDER_WRAP``. ``texture_pyramid`` caches the image
-and its 2x-down levels per (seed, size, density): building it costs ~1 s once.
+and its 2x-down levels per (seed, size, density, margin): building it costs ~1 s once.
+With ``margin_px > 0`` each level also carries, right of and below the tile, margin_px
+texels of its own wrap-around: a window that starts inside the tile and is at most
+margin_px wider than the tile then reads real texels only, and OpenCV's remap keeps to
+its vectorised in-bounds path (its per-pixel BORDER_WRAP path costs ~5x more).
 """
 from __future__ import annotations
 
@@ -80,13 +84,19 @@ def make_texture(seed: int, size_px: int, m_per_px: float, shapes_per_m2: float)
 
 @functools.lru_cache(maxsize=4)
 def texture_pyramid(seed: int, size_px: int, m_per_px: float, shapes_per_m2: float,
-                    levels: int = 6) -> tuple[np.ndarray, ...]:
-    """Level 0 is the texture; level L has texel size m_per_px * 2**L (cv2.pyrDown)."""
+                    levels: int = 6, margin_px: int = 0) -> tuple[np.ndarray, ...]:
+    """Level 0 is the texture; level L has texel size m_per_px * 2**L (cv2.pyrDown).
+
+    Level L is (n_L + margin_px, n_L + margin_px) uint8, n_L = size_px >> L: the tile
+    is ``level[:n_L, :n_L]`` and the rest repeats it (``np.pad`` mode "wrap").
+    """
     pyr = [make_texture(seed, size_px, m_per_px, shapes_per_m2)]
     for _ in range(levels - 1):
         if pyr[-1].shape[0] < 64:
             break
         pyr.append(cv2.pyrDown(pyr[-1], borderType=cv2.BORDER_WRAP))
+    if margin_px > 0:
+        pyr = [np.pad(level, ((0, margin_px), (0, margin_px)), mode="wrap") for level in pyr]
     for level in pyr:
         level.setflags(write=False)
     return tuple(pyr)
