@@ -48,6 +48,7 @@ class VoNode(Node):
         self.subscribe(Contract, self.on_contract)
         self.vo: ContractVo | None = None
         self.injected: InjectedEstimator | None = None
+        self._early_contract: Contract | None = None
         if c.estimator == "injected":
             self.injected = InjectedEstimator(self.profile, np.random.default_rng(c.seed), c.injected, c.initial_mode)
             self.subscribe(GroundTruth, self.on_truth)
@@ -60,10 +61,12 @@ class VoNode(Node):
         self.subscribe(c.frame_topic, self.on_frame, latest=True)
 
     def on_contract(self, msg: Contract) -> None:
+        target = self.injected or self.vo
+        if target is None:  # VO not built yet (no CameraInfo): applied when it is
+            self._early_contract = msg
+            return
         try:
-            target = self.injected or self.vo
-            if target is not None:
-                target.request_mode(msg.mode_id, msg.from_frame_seq)
+            target.request_mode(msg.mode_id, msg.from_frame_seq)
         except KeyError as e:
             self.health.error(str(e))
 
@@ -71,6 +74,8 @@ class VoNode(Node):
         if self.vo is None:
             self.vo = ContractVo(info, modes_from_profile(self.profile), self.config.vo,
                                  self.config.initial_mode, self.config.initial_position_ned_m)
+            if self._early_contract is not None:
+                self.on_contract(self._early_contract)
 
     def on_attitude(self, msg: AttitudeSample) -> None:
         self.attitude = msg
@@ -90,9 +95,9 @@ class VoNode(Node):
         self.health.flag("deadline_missed", not est.deadline_met)
 
     def on_truth(self, truth: GroundTruth) -> None:
-        if self.injected.on_truth(truth) is not None:
-            release = self.injected.next_release_ns()
-            self.at(release, self.release)
+        est = self.injected.on_truth(truth)
+        if est is not None:  # its own release time: the queue head may be older (delta > T)
+            self.at(est.stamp_ns + int(round(est.deadline_s * 1e9)), self.release)
 
     def release(self, now_ns: int) -> None:
         for est in self.injected.due(now_ns):

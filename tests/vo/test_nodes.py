@@ -139,10 +139,10 @@ def _fly_frames(pubs: tuple, camera: GroundCamera, start_ned_m, velocity_ned_mps
     return truth
 
 
-def test_vo_node_tracks_rendered_frames_and_survives_garbage_frames(tmp_path):
+def test_vo_node_tracks_rendered_frames_honours_an_early_contract_and_survives_garbage_frames(tmp_path):
     camera = GroundCamera(CameraRenderConfig(blur_sigma_px=0.6))
     cfg = _write_toml(tmp_path / "vo.toml", {
-        "estimator": "vo", "profile": _relaxed_profile(tmp_path / "profile.toml", 0.04), "initial_mode": 4,
+        "estimator": "vo", "profile": _relaxed_profile(tmp_path / "profile.toml", 0.04), "initial_mode": 3,
         "frame_topic": "camera/frame", "info_topic": "camera/info", "initial_position_ned_m": [0.0, 0.0, -1.0]})
     with BusProbe("vvo") as probe:
         health = probe.health("vo")
@@ -153,6 +153,9 @@ def test_vo_node_tracks_rendered_frames_and_survives_garbage_frames(tmp_path):
         proc = spawn("vo", "--config", cfg, "--vehicle", "vvo", "--connect", probe.endpoint)
         try:
             wait_running(health, proc)
+            # a Contract that comes before any CameraInfo still holds from its frame on
+            probe.publisher(Contract).put(Contract(mode_id=4, from_frame_seq=0, delta_s=0.04, epsilon_m=0.01))
+            time.sleep(0.2)
             info_pub.put(camera.camera_info())
             time.sleep(0.3)
             # hover 1 s, then 0.3 m/s north-east for 2 s
