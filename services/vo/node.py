@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Literal
+from typing import Annotated, Literal
 
 import msgspec
+from msgspec import Meta
 import numpy as np
 
 from schemas.messages import AttitudeSample, CameraFrame, CameraInfo, Contract, GroundTruth, RangeSample, VoEstimate
@@ -22,7 +23,11 @@ class VoNodeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """estimator: "vo" (visual odometry) or "injected" (truth + profiled delay/error).
     profile: contract profile TOML (modes: knobs, delta, sigma). initial_mode: first mode.
     frame_topic / info_topic: where frames and their CameraInfo come from.
-    seed: RNG seed of the injected errors. initial_position_ned_m: VO start [m]."""
+    seed: RNG seed of the injected errors. initial_position_ned_m: VO start [m].
+    downstream_budget_s: time kept after an injected estimate's release for fusion, the
+    MPC and the bus, so that the setpoint reaches the actuator by apply_at = t_s,k + delta_k
+    (the contract's delta spans frame -> actuation, DESIGN.md §1): release at
+    stamp + delta - budget [s]."""
 
     estimator: Literal["vo", "injected"] = "vo"
     profile: str = "deploy/profiles/sim-vo.toml"
@@ -31,6 +36,7 @@ class VoNodeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     info_topic: str = "camera/info"
     seed: int = 0
     initial_position_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    downstream_budget_s: Annotated[float, Meta(ge=0.0, lt=0.02)] = 0.006
     vo: VoConfig = msgspec.field(default_factory=VoConfig)
     injected: InjectedConfig = msgspec.field(default_factory=InjectedConfig)
 
@@ -45,6 +51,7 @@ class VoNode(Node):
         c = self.config
         self.profile = load_profile(c.profile)
         self.pub = self.publisher(VoEstimate)
+        self._budget_ns = int(round(c.downstream_budget_s * 1e9))
         self.subscribe(Contract, self.on_contract)
         self.vo: ContractVo | None = None
         self.injected: InjectedEstimator | None = None
@@ -97,10 +104,10 @@ class VoNode(Node):
     def on_truth(self, truth: GroundTruth) -> None:
         est = self.injected.on_truth(truth)
         if est is not None:  # its own release time: the queue head may be older (delta > T)
-            self.at(est.stamp_ns + int(round(est.deadline_s * 1e9)), self.release)
+            self.at(est.stamp_ns + int(round(est.deadline_s * 1e9)) - self._budget_ns, self.release)
 
     def release(self, now_ns: int) -> None:
-        for est in self.injected.due(now_ns):
+        for est in self.injected.due(now_ns + self._budget_ns):
             self.pub.put(est)
 
 
