@@ -48,6 +48,8 @@ from services.runtime.stats import Stats
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 #: default bound of a subscription queue [messages]
 DEFAULT_QUEUE = 64
+#: time spent serving already-queued messages after a stop request [s]
+DRAIN_ON_STOP_S = 0.3
 #: ``on_command`` returns this to answer later with ``Node.reply`` (e.g. after a device's ack)
 DEFERRED = ("deferred", "")
 
@@ -148,21 +150,26 @@ class Node:
         zcfg = self.stack.zenoh
         with open_session(zcfg) as session:
             self.bus = Bus(session, self.vehicle, self.stats, shm=zcfg.shm)
-            token = declare_alive(session, self.vehicle, self.service)
+            token = None
             try:
                 self._declare_runtime_topics()
                 self.setup()
+                # alive only once every input is subscribed: whoever waits for the token
+                # may publish to us at once
+                token = declare_alive(session, self.vehicle, self.service)
                 self.health.state = "running"
                 reporter = threading.Thread(target=self._health_loop, name=f"{self.service}-health",
                                             daemon=True)
                 reporter.start()
                 self._serve()
+                self._drain(DRAIN_ON_STOP_S)
             finally:
                 self.health.state = "stopping"
                 try:
                     self.teardown()
                 finally:
-                    token.undeclare()
+                    if token is not None:
+                        token.undeclare()
                     self.bus.close()
         return 0
 
@@ -185,6 +192,16 @@ class Node:
             if item is not None:
                 slot, msg = item
                 self._guarded(slot.callback, msg)
+
+    def _drain(self, budget_s: float) -> None:
+        """Serve what is already queued at stop (a recorder keeps its tail), for at most budget_s."""
+        deadline = time.monotonic() + budget_s
+        while time.monotonic() < deadline:
+            item = self._inbox.pop(0.0)
+            if item is None:
+                return
+            slot, msg = item
+            self._guarded(slot.callback, msg)
 
     def _run_due_timers(self, now: int) -> int | None:
         next_due = None
