@@ -42,6 +42,7 @@ class MpcNode(Node):
             self.pub_sp.put(out.setpoint)
             self.u_prev = out.u
         self.health.flag("mpc_fallback", bool(out.status.fallback))
+        self.health.flag("nan_estimate", "nan_estimate" in out.status.flags)
         self.mode_k = out.contract.mode_id
         self.pub_contract.put(out.contract)
         self.pub_status.put(out.status)

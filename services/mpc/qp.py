@@ -121,7 +121,7 @@ class ModeQP:
 
     The per-step calls go to the OSQP extension object directly when it is there (the
     Python wrapper's update() and solve() copy the vectors and rebuild an info namespace:
-    ~15 us per QP, a quarter of a step's Python overhead); otherwise to the public API."""
+    ~15 us per QP, a third of the selector's Python overhead); otherwise to the public API."""
 
     def __init__(self, design: Design, i: int, j: int, config: MpcConfig):
         self.data = build_qp_data(design, i, j, config)

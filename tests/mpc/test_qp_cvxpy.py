@@ -57,3 +57,16 @@ def test_default_solver_settings_stay_close_to_cvxpy(robust, config):
     value, u = cvxpy_qp(robust, 1, 1, config, x_hat, np.zeros(3), ref)
     assert res.cost == pytest.approx(value, rel=1e-2)
     np.testing.assert_allclose(res.u[0], u[0], atol=5e-3)
+
+
+def test_direct_extension_calls_give_the_public_api_result(robust, config):
+    """ModeQP's fast path (the OSQP extension object) and its public-API fallback agree."""
+    fast, public = ModeQP(robust, 2, 3, config), ModeQP(robust, 2, 3, config)
+    public._ext = None
+    ref = spiral().horizon(3.0, robust.horizon, robust.period_s)
+    x_hat = np.array([0.4, 0.1, -1.1, 0.3, -0.2, 0.0])
+    for u_prev in (np.zeros(3), np.array([0.02, -0.05, 0.4])):
+        a, b = fast.solve(x_hat, u_prev, ref), public.solve(x_hat, u_prev, ref)
+        assert a.ok and b.ok
+        assert a.cost == pytest.approx(b.cost, rel=1e-12)
+        np.testing.assert_allclose(a.u, b.u, atol=1e-12)

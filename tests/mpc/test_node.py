@@ -1,0 +1,150 @@
+"""`contractflight mpc run` as a real process on a real Zenoh session: each StateEstimate
+for frame k (a hover at 1 m) gives an AttitudeSetpoint applied at t_s,k + delta_k, a
+Contract from frame k + 1 and a ControllerStatus; a NaN estimate gives no setpoint and a
+flag; SIGTERM ends it within a second."""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from pathlib import Path
+
+import msgspec
+import pytest
+import tomli_w
+
+from schemas import StateEstimate
+from schemas.messages import AttitudeSetpoint, Contract, ControllerStatus, Health
+from schemas.stack import ZenohConfig
+from services.runtime.bus import Bus
+from services.runtime.liveliness import LivelinessWatcher
+from services.runtime.session import open_session
+from tests.mpc.conftest import PROFILE
+from tests.procs import free_endpoint, spawn, stop
+
+VEHICLE = "mpctest"
+HOVER_NED_M = (0.0, 0.0, -1.0)
+#: the node builds (or loads) its sets before it subscribes; a cold cache takes seconds
+STARTUP_S = 120.0
+PERIOD_NS = 50_000_000
+
+
+class Inbox:
+    """What the test's subscribers received, by type, with a condition to wait on."""
+
+    def __init__(self) -> None:
+        self.got: dict[type, list] = {AttitudeSetpoint: [], Contract: [], ControllerStatus: [],
+                                      Health: []}
+        self.cond = threading.Condition()
+
+    def sink(self, msg) -> None:
+        with self.cond:
+            self.got[type(msg)].append(msg)
+            self.cond.notify_all()
+
+    def wait(self, pred, timeout_s: float):
+        """The first message for which pred(inbox) returns not None, or None at timeout."""
+        deadline = time.monotonic() + timeout_s
+        with self.cond:
+            while (found := pred(self)) is None:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return None
+                self.cond.wait(left)
+            return found
+
+    def status_for(self, k: int):
+        return lambda box: next((s for s in box.got[ControllerStatus] if s.frame_seq == k), None)
+
+
+def _config_file(tmp_path: Path, config) -> Path:
+    """The test's MPC config: its warm set cache, a hover reference at 1 m."""
+    traj = tmp_path / "hover.toml"
+    traj.write_text(tomli_w.dumps({"name": "hover", "waypoints": [
+        {"t_s": 0.0, "position_ned_m": list(HOVER_NED_M), "velocity_ned_mps": [0.0] * 3},
+        {"t_s": 60.0, "position_ned_m": list(HOVER_NED_M), "velocity_ned_mps": [0.0] * 3}]}))
+    cfg = msgspec.structs.replace(config, trajectory=str(traj),
+                                  profile_path=str(Path(PROFILE).resolve()))
+    path = tmp_path / "mpc.toml"
+    path.write_text(tomli_w.dumps(msgspec.to_builtins(cfg)))
+    return path
+
+
+def _estimate(k: int, stamp_ns: int, mode_id: int, position=HOVER_NED_M) -> StateEstimate:
+    return StateEstimate(stamp_ns=stamp_ns, position_ned_m=position, velocity_ned_mps=(0.0,) * 3,
+                         covariance=[0.0] * 36, kind="frame", frame_seq=k, mode_id=mode_id)
+
+
+def _wait_until_serving(pub, box: Inbox, proc, t0_ns: int, mode_id: int) -> int:
+    """Publish estimates for frames 0, 1, ... until the node answers one; returns the next k."""
+    deadline = time.monotonic() + STARTUP_S
+    k = 0
+    while time.monotonic() < deadline and proc.poll() is None:
+        pub.put(_estimate(k, t0_ns + k * PERIOD_NS, mode_id))
+        if box.wait(box.status_for(k), 0.2) is not None:
+            return k + 1
+        k += 1
+    raise AssertionError(f"the MPC node never answered (exit code {proc.poll()})")
+
+
+@pytest.fixture
+def node(tmp_path, robust, config):
+    """The running node (its sets already in the session's cache), a bus, the inbox."""
+    path = _config_file(tmp_path, config)
+    ep = free_endpoint()
+    log = (tmp_path / "mpc.log").open("w")
+    with open_session(ZenohConfig(listen=[ep])) as session:
+        bus = Bus(session, VEHICLE)
+        box = Inbox()
+        for t in (AttitudeSetpoint, Contract, ControllerStatus):
+            bus.subscribe(t, box.sink)
+        bus.subscribe("health/{service}", box.sink, service="mpc")
+        watcher = LivelinessWatcher(session, VEHICLE)
+        proc = spawn("mpc", "run", "--config", str(path), "--connect", ep, "--vehicle", VEHICLE,
+                     stdout=log)
+        try:
+            yield proc, bus, box, watcher
+        finally:
+            stop(proc)
+            log.close()
+            bus.close()
+
+
+def test_mpc_node_answers_each_frame_flags_nan_and_exits_on_sigterm(node, profile, tmp_path):
+    proc, bus, box, watcher = node
+    pub = bus.publisher(StateEstimate)
+    mode_id = profile.usable_modes()[-1].id
+    assert watcher.wait_for("mpc", True, 30), (tmp_path / "mpc.log").read_text()
+    t0_ns = time.time_ns()
+    k0 = _wait_until_serving(pub, box, proc, t0_ns, mode_id)
+    delta_ns = {m.id: round(m.delta_s * 1e9) for m in profile.usable_modes()}
+    for k in range(k0, k0 + 10):
+        stamp = t0_ns + k * PERIOD_NS
+        pub.put(_estimate(k, stamp, mode_id))
+        status = box.wait(box.status_for(k), 10.0)
+        assert status is not None, f"no ControllerStatus for frame {k}"
+        sp = box.wait(lambda b: next((s for s in b.got[AttitudeSetpoint] if s.frame_seq == k),
+                                     None), 2.0)
+        contract = box.wait(lambda b: next((c for c in b.got[Contract]
+                                            if c.from_frame_seq == k + 1), None), 2.0)
+        assert sp is not None and contract is not None
+        assert sp.stamp_ns == stamp and sp.mode_id == mode_id
+        assert sp.apply_at_ns == stamp + delta_ns[mode_id]
+        assert max(abs(sp.roll_rad), abs(sp.pitch_rad)) < 0.02  # hover: level
+        assert abs(sp.thrust_accel_mps2) < 0.2
+        assert contract.mode_id == status.chosen_mode and contract.mode_id in delta_ns
+        assert status.fallback == "" and all(status.feasible)
+        assert len(status.costs) == len(delta_ns)
+        mode_id = contract.mode_id  # the next frame runs under the contract just given
+    k_nan = k0 + 10
+    pub.put(_estimate(k_nan, t0_ns + k_nan * PERIOD_NS, mode_id, (math.nan, 0.0, -1.0)))
+    status = box.wait(box.status_for(k_nan), 10.0)
+    assert status is not None and "nan_estimate" in status.flags and status.fallback == "hold"
+    health = box.wait(lambda b: next((h for h in b.got[Health] if "nan_estimate" in h.flags),
+                                     None), 3.0)
+    assert health is not None and health.state == "degraded"
+    time.sleep(0.3)
+    assert not [s for s in box.got[AttitudeSetpoint] if s.frame_seq == k_nan]
+    rc, took = stop(proc)
+    assert rc == 0, (tmp_path / "mpc.log").read_text()
+    assert took < 1.0, f"took {took:.2f} s to exit"
