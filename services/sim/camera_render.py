@@ -45,7 +45,8 @@ class CameraRenderConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=Tru
     texture_size_px: side of the square ground tile [texel]; texture_m_per_px: texel size [m].
     shapes_per_m2: density of synthetic features on the mat [1/m^2].
     seed: seed of the mat and of the default noise generator.
-    noise_std: additive Gaussian pixel noise std [gray levels, 0..255].
+    noise_std: additive Gaussian pixel noise std [gray levels, 0..255]; each draw is
+        rounded to an integer and clipped to -128..127 (a bank stored as uint8 + 128).
     blur_sigma_px: Gaussian blur std (defocus) [px], 0 = none.
     exposure_jitter: std of the multiplicative exposure gain (0.02 = 2 %).
     min_altitude_m: altitudes below this are rendered as this (camera on the ground).
@@ -90,6 +91,7 @@ class GroundCamera:
 
     _NOISE_BANK = 4
     _NOISE_PAD = 32
+    _NOISE_BIAS = 128
 
     def __init__(self, config: CameraRenderConfig | None = None) -> None:
         self.config = config or CameraRenderConfig()
@@ -107,16 +109,14 @@ class GroundCamera:
                                      [0, c.height_px - 1, 1], [c.width_px - 1, c.height_px - 1, 1.0]]).T
         self._K_inv = np.linalg.inv(self.K)
         self._corner_rays = self._K_inv @ self._corners_px
-        self._noise_pos, self._noise_neg = self._make_noise_bank(np.random.default_rng(c.seed + 2))
+        self._noise = self._make_noise_bank(np.random.default_rng(c.seed + 2))
 
-    def _make_noise_bank(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        """Additive noise split into saturating positive / negative uint8 parts."""
+    def _make_noise_bank(self, rng: np.random.Generator) -> np.ndarray:
+        """Additive noise, rounded, as uint8 with a bias of 128 (one saturating addWeighted)."""
         c = self.config
         shape = (self._NOISE_BANK, c.height_px + self._NOISE_PAD, c.width_px + self._NOISE_PAD)
         noise = rng.normal(0.0, c.noise_std, shape)
-        pos = np.clip(np.round(noise), 0, 255).astype(np.uint8)
-        neg = np.clip(np.round(-noise), 0, 255).astype(np.uint8)
-        return pos, neg
+        return np.clip(np.round(noise) + self._NOISE_BIAS, 0, 255).astype(np.uint8)
 
     def camera_info(self) -> CameraInfo:
         """Intrinsics and mounting of the rendered frames (ideal pinhole: rectified)."""
@@ -129,7 +129,9 @@ class GroundCamera:
 
     def image_from_ground(self, position_ned_m: np.ndarray, q_wxyz: np.ndarray) -> np.ndarray:
         """Homography (3, 3): ground (x, y, 1) [m] -> pixel (u, v, 1), up to scale."""
-        R_wb = _quat_wxyz_to_matrix(q_wxyz)
+        return self._image_from_ground(np.asarray(position_ned_m, dtype=float), _quat_wxyz_to_matrix(q_wxyz))
+
+    def _image_from_ground(self, position_ned_m: np.ndarray, R_wb: np.ndarray) -> np.ndarray:
         p_cam = np.asarray(position_ned_m, dtype=float) + R_wb @ self.t_bc
         p_cam[2] = min(p_cam[2], -self.config.min_altitude_m)
         R_cw = (R_wb @ self.R_bc).T
@@ -150,13 +152,14 @@ class GroundCamera:
         q = np.asarray(q_wxyz, dtype=float)
         if q.shape != (4,) or not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-6:
             raise ValueError(f"q_wxyz must be a non-zero finite quaternion, got {q_wxyz!r}")
-        H_ig = self.image_from_ground(position, q)
+        R_wb = _quat_wxyz_to_matrix(q)
+        H_ig = self._image_from_ground(position, R_wb)
         level = self._level_for(max(-position[2], c.min_altitude_m))
         s = c.texture_m_per_px * (2 ** level)
         # texel (col, row) -> ground: x north = row * s, y east = col * s
         T_gt = np.array([[0.0, s, 0.0], [s, 0.0, 0.0], [0.0, 0.0, 1.0]])
         H_ti = np.linalg.inv(H_ig @ T_gt)  # image -> texel (the map warpPerspective samples)
-        R_wc = _quat_wxyz_to_matrix(q) @ self.R_bc
+        R_wc = R_wb @ self.R_bc
         sky = bool(np.any((R_wc @ self._corner_rays)[2] <= 1e-3))
         img = self._warp(level, H_ti, sky)
         if sky:
@@ -198,15 +201,18 @@ class GroundCamera:
         c = self.config
         rng = self.rng if rng is None else rng
         img = self.render_clean(position_ned_m, q_wxyz)
-        if c.exposure_jitter > 0:
-            gain = 1.0 + c.exposure_jitter * float(rng.standard_normal())
-            cv2.convertScaleAbs(img, dst=img, alpha=gain, beta=0.0)
+        gain = 1.0 + c.exposure_jitter * float(rng.standard_normal()) if c.exposure_jitter > 0 else 1.0
         if c.blur_sigma_px > 0:
+            if gain != 1.0:
+                cv2.convertScaleAbs(img, dst=img, alpha=gain, beta=0.0)
+                gain = 1.0
             cv2.GaussianBlur(img, (0, 0), c.blur_sigma_px, dst=img)
         if c.noise_std > 0:
             k = int(rng.integers(0, self._NOISE_BANK))
             dy, dx = (int(v) for v in rng.integers(0, self._NOISE_PAD, 2))
-            win = (slice(dy, dy + c.height_px), slice(dx, dx + c.width_px))
-            cv2.add(img, self._noise_pos[k][win], dst=img)
-            cv2.subtract(img, self._noise_neg[k][win], dst=img)
+            noise = self._noise[k, dy:dy + c.height_px, dx:dx + c.width_px]
+            # saturate(gain * img + noise): exposure and noise in one pass
+            cv2.addWeighted(img, gain, noise, 1.0, -float(self._NOISE_BIAS), dst=img)
+        elif gain != 1.0:
+            cv2.convertScaleAbs(img, dst=img, alpha=gain, beta=0.0)
         return img

@@ -80,3 +80,30 @@ def test_camera_on_or_below_ground_renders_without_error(camera):
 def test_bad_pose_raises_value_error(camera, position, q):
     with pytest.raises(ValueError):
         camera.render(np.array(position), np.array(q))
+
+
+def test_in_bounds_warp_matches_the_wrapped_warp_across_tile_seams():
+    """The margin is speed only: frames straddling a tile edge (and one whole tile away)
+    equal the BORDER_WRAP rendering of the same pose, up to texel-coordinate rounding."""
+    small = dict(texture_size_px=512, noise_std=0.0, exposure_jitter=0.0)
+    fast = GroundCamera(CameraRenderConfig(**small, texture_margin_px=1536))
+    wrapped = GroundCamera(CameraRenderConfig(**small, texture_margin_px=0))
+    tile_m = 512 * fast.config.texture_m_per_px
+    for p, q in (([tile_m, tile_m, -1.0], LEVEL), ([-0.1, 2.5 * tile_m, -1.3], _q(yaw=0.7, pitch=0.2)),
+                 ([5 * tile_m + 0.3, -3 * tile_m, -4.0], _q(roll=0.3))):
+        a = fast.render_clean(np.array(p), q).astype(int)
+        b = wrapped.render_clean(np.array(p), q).astype(int)
+        diff = np.abs(a - b)
+        assert diff.max() <= 1 and (diff > 0).mean() < 0.005
+    a = fast.render_clean(np.array([0.2, -0.4, -1.0]), LEVEL)
+    b = fast.render_clean(np.array([0.2 + tile_m, -0.4 - 2 * tile_m, -1.0]), LEVEL)
+    assert (np.abs(a.astype(int) - b) > 1).mean() == 0.0
+
+
+def test_exposure_gain_scales_the_frame_before_saturation():
+    cam = GroundCamera(CameraRenderConfig(noise_std=0.0, exposure_jitter=0.05))
+    p = np.array([0.3, 0.1, -1.2])
+    clean = cam.render_clean(p, LEVEL).astype(float)
+    gains = [np.median(cam.render(p, LEVEL, np.random.default_rng(s)).astype(float)[clean > 20] / clean[clean > 20])
+             for s in range(30)]
+    assert np.mean(gains) == pytest.approx(1.0, abs=0.03) and np.std(gains) == pytest.approx(0.05, rel=0.4)
