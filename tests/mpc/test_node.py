@@ -24,7 +24,7 @@ from tests.procs import free_endpoint, spawn, stop
 
 VEHICLE = "mpctest"
 HOVER_NED_M = (0.0, 0.0, -1.0)
-#: the node builds (or loads) its sets before it subscribes; a cold cache takes seconds
+#: the node builds (or loads) its sets in setup, before it is alive; a cold cache takes seconds
 STARTUP_S = 120.0
 PERIOD_NS = 50_000_000
 
@@ -114,7 +114,7 @@ def test_mpc_node_answers_each_frame_flags_nan_and_exits_on_sigterm(node, profil
     proc, bus, box, watcher = node
     pub = bus.publisher(StateEstimate)
     mode_id = profile.usable_modes()[-1].id
-    assert watcher.wait_for("mpc", True, 30), (tmp_path / "mpc.log").read_text()
+    assert watcher.wait_for("mpc", True, STARTUP_S), (tmp_path / "mpc.log").read_text()
     t0_ns = time.time_ns()
     k0 = _wait_until_serving(pub, box, proc, t0_ns, mode_id)
     delta_ns = {m.id: round(m.delta_s * 1e9) for m in profile.usable_modes()}
