@@ -73,26 +73,6 @@ def _ingest_section(flight) -> list[str]:
     return rows
 
 
-def _render_section() -> list[str]:
-    cam = GroundCamera()
-    rng = np.random.default_rng(0)
-    ts, ref = [], []
-    for k in range(300):
-        p, q = np.array([0.01 * k, 0.005 * k, -1.0 - 0.01 * k]), np.array([1.0, 0.0, 0.0, 0.0])
-        t0 = time.perf_counter()
-        cam.render(p, q, rng)
-        ts.append(time.perf_counter() - t0)
-        H = np.linalg.inv(cam.image_from_ground(p, q))
-        t0 = time.perf_counter()
-        cv2.warpPerspective(cam.pyramid[0], H, (640, 480), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
-        ref.append(time.perf_counter() - t0)
-    a, b = _pct(ts), _pct(ref)
-    return ["| renderer | p50 ms | p90 ms | p99 ms |", "|---|---|---|---|",
-            f"| GroundCamera.render 640x480 | {a[0]:.2f} | {a[1]:.2f} | {a[2]:.2f} |",
-            f"| reference: one cv2.warpPerspective | {b[0]:.2f} | {b[1]:.2f} | {b[2]:.2f} |",
-            f"| ratio p50 | {a[0] / b[0]:.2f} | | |"]
-
-
 def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.cfrec"
@@ -102,9 +82,10 @@ def main() -> None:
              "Contract VO compute time per frame (frame arrival to estimate, 640x480, 10 s synthetic",
              "flight at 1 m, modes of deploy/profiles/sim-vo.toml run interleaved), against a plain",
              "cv2 detect+KLT+RANSAC pipeline at the same #C measured in the same run.",
-             "Targets: best mode p90 <= 15 ms, fastest mode p90 <= 5 ms; ingest <= 1 ms per frame;",
-             "renderer p50 <= 1 ms, p99 <= 5 ms.", ""]
-    lines += _vo_section(flight) + [""] + _ingest_section(flight) + [""] + _render_section()
+             "Targets: best mode p90 <= 15 ms, fastest mode p90 <= 5 ms; ingest <= 1 ms per frame.",
+             "(The renderer that makes these frames is measured in the Sim section, against a bare",
+             "cv2.warpPerspective of the same size.)", ""]
+    lines += _vo_section(flight) + [""] + _ingest_section(flight)
     print("\n".join(lines))
 
 
