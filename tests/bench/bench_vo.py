@@ -12,7 +12,6 @@ import numpy as np
 from schemas.messages import CameraInfo
 from schemas.profile import load_profile
 from services.camera.ingest import FrameIngest
-from services.sim.camera_render import GroundCamera
 from services.vo.flight_eval import run_modes_interleaved
 from services.vo.flight_replay import load_flight
 from services.vo.synth_flight import SynthFlightConfig, record_synthetic_flight
