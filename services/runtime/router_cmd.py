@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import threading
 
 from schemas.stack import StackError, ZenohConfig, load_stack
@@ -39,8 +40,10 @@ def main(argv: list[str]) -> int:
     install_signal_handlers(stop.set)
     with session_or_exit(cfg) as session:
         watcher = LivelinessWatcher(session, args.vehicle)
-        log.info("router %s listening on %s", session.zid(), ", ".join(cfg.listen))
-        print(f"router ready: {' '.join(cfg.listen)}", flush=True)
+        where = f"ZENOH_CONFIG={os.environ['ZENOH_CONFIG']}" if os.environ.get("ZENOH_CONFIG") \
+            else " ".join(cfg.listen)
+        log.info("router %s listening on %s", session.zid(), where)
+        print(f"router ready: {where}", flush=True)
         while not stop.wait(0.1):
             pass
         watcher.close()

@@ -63,5 +63,7 @@ def open_session(cfg: ZenohConfig) -> zenoh.Session:
     try:
         return zenoh.open(conf)
     except Exception as e:
-        raise SessionConfigError(f"cannot open zenoh session ({cfg.mode}, listen={cfg.listen}, "
-                                 f"connect={cfg.connect}): {e}") from None
+        env_file = os.environ.get("ZENOH_CONFIG", "")
+        origin = (f"ZENOH_CONFIG={env_file}" if env_file else
+                  f"{cfg.mode}, listen={cfg.listen}, connect={cfg.connect}")
+        raise SessionConfigError(f"cannot open zenoh session ({origin}): {e}") from None
