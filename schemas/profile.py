@@ -11,13 +11,13 @@ state [p, v]. A profile that did not measure them says how they were chosen in
 from __future__ import annotations
 
 import math
-import re
-import tomllib
 from pathlib import Path
 from typing import Annotated, Literal
 
 import msgspec
 from msgspec import Meta
+
+from schemas.toml_io import convert, read_toml
 
 PosFloat = Annotated[float, Meta(gt=0.0)]
 NonNegFloat = Annotated[float, Meta(ge=0.0)]
@@ -125,41 +125,16 @@ def validate_profile(profile: ContractProfile) -> ContractProfile:
 
 
 def _convert(data: object, origin: str) -> ContractProfile:
-    try:
-        profile = msgspec.convert(data, ContractProfile)
-    except msgspec.ValidationError as e:
-        raise ProfileError(f"{origin}: {_describe(str(e), data)}") from None
+    profile = convert(data, ContractProfile, origin, ProfileError)
     try:
         return validate_profile(profile)
     except ProfileError as e:
         raise ProfileError(f"{origin}: {e}") from None
 
 
-def _describe(message: str, data: object) -> str:
-    """msgspec says '... - at `$.modes[0].delta_s`'; lead with the field and its value."""
-    if " - at `$." not in message:
-        return message
-    text, path = message.rsplit(" - at `$.", 1)
-    path = path.rstrip("`")
-    value: object = data
-    for part in re.findall(r"[^.\[\]]+", path):
-        try:
-            value = value[int(part)] if isinstance(value, list) else value[part]
-        except (KeyError, IndexError, ValueError, TypeError):
-            return f"{path}: {text}"
-    return f"{path} = {value!r}: {text}"
-
-
 def load_profile(path: str | Path) -> ContractProfile:
     """Read and validate a TOML profile; ProfileError names the file and the field."""
-    path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ProfileError(f"{path}: no such profile file") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ProfileError(f"{path}: not valid TOML: {e}") from None
-    return _convert(data, str(path))
+    return _convert(read_toml(path, ProfileError, "profile file"), str(path))
 
 
 def profile_from_dict(data: dict, origin: str = "<profile>") -> ContractProfile:

@@ -3,14 +3,14 @@ and how their Zenoh sessions connect (DESIGN.md §3-§4). Read by the launcher a
 every node (``--stack FILE``)."""
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 from typing import Annotated, Literal
 
 import msgspec
 from msgspec import Meta
 
-from schemas.profile import ProfileError, _describe
+from schemas.profile import ProfileError
+from schemas.toml_io import convert, read_toml
 
 VehicleName = Annotated[str, Meta(pattern=r"^[A-Za-z0-9_\-]{1,32}$")]
 
@@ -80,17 +80,7 @@ class StackConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 
 def load_toml_struct(path: str | Path, struct: type, error: type[ValueError] = StackError):
     """Load a TOML file into a msgspec Struct; errors name the file, field and value."""
-    path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise error(f"{path}: no such file") from None
-    except tomllib.TOMLDecodeError as e:
-        raise error(f"{path}: not valid TOML: {e}") from None
-    try:
-        return msgspec.convert(data, struct)
-    except msgspec.ValidationError as e:
-        raise error(f"{path}: {_describe(str(e), data)}") from None
+    return convert(read_toml(path, error), struct, str(path), error)
 
 
 def load_stack(path: str | Path) -> StackConfig:

@@ -1,0 +1,46 @@
+"""Reading TOML files into msgspec Structs with errors that name file, field and value."""
+from __future__ import annotations
+
+import re
+import tomllib
+from pathlib import Path
+from typing import TypeVar
+
+import msgspec
+
+S = TypeVar("S")
+
+
+def read_toml(path: str | Path, error: type[ValueError], what: str = "file") -> dict:
+    """Parse a TOML file; a missing or malformed file raises ``error`` naming it
+    (``what`` says what kind of file was expected)."""
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise error(f"{path}: no such {what}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{path}: not valid TOML: {e}") from None
+
+
+def describe(message: str, data: object) -> str:
+    """msgspec says '... - at `$.modes[0].delta_s`'; lead with the field and its value."""
+    if " - at `$." not in message:
+        return message
+    text, path = message.rsplit(" - at `$.", 1)
+    path = path.rstrip("`")
+    value: object = data
+    for part in re.findall(r"[^.\[\]]+", path):
+        try:
+            value = value[int(part)] if isinstance(value, list) else value[part]
+        except (KeyError, IndexError, ValueError, TypeError):
+            return f"{path}: {text}"
+    return f"{path} = {value!r}: {text}"
+
+
+def convert(data: object, struct: type[S], origin: str, error: type[ValueError]) -> S:
+    """msgspec.convert with an ``error`` naming origin, field and value."""
+    try:
+        return msgspec.convert(data, struct)
+    except msgspec.ValidationError as e:
+        raise error(f"{origin}: {describe(str(e), data)}") from None
