@@ -4,8 +4,10 @@ A test-side PD position controller on the sim's truth flies a reference (take-of
 then a horizontal circle at about 1 m/s with a small height wave) through the sim's own
 attitude-target path. The recording keeps what the fusion node would receive: every IMU
 sample, the autopilot attitude at each IMU stamp (the sim's true attitude: the SITL
-autopilot reports it), every range reading, and the truth at every IMU stamp. VO
-estimates are made from that truth by ``vo_estimates`` (the contract's profiled error).
+autopilot reports it), every range reading, the truth at every IMU stamp, and the sim's
+GroundTruth at every frame instant. VO estimates come from the project's truth-injected
+estimator (services/vo/injected.py) driven by those GroundTruths (``injected_arrivals``):
+the truth delayed by the contract mode's delta with its profiled, truncated error.
 """
 from __future__ import annotations
 
@@ -13,10 +15,11 @@ import math
 
 import numpy as np
 
-from schemas import AttitudeSample, ImuSample, RangeSample, VoEstimate
+from schemas import AttitudeSample, GroundTruth, ImuSample, RangeSample, VoEstimate
 from schemas.profile import ContractProfile
 from services.sim.simulator import SimOptions, Simulator
 from services.sim.vehicle import VehicleConfig
+from services.vo.injected import InjectedConfig, InjectedEstimator
 
 G = 9.80665
 CIRCLE_RADIUS_M = 1.0
@@ -41,7 +44,8 @@ def reference(t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 class Flight:
     """A recorded flight. imu: [(ImuSample, AttitudeSample)]; ranges: [RangeSample];
-    truth_t_ns (n,), truth_p (n, 3), truth_v (n, 3): truth at every IMU stamp."""
+    truth_t_ns (n,), truth_p (n, 3), truth_v (n, 3): truth at every IMU stamp and frame
+    instant; frame_truths: the sim's GroundTruth message at every frame instant."""
 
     def __init__(self) -> None:
         self.imu: list[tuple[ImuSample, AttitudeSample]] = []
@@ -49,9 +53,10 @@ class Flight:
         self.truth_t_ns: np.ndarray = np.zeros(0, dtype=np.int64)
         self.truth_p = np.zeros((0, 3))
         self.truth_v = np.zeros((0, 3))
+        self.frame_truths: list[GroundTruth] = []
 
     def truth_at(self, t_ns: int) -> tuple[np.ndarray, np.ndarray]:
-        """Truth (p, v) at an IMU or frame stamp (linear interpolation between IMU stamps)."""
+        """Truth (p, v) at a stamp (exact at IMU stamps and frame instants, linear in between)."""
         t = self.truth_t_ns
         i = int(np.clip(np.searchsorted(t, t_ns), 1, len(t) - 1))
         u = (t_ns - t[i - 1]) / (t[i] - t[i - 1])
@@ -70,51 +75,67 @@ def _command(sim: Simulator, t_s: float) -> None:
     sim.set_attitude_target(roll, pitch, 0.0, thrust)
 
 
-def fly(duration_s: float, seed: int = 0) -> Flight:
-    """Fly the reference for duration_s (after the sim's offboard start) and record it."""
+def fly(duration_s: float, seed: int = 0, frame_period_ns: int = 50_000_000) -> Flight:
+    """Fly the reference for duration_s (after the sim's offboard start) and record it.
+    The sim also stops at every frame instant k * frame_period_ns (on its physics grid, so
+    the physics is the same), where its GroundTruth is kept for the injected estimator."""
     sim = Simulator(VehicleConfig(), SimOptions(camera_enabled=False, seed=seed))
     sim.start_offboard()
     sim.drain_imu()
     t0, flight = sim.now_ns, Flight()
     ts, ps, vs = [], [], []
-    last_range, step = -1, 4_000_000
-    for k in range(int(duration_s * 1e9 / step)):
-        if k % 5 == 0:
+    last_range, step, cmd_ns = -1, 4_000_000, 20_000_000
+    t_end, next_cmd = t0 + int(duration_s * 1e9 / step) * step, t0
+    while sim.now_ns < t_end:
+        if sim.now_ns >= next_cmd:
             _command(sim, (sim.now_ns - t0) * 1e-9)
-        sim.step_to(sim.now_ns + step)
+            next_cmd += cmd_ns
+        t = sim.now_ns
+        sim.step_to(min(t0 + ((t - t0) // step + 1) * step, (t // frame_period_ns + 1) * frame_period_ns))
         st = sim.state()
+        ts.append(sim.now_ns)
+        ps.append(st.position_ned_m)
+        vs.append(st.velocity_ned_mps)
         for s in sim.drain_imu():
             flight.imu.append((s, AttitudeSample(seq=s.seq, stamp_ns=s.stamp_ns, q_wxyz=st.q_wxyz)))
-            ts.append(s.stamp_ns)
-            ps.append(st.position_ned_m)
-            vs.append(st.velocity_ned_mps)
         r = sim.range()
         if r is not None and r.stamp_ns != last_range:
             last_range = r.stamp_ns
             flight.ranges.append(r)
+        if sim.now_ns % frame_period_ns == 0:
+            flight.frame_truths.append(sim.truth())
     flight.truth_t_ns, flight.truth_p, flight.truth_v = np.array(ts), np.array(ps), np.array(vs)
     return flight
 
 
+def injected_arrivals(flight: Flight, estimator: InjectedEstimator,
+                      modes: list[int] | None = None) -> list[tuple[int, VoEstimate]]:
+    """Drive the project's truth-injected estimator (services/vo/injected.py) with the sim's
+    GroundTruth at each frame instant, as the VO node does; [(release_ns, estimate)] with
+    release_ns = stamp + the mode's delta (its ``due`` time). ``modes``: the contract mode
+    requested for each next frame, cycling (None: the estimator keeps its mode)."""
+    out: list[tuple[int, VoEstimate]] = []
+
+    def release_until(t_ns: int) -> None:
+        while (r := estimator.next_release_ns()) is not None and r <= t_ns:
+            out.extend((r, m) for m in estimator.due(r))
+
+    for truth in flight.frame_truths:
+        release_until(truth.stamp_ns)
+        if estimator.on_truth(truth) is not None and modes:
+            estimator.request_mode(modes[estimator.frame_seq % len(modes)], estimator.frame_seq)
+    release_until(2**62)
+    return out
+
+
 def vo_estimates(flight: Flight, profile: ContractProfile, frame_period_ns: int, rng,
                  modes=None) -> list[VoEstimate]:
-    """Truth plus the contract's profiled error (white, per-axis sigma of the frame's mode)
-    at every frame instant, stamped at the frame; modes cycle through ``modes``."""
+    """The injected estimator's estimates over the flight (stamped at their frames), the
+    contract mode cycling through ``modes`` (default: every mode of the profile)."""
     modes = modes or [m.id for m in profile.modes]
-    out = []
-    t_first, t_last = int(flight.truth_t_ns[0]), int(flight.truth_t_ns[-1])
-    k0 = -(-t_first // frame_period_ns)
-    for k in range(k0, t_last // frame_period_ns + 1):
-        t = k * frame_period_ns
-        mode = profile.mode(modes[k % len(modes)])
-        p, v = flight.truth_at(t)
-        out.append(VoEstimate(
-            seq=k, stamp_ns=t, frame_seq=k, mode_id=mode.id, source="injected",
-            position_ned_m=tuple((p + rng.standard_normal(3) * mode.sigma_m).tolist()),
-            velocity_ned_mps=tuple((v + rng.standard_normal(3) * mode.sigma_vel_mps).tolist()),
-            covariance=[0.0] * 36, compute_time_s=mode.delta_s, deadline_s=mode.delta_s,
-            deadline_met=True))
-    return out
+    est = InjectedEstimator(profile, rng, InjectedConfig(frame_period_s=frame_period_ns * 1e-9),
+                            initial_mode=modes[0])
+    return [m for _, m in injected_arrivals(flight, est, modes)]
 
 
 class Run:
