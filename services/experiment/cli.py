@@ -15,6 +15,7 @@ from pathlib import Path
 
 import msgspec
 
+from schemas.profile import load_profile
 from services.experiment.config import FlightConfig, Setting, default_grid
 from services.experiment.flight import fly
 from services.experiment.report import aggregate, markdown_table, plot_flight, plot_performance
@@ -35,11 +36,18 @@ def run_grid(settings: list[Setting], trajectories: list[str], seeds: list[int],
                 eta = (time.monotonic() - t0) / done * (total - done)
                 print(f"[{done}/{total}] {Path(traj).stem:<10} {setting.label:<24} seed {seed}: "
                       f"J_true {score.j_true:.3f}  energy {score.energy_j:.2f} J  "
-                      f"rms {score.rms_pos_m * 100:.1f} cm  (eta {eta:.0f} s)", flush=True)
+                      f"rms {score.rms_pos_m * 100:.1f} cm{_vo_summary(score)}  (eta {eta:.0f} s)", flush=True)
                 if seed == seeds[0] and setting.controller in ("rampc", "sampc") and setting.alpha == 0.001:
                     plot_flight(log.arrays(), f"{setting.label}, {Path(traj).stem}",
                                 out / f"flight-{Path(traj).stem}-{setting.controller}.png")
     return scores
+
+
+def _vo_summary(score) -> str:
+    if score.estimator != "vo":
+        return ""
+    return (f"  deadline misses {score.deadline_missed}, VO degraded {score.vo_degraded} / lost "
+            f"{score.vo_lost}, X/U viol. {score.violations}")
 
 
 def write_report(scores: list, out: Path, note: str) -> Path:
@@ -65,17 +73,30 @@ def main(argv: list[str]) -> int:
     p.add_argument("--alphas", type=float, nargs="+", default=[0.0, 0.001, 0.01, 0.1, 1.0],
                    help="alpha values [1/W] for RAMPC / SAMPC / error-aware")
     p.add_argument("--controllers", nargs="+", help="only these controller kinds")
+    p.add_argument("--estimator", choices=["injected", "vo"], default="injected",
+                   help="injected: truth + the profiled error, released at t_s + delta; vo: the contract "
+                        "VO on the sim's rendered frames, released at t_s + max(delta, compute time)")
+    p.add_argument("--profile", default="",
+                   help="contract profile (default: the paper's Table I for injected, "
+                        "deploy/profiles/sim-vo.toml for vo)")
+    p.add_argument("--modes", type=int, nargs="+",
+                   help="modes of the fixed-mode baselines (default: the profile's non-dominated modes)")
     p.add_argument("--out", default="out/experiment", help="report directory")
     args = p.parse_args(argv)
     trajs = args.trajectory or ["deploy/trajectories/hourglass.toml", "deploy/trajectories/spiral.toml"]
-    grid = default_grid(tuple(args.alphas))
+    base = FlightConfig(estimator=args.estimator, profile=args.profile)
+    modes = args.modes or [m.id for m in load_profile(base.profile_path).usable_modes()]
+    grid = default_grid(tuple(args.alphas), tuple(modes))
     if args.controllers:
         grid = [s for s in grid if s.controller in args.controllers]
     out = Path(args.out)
-    scores = run_grid(grid, trajs, list(range(args.seeds)), out, FlightConfig())
-    note = (f"{len(scores)} lockstep SITL flights ({args.seeds} seeds per setting), truth-injected "
-            "contract estimator with the paper profile, UKF fusion, LET actuation. J_true is "
-            "eq. (8) on the true state; energy is sum of power(delta_k) * delta_k.")
+    scores = run_grid(grid, trajs, list(range(args.seeds)), out, base)
+    what = ("the contract VO on the sim's rendered downward camera (released at t_s + max(delta, "
+            "compute time); deadline misses are setpoints applied late)" if args.estimator == "vo"
+            else "truth-injected contract estimator")
+    note = (f"{len(scores)} lockstep SITL flights ({args.seeds} seeds per setting), {what}, profile "
+            f"{base.profile_path}, UKF fusion, LET actuation. J_true is eq. (8) on the true state; "
+            "energy is sum of power(delta_k) * delta_k.")
     path = write_report(scores, out, note)
     print(f"report: {path}")
     return 0

@@ -9,6 +9,10 @@ from msgspec import Meta
 Pos = Annotated[float, Meta(gt=0.0)]
 NonNeg = Annotated[float, Meta(ge=0.0)]
 
+#: the contract profile each estimator flies with when FlightConfig.profile is "".
+PROFILE_FOR_ESTIMATOR = {"injected": "deploy/profiles/paper-odroid-svo.toml",
+                         "vo": "deploy/profiles/sim-vo.toml"}
+
 
 class Setting(msgspec.Struct, forbid_unknown_fields=True, kw_only=True, frozen=True):
     """One controller setting of the grid.
@@ -32,23 +36,30 @@ class FlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """One lockstep flight.
 
     trajectory: reference file (deploy/trajectories/*.toml). seed: sim + estimator noise.
-    estimator: "injected" (truth-injected contract estimator, what the report flew).
+    estimator: "injected" (truth-injected contract estimator, what the report flew) or
+    "vo" (the contract VO on the sim's rendered downward camera, lockstep_vo.py).
     takeoff_s: climb to the start of the reference under the take-off law [s];
     settle_s: hover there before the reference starts (not scored) [s].
     extra_s: scored hover after the reference ends [s].
-    mpc_config / fusion_config / vehicle_config / profile: files (paths as in deploy/).
+    mpc_config / fusion_config / vehicle_config / profile: files (paths as in deploy/);
+    profile "" = the estimator's own (PROFILE_FOR_ESTIMATOR: the paper's Table I for
+    "injected", the profile measured for our VO on this machine for "vo").
     """
 
     trajectory: str = "deploy/trajectories/hourglass.toml"
     seed: int = 0
-    estimator: Literal["injected"] = "injected"
+    estimator: Literal["injected", "vo"] = "injected"
     takeoff_s: Pos = 3.0
     settle_s: NonNeg = 1.5
     extra_s: NonNeg = 0.5
     mpc_config: str = "deploy/mpc.toml"
     fusion_config: str = "deploy/fusion.toml"
     vehicle_config: str = "deploy/vehicles/hexrotor.toml"
-    profile: str = "deploy/profiles/paper-odroid-svo.toml"
+    profile: str = ""
+
+    @property
+    def profile_path(self) -> str:
+        return self.profile or PROFILE_FOR_ESTIMATOR[self.estimator]
 
 
 def default_grid(alphas: tuple[float, ...] = (0.0, 0.001, 0.01, 0.1, 1.0),

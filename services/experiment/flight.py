@@ -7,6 +7,11 @@ the MPC at step k-1); fusion gives x_hat_k; the MPC computes u_k and the contrac
 k+1; u_k is applied at apply_at = t_s,k + delta_k (logical execution time). The MPC's own
 computation takes no simulated time (the report lumps it into delta).
 
+Estimators: "injected" (truth at t_s,k with the profiled error, released at exactly
+t_s,k + delta_k) or "vo" (the real contract VO on the sim's rendered frame, released at
+t_s,k + max(delta_k, its measured compute time); when that is later than apply_at the
+setpoint is applied late, at once, and counted: lockstep_vo.py).
+
 Before t0 the vehicle takes off under a PD law on the same estimates (takeoff.py) and
 settles in hover at the reference's start: those steps are not scored.
 """
@@ -20,12 +25,13 @@ import numpy as np
 
 from bridge.config import SetpointConfig
 from bridge.setpoint_map import SetpointMapper
-from schemas.messages import AttitudeSample
+from schemas.messages import AttitudeSample, GroundTruth
 from schemas.profile import load_profile
 from schemas.stack import load_toml_struct
 from services.experiment.config import FlightConfig, Setting
+from services.experiment.lockstep_vo import LockstepVo, quality_counts
 from services.experiment.metrics import FlightScore, estimator_energy, j_true, mode_fractions
-from services.experiment.takeoff import pd_input, takeoff_target
+from services.experiment.takeoff import takeoff_input, takeoff_target
 from services.fusion.config import FusionConfig
 from services.fusion.core import FusionCore
 from services.mpc.config import MpcConfig
@@ -41,7 +47,7 @@ log = logging.getLogger(__name__)
 @dataclass
 class FlightLog:
     """Per scored frame k: time [s], true and estimated state, reference, input, the mode
-    frame k was processed in, MPC status fields."""
+    frame k was processed in, MPC status fields, whether u_k was applied late."""
 
     t_s: list[float] = field(default_factory=list)
     x_true: list[np.ndarray] = field(default_factory=list)
@@ -51,6 +57,7 @@ class FlightLog:
     mode: list[int] = field(default_factory=list)
     fallback: list[str] = field(default_factory=list)
     solve_ms: list[float] = field(default_factory=list)
+    late: list[bool] = field(default_factory=list)
     tracking_cost: list[float] = field(default_factory=list)
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -62,7 +69,7 @@ class Flight:
 
     def __init__(self, setting: Setting, cfg: FlightConfig, mpc_base: MpcConfig | None = None) -> None:
         self.setting, self.cfg = setting, cfg
-        self.profile = load_profile(cfg.profile)
+        self.profile = load_profile(cfg.profile_path)
         base = mpc_base or load_toml_struct(cfg.mpc_config, MpcConfig)
         self.mpc_cfg = msgspec.structs.replace(
             base, controller=setting.controller, fixed_mode=setting.fixed_mode,
@@ -71,12 +78,19 @@ class Flight:
         self.trajectory = load_trajectory(cfg.trajectory)
         self.vehicle = load_vehicle(cfg.vehicle_config)
         self.period_ns = int(round(self.profile.frame_period_s * 1e9))
+        self.imu_ns = int(round(1e9 / self.vehicle.imu.rate_hz))
         self.controller = ContractController(self.mpc_cfg, self.profile, self.trajectory)
         start = self.trajectory.sample(0.0)[:3]
-        self.sim = Simulator(self.vehicle, SimOptions(seed=cfg.seed, camera_enabled=False,
-                                                       start_position_ned_m=(float(start[0]), float(start[1]), 0.0)))
-        rng = np.random.default_rng(cfg.seed + 1000)
-        self.estimator = InjectedEstimator(self.profile, rng, initial_mode=self.mpc_cfg.initial_mode)
+        ground = (float(start[0]), float(start[1]), 0.0)
+        self.sim = Simulator(self.vehicle, SimOptions(
+            seed=cfg.seed, camera_enabled=cfg.estimator == "vo", camera_rate_hz=1.0 / self.profile.frame_period_s,
+            start_position_ned_m=ground))
+        if cfg.estimator == "vo":
+            self.estimator = LockstepVo(self.sim, self.profile, initial_mode=self.mpc_cfg.initial_mode,
+                                        initial_position_ned_m=ground)
+        else:
+            rng = np.random.default_rng(cfg.seed + 1000)
+            self.estimator = InjectedEstimator(self.profile, rng, initial_mode=self.mpc_cfg.initial_mode)
         self.fusion = FusionCore(load_toml_struct(cfg.fusion_config, FusionConfig), self.profile)
         lim = self.mpc_cfg.inputs
         self.mapper = SetpointMapper(SetpointConfig(
@@ -89,26 +103,30 @@ class Flight:
     def run(self) -> FlightScore:
         sim = self.sim
         sim.start_offboard()
+        if isinstance(self.estimator, LockstepVo):
+            self.estimator.discard_frames()  # seen on the ground before arming
         k0 = -(-sim.now_ns // self.period_ns)  # first frame instant after arming
         n_pre = int(round((self.cfg.takeoff_s + self.cfg.settle_s) * 1e9 / self.period_ns))
         n_fly = int(round((self.trajectory.duration_s + self.cfg.extra_s) * 1e9 / self.period_ns))
         start = self.trajectory.sample(0.0)
         ground = np.r_[start[:2], 0.0]
-        u_prev = np.zeros(3)
-        mode_k = self.estimator.mode.id
-        t0_ns = (k0 + n_pre) * self.period_ns
+        u_prev, had_estimate = np.zeros(3), False
+        mode_k = self.mpc_cfg.initial_mode
+        t0_ns = self.t0_ns = (k0 + n_pre) * self.period_ns
         for k in range(k0, k0 + n_pre + n_fly):
             t_s = k * self.period_ns
             sim.step_to(t_s)
             truth = sim.truth()
-            self.estimator.on_truth(truth)
+            self._take_frame(t_s, truth)
             x_true = np.r_[truth.position_ned_m, truth.velocity_ned_mps]
             delta_ns = int(round(self.profile.mode(mode_k).delta_s * 1e9))
-            self._feed_until(t_s + delta_ns)
+            # released at t_s + max(delta_k, compute): later than delta_k only for the real VO
+            self._feed_until(max(t_s + delta_ns, self.estimator.next_release_ns() or 0))
             x_hat = self._estimate_for(k - k0, t_s)
             if t_s < t0_ns:
                 target = takeoff_target((t_s - k0 * self.period_ns) * 1e-9, self.cfg.takeoff_s, ground, start[:3])
-                u = pd_input(x_hat, target) if np.all(np.isfinite(x_hat)) else np.zeros(3)
+                had_estimate |= bool(np.all(np.isfinite(x_hat)))
+                u = takeoff_input(x_hat, target, had_estimate)
                 next_mode = mode_k
             else:
                 out = self.controller.step(x_hat, t_s, k, mode_k, u_prev)
@@ -116,18 +134,34 @@ class Flight:
                 next_mode = out.contract.mode_id
                 self._record(t_s - t0_ns, x_true, x_hat, u, mode_k, out)
             sp = self.mapper.map(float(u[0]), float(u[1]), float(u[2]))
-            sim.set_attitude_target_q(sp.q_wxyz, sp.thrust, apply_at_ns=t_s + delta_ns)
+            late_before = sim.late_setpoints
+            sim.set_attitude_target_q(sp.q_wxyz, sp.thrust, apply_at_ns=t_s + delta_ns)  # late: at once
+            if t_s >= t0_ns:
+                self.log.late.append(sim.late_setpoints > late_before)
             self.estimator.request_mode(next_mode, self.estimator.frame_seq)
             u_prev, mode_k = np.array([sp.roll_rad, sp.pitch_rad, sp.thrust_accel_mps2]), next_mode
         return self.score()
 
+    def _take_frame(self, t_s: int, truth: GroundTruth) -> None:
+        """Frame instant t_s,k: the estimator samples it (the VO processes the rendered frame)."""
+        if isinstance(self.estimator, LockstepVo):
+            self.estimator.on_frame_instant(t_s, truth.q_wxyz)
+        else:
+            self.estimator.on_truth(truth)
+
     def _feed_until(self, t_ns: int) -> None:
-        """Advance the sim to t_ns, handing every IMU sample, attitude and range to fusion."""
-        self.sim.step_to(t_ns)
-        truth_q = self.sim.truth().q_wxyz  # the sim autopilot's attitude estimate is exact
-        for imu in self.sim.drain_imu():
-            self.fusion.on_attitude(AttitudeSample(stamp_ns=imu.stamp_ns, q_wxyz=truth_q))
-            self.fusion.on_imu(imu)
+        """Advance the sim to t_ns, handing every IMU sample, attitude and range to fusion.
+        The sim steps IMU period by IMU period so that each sample goes with the attitude
+        at its own stamp (the sim autopilot's attitude estimate is exact): one attitude
+        for a whole frame's samples is off by the rotation over up to T (0.03 rad at
+        0.7 rad/s, a 0.3 m/s^2 error in the rotated specific force)."""
+        sim = self.sim
+        while sim.now_ns < t_ns:
+            sim.step_to(min(t_ns, (sim.now_ns // self.imu_ns + 1) * self.imu_ns))
+            q = sim.state().q_wxyz
+            for imu in sim.drain_imu():
+                self.fusion.on_attitude(AttitudeSample(stamp_ns=imu.stamp_ns, q_wxyz=q))
+                self.fusion.on_imu(imu)
         rng = self.sim.range()
         if rng is not None:
             self.fusion.on_range(rng)
@@ -174,7 +208,19 @@ class Flight:
             rms_pos_m=float(np.sqrt(np.mean(pos_err ** 2))), max_pos_m=float(pos_err.max()),
             violations=self._violations(a), fallbacks=int(sum(f != "" for f in a["fallback"])),
             infeasible=int(sum(f in ("shifted", "feedback") for f in a["fallback"])),
-            late=int(self.sim.late_setpoints), mean_solve_ms=float(np.mean(a["solve_ms"])))
+            late=int(self.sim.late_setpoints), mean_solve_ms=float(np.mean(a["solve_ms"])),
+            estimator=self.cfg.estimator, late_scored=int(np.count_nonzero(a["late"])), **self._vo_score())
+
+    def _vo_score(self) -> dict:
+        """The VO's quality flags, deadline misses and compute time over the scored frames."""
+        if not isinstance(self.estimator, LockstepVo):
+            return {}
+        recs = [r for r in self.estimator.records if r.stamp_ns >= self.t0_ns]
+        counts = quality_counts(recs)
+        compute_ms = np.array([1e3 * r.compute_s for r in recs]) if recs else np.zeros(1)
+        return {"vo_degraded": counts["degraded"], "vo_lost": counts["lost"],
+                "deadline_missed": counts["deadline_missed"],
+                "vo_compute_p50_ms": float(np.median(compute_ms)), "vo_compute_max_ms": float(compute_ms.max())}
 
     def _violations(self, a: dict[str, np.ndarray]) -> int:
         v, lim = self.mpc_cfg.volume, self.mpc_cfg.inputs

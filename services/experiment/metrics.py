@@ -10,7 +10,13 @@ class FlightScore(msgspec.Struct, kw_only=True):
     energy_j: sum over frames of power(delta_k) * delta_k [J]. mode_fraction: per mode id.
     rms_pos_m / max_pos_m: true position error [m]. violations: steps with the true state
     outside X or the input outside U. late: setpoints applied after apply_at_ns.
-    fallbacks / infeasible: MPC steps that used a fallback / had no feasible mode."""
+    fallbacks / infeasible: MPC steps that used a fallback / had no feasible mode.
+    estimator: "injected" or "vo". Over the scored frames, for the real VO (0 for the
+    injected estimator, which always meets its deadline and is never flagged):
+    vo_degraded / vo_lost: estimates flagged DEGRADED / LOST (LOST ones are not fused);
+    deadline_missed: frames whose compute time exceeded delta_k (each one a setpoint
+    applied late: a contract violation); vo_compute_p50_ms / vo_compute_max_ms: the VO's
+    measured compute time [ms]; late_scored: setpoints applied late in the scored frames."""
 
     label: str
     trajectory: str
@@ -27,6 +33,13 @@ class FlightScore(msgspec.Struct, kw_only=True):
     infeasible: int
     late: int
     mean_solve_ms: float
+    estimator: str = "injected"
+    vo_degraded: int = 0
+    vo_lost: int = 0
+    deadline_missed: int = 0
+    late_scored: int = 0
+    vo_compute_p50_ms: float = 0.0
+    vo_compute_max_ms: float = 0.0
 
 
 def j_true(x: np.ndarray, x_ref: np.ndarray, u: np.ndarray, q: np.ndarray, r: np.ndarray,

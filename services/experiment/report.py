@@ -26,27 +26,44 @@ def aggregate(scores: list[FlightScore]) -> dict[tuple[str, str], dict]:
             "violations": int(sum(s.violations for s in ss)),
             "fallbacks": int(sum(s.fallbacks for s in ss)),
             "late": int(sum(s.late for s in ss)),
+            "vo": any(s.estimator == "vo" for s in ss),
+            "late_scored": int(sum(s.late_scored for s in ss)),
+            "deadline_missed": int(sum(s.deadline_missed for s in ss)),
+            "vo_degraded": int(sum(s.vo_degraded for s in ss)),
+            "vo_lost": int(sum(s.vo_lost for s in ss)),
+            "vo_compute_p50_ms": float(np.mean([s.vo_compute_p50_ms for s in ss])),
             "flights": len(ss),
             "modes": {m: float(np.mean([s.mode_fraction[m] for s in ss])) for m in modes},
         }
     return out
 
 
+#: extra columns of flights with the real VO: (heading, aggregate key, format)
+VO_COLUMNS = (("deadline miss", "deadline_missed", "{}"), ("late setpoints", "late_scored", "{}"),
+              ("VO degraded", "vo_degraded", "{}"), ("VO lost", "vo_lost", "{}"),
+              ("VO p50 (ms)", "vo_compute_p50_ms", "{:.2f}"))
+
+
 def markdown_table(agg: dict[tuple[str, str], dict], trajectory: str) -> str:
+    """One trajectory's table; flights with the real VO get VO_COLUMNS (counts summed
+    over seeds, scored frames only)."""
     rows = [(label, v) for (traj, label), v in agg.items() if traj == trajectory]
     if not rows:
         return ""
+    vo = [c for c in VO_COLUMNS if any(v.get("vo") for _, v in rows)]
     modes = sorted(rows[0][1]["modes"])
     best_base = min((v["j_true"] for l, v in rows if l.startswith(("fixed_rmpc", "classical"))), default=None)
     head = ("| setting | J_true | ± | vs best baseline | energy (J) | rms err (m) | max err (m) | "
-            + " | ".join(f"mode {m}" for m in modes) + " | X/U viol. | fallbacks |")
-    lines = [f"### {trajectory}", "", head, "|" + "---|" * (9 + len(modes))]
+            + " | ".join(f"mode {m}" for m in modes) + " | X/U viol. | fallbacks |"
+            + "".join(f" {h} |" for h, _, _ in vo))
+    lines = [f"### {trajectory}", "", head, "|" + "---|" * (9 + len(modes) + len(vo))]
     for label, v in sorted(rows, key=lambda r: r[0]):
         rel = f"{100 * (v['j_true'] / best_base - 1):+.1f} %" if best_base else ""
         lines.append(f"| {label} | {v['j_true']:.3f} | {v['j_std']:.3f} | {rel} | {v['energy_j']:.2f} | "
                      f"{v['rms_pos_m']:.3f} | {v['max_pos_m']:.3f} | "
                      + " | ".join(f"{v['modes'][m]:.2f}" for m in modes)
-                     + f" | {v['violations']} | {v['fallbacks']} |")
+                     + f" | {v['violations']} | {v['fallbacks']} |"
+                     + "".join(f" {fmt.format(v[key])} |" for _, key, fmt in vo))
     return "\n".join(lines)
 
 

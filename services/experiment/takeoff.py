@@ -25,3 +25,14 @@ def pd_input(x_hat: np.ndarray, target: np.ndarray, kp: float = 2.5, kd: float =
     pitch = np.clip(-a[0] / G, -tilt_max_rad, tilt_max_rad)
     thrust = np.clip(-a[2], -accel_max_mps2, accel_max_mps2)
     return np.array([roll, pitch, thrust])
+
+
+def takeoff_input(x_hat: np.ndarray, target: np.ndarray, had_estimate: bool,
+                  blind_climb_mps2: float = 1.0) -> np.ndarray:
+    """u during take-off: the PD law on a finite estimate; without one, a level blind climb
+    (thrust blind_climb_mps2 above hover) while there never was an estimate (a downward
+    camera on the ground sees a blank, out-of-focus mat: the VO starts in the air), and
+    level hover thrust after a loss."""
+    if np.all(np.isfinite(x_hat)):
+        return pd_input(x_hat, target)
+    return np.array([0.0, 0.0, 0.0 if had_estimate else blind_climb_mps2])

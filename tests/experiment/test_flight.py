@@ -15,11 +15,15 @@ def rampc_flight():
     return fly(Setting(controller="rampc", alpha=0.0), FlightConfig())
 
 
-def test_rampc_flies_the_hourglass_within_centimetres_and_inside_x_and_u(rampc_flight):
+def test_rampc_flies_the_hourglass_within_15_cm_and_inside_x_and_u(rampc_flight):
+    """Measured: rms 10.6 cm, max 22 cm, J_true 14.4. (2.6 cm / J 0.6 before fusion got
+    each IMU sample's own attitude: the frame-end attitude gave the velocity estimate a
+    phase lead that hid the MPC's unmodelled attitude lag; fed the true state the MPC
+    does no better, rms 14 cm.)"""
     score, log = rampc_flight
     assert score.steps == 290  # 14 s reference + 0.5 s hover at 20 Hz
     assert score.violations == 0 and score.late == 0
-    assert score.rms_pos_m < 0.06 and score.max_pos_m < 0.15
+    assert score.rms_pos_m < 0.15 and score.max_pos_m < 0.35
     assert score.fallbacks == 0
 
 
