@@ -52,11 +52,13 @@ class ErrorModel(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 
 
 class CostWeights(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
-    """Stage cost (x - x_ref)' Q (x - x_ref) + u' R u (diagonal) + alpha * power [W]."""
+    """Stage cost (x - x_ref)' Q (x - x_ref) + u' R u (diagonal) + alpha * power [W].
+    q_pos [1/m^2], q_vel [s^2/m^2], r_input [1/rad^2, 1/rad^2, s^4/m^2]; deploy/mpc.toml says
+    why R on tilt is 4 (the attitude loop's lag)."""
 
-    q_pos: Vec3 = (10.0, 10.0, 10.0)
+    q_pos: Vec3 = (4.0, 4.0, 4.0)
     q_vel: Vec3 = (1.0, 1.0, 1.0)
-    r_input: Vec3 = (1.0, 1.0, 0.05)
+    r_input: Vec3 = (4.0, 4.0, 0.05)
     alpha: NonNeg = 0.0
 
 

@@ -15,23 +15,21 @@ def rampc_flight():
     return fly(Setting(controller="rampc", alpha=0.0), FlightConfig())
 
 
-def test_rampc_flies_the_hourglass_within_15_cm_and_inside_x_and_u(rampc_flight):
-    """Measured: rms 10.6 cm, max 22 cm, J_true 14.4. (2.6 cm / J 0.6 before fusion got
-    each IMU sample's own attitude: the frame-end attitude gave the velocity estimate a
-    phase lead that hid the MPC's unmodelled attitude lag; fed the true state the MPC
-    does no better, rms 14 cm.)"""
+def test_rampc_flies_the_hourglass_within_centimetres_and_inside_x_and_u(rampc_flight):
+    """With deploy/mpc.toml's weights (R = 4 on tilt: the attitude loop lags ~0.15 s)
+    measured rms 1.3 cm. With R = 1 the MPC excited that lag: rms 10.6 cm."""
     score, log = rampc_flight
     assert score.steps == 290  # 14 s reference + 0.5 s hover at 20 Hz
     assert score.violations == 0 and score.late == 0
-    assert score.rms_pos_m < 0.15 and score.max_pos_m < 0.35
+    assert score.rms_pos_m < 0.06 and score.max_pos_m < 0.15
     assert score.fallbacks == 0
 
 
 def test_j_true_is_equation_eight_on_the_true_state(rampc_flight):
     score, log = rampc_flight
     a = log.arrays()
-    q = np.array([10, 10, 10, 1, 1, 1.0])
-    r = np.array([1, 1, 0.05])
+    q = np.array([4, 4, 4, 1, 1, 1.0])  # deploy/mpc.toml [cost]
+    r = np.array([4, 4, 0.05])
     manual = sum((x - xr) @ np.diag(q) @ (x - xr) + u @ np.diag(r) @ u
                  for x, xr, u in zip(a["x_true"], a["x_ref"], a["u"])) / (len(a["t_s"]) * 0.05)
     assert score.j_true == pytest.approx(manual, rel=1e-9)
