@@ -146,6 +146,8 @@ class ContractVo:
         p, n_inliers, iterations, rms = self._estimate(R_wb, altitude_m, p_pred, budget)
         if p is None:
             return self._restart(frame, pyramid, R_wb, altitude_m, budget)
+        if range_ok:
+            p = self._rescale_map(p, altitude_m)
         self._accept(frame.stamp_ns, p)
         self._replenish(frame.image, self._R_wb, budget)
         self._track.pyramid = pyramid
@@ -239,6 +241,23 @@ class ContractVo:
             log.debug("frame rejected: %d inliers, %.2f m from the prediction", len(tr), jump_m)
             return None, len(tr), iterations, rms
         return p, len(tr), iterations, rms
+
+    def _rescale_map(self, p: np.ndarray, altitude_m: float) -> np.ndarray:
+        """Pull the map's scale toward the range finder (first-order filter, gain g).
+
+        The map's points were placed at a keyframe's estimated height, so that height's error
+        is a scale error the image alone keeps for as long as the points are tracked.
+        Scaling the ground points about the camera's nadir (p_xy, 0) and the height by
+        f = 1 + g (h_range - h) / h leaves every projection unchanged (a similarity of the
+        scene), so only the range readings move the scale, averaged over ~1/g frames.
+        """
+        g, h = self.config.range_scale_gain, -float(p[2])
+        if g <= 0.0 or h <= 0.0:
+            return p
+        f = 1.0 + g * (altitude_m - h) / h
+        tr = self._track
+        tr.ground = p[:2] + (tr.ground - p[:2]) * f
+        return np.array([p[0], p[1], -h * f])
 
     def _accept(self, stamp_ns: int, p: np.ndarray) -> None:
         self.position = p

@@ -24,10 +24,13 @@ from services.vo.vo_config import VoConfig, VoMode
 
 
 def default_knob_grid() -> list[Knobs]:
-    """#C from 15 to 300 (the report's only knob), the cheapest with a smaller KLT."""
-    return [Knobs(n_corners=15, pyramid_levels=2, klt_window_px=15, klt_iterations=20, refine_iterations=3),
-            Knobs(n_corners=30, pyramid_levels=3, klt_window_px=15, klt_iterations=20, refine_iterations=3),
-            Knobs(n_corners=60), Knobs(n_corners=120), Knobs(n_corners=200), Knobs(n_corners=300)]
+    """A ladder: each step adds corners (#C 15..400), pyramid levels, KLT iterations and
+    refinement iterations together. Windows stay small (7..11 px): on the sim's frames a
+    larger window costs time and, with the camera rotating, tracks worse, not better."""
+    ladder = [(15, 1, 7, 5, 1), (30, 1, 7, 8, 2), (60, 2, 9, 10, 2), (100, 2, 9, 15, 3),
+              (150, 3, 11, 20, 5), (220, 3, 11, 25, 8), (300, 3, 11, 30, 10), (400, 3, 11, 30, 10)]
+    return [Knobs(n_corners=c, pyramid_levels=lv, klt_window_px=w, klt_iterations=it, refine_iterations=r)
+            for c, lv, w, it, r in ladder]
 
 
 class ProfilerConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):

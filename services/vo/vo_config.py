@@ -20,6 +20,8 @@ class VoConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     huber_px: Huber threshold of the Gauss-Newton refinement [px].
     pixel_sigma_px: assumed tracking noise [px]; range_sigma_m: range finder noise [m];
     attitude_sigma_rad: autopilot attitude error std (prior of the refinement) [rad].
+    range_scale_gain: per-frame gain pulling the map's scale toward the range finder
+    (0: the scale of the keyframe that placed the points is kept) [1].
     min_inliers: below this the frame is LOST; good_inliers: below this DEGRADED.
     max_jump_m: a position change beyond this from the prediction is rejected [m].
     min_range_m/max_range_m: valid range finder readings [m].
@@ -42,6 +44,7 @@ class VoConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     pixel_sigma_px: float = 0.3
     range_sigma_m: float = 0.01
     attitude_sigma_rad: float = 0.003
+    range_scale_gain: float = 0.05
     min_inliers: int = 8
     good_inliers: int = 20
     max_jump_m: float = 0.5

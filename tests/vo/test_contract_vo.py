@@ -119,3 +119,20 @@ def test_missing_range_degrades_but_keeps_tracking(flight_short):
         if 10 <= i < 20:
             assert est.quality == QUALITY_DEGRADED
         assert np.abs(np.asarray(est.position_ned_m) - f.truth_position_ned_m).max() < 0.05
+
+
+def test_a_height_error_in_the_first_map_is_pulled_out_by_the_range_finder(flight_short):
+    """The first map is placed at the first range reading; 3 cm off there is a scale error
+    the image alone keeps. The scale pull (VoConfig.range_scale_gain) averages it out."""
+    import msgspec
+
+    from services.vo.vo_config import VoConfig
+
+    frames = list(flight_short.frames)
+    frames[0] = msgspec.structs.replace(frames[0], range_m=frames[0].range_m + 0.03)
+    biased = msgspec.structs.replace(flight_short, frames=frames)
+    late = slice(len(frames) // 2, None)
+    z_err = {g: np.abs(run_vo_on_flight(biased, _modes(200), 0, VoConfig(range_scale_gain=g)).pos_err[late, 2])
+             for g in (0.0, VoConfig().range_scale_gain)}
+    assert np.median(z_err[0.0]) > 0.01
+    assert np.percentile(z_err[VoConfig().range_scale_gain], 90) < 0.005
