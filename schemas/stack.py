@@ -46,7 +46,8 @@ class ServiceSpec(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     ``contractflight`` subcommand that runs it. config: path of the service's own
     TOML config (relative to the stack file). args: extra command-line arguments.
     restart: restart it when it dies (the launcher). critical: the bridge fails safe
-    when its liveliness token goes.
+    when its liveliness token goes. cpus: CPU ids the process may run on (empty: any);
+    putting the latency-critical chain on one core avoids cross-core wake-ups.
     """
 
     name: str
@@ -56,6 +57,7 @@ class ServiceSpec(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     enabled: bool = True
     restart: bool = False
     critical: bool = False
+    cpus: list[Annotated[int, Meta(ge=0)]] = []
 
 
 class StackConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):

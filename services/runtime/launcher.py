@@ -40,7 +40,9 @@ class Child:
 
     def start(self) -> None:
         log.info("starting %s: %s", self.spec.name, " ".join(self.argv[2:]))
-        self.proc = subprocess.Popen(self.argv, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        cpus = set(self.spec.cpus)
+        self.proc = subprocess.Popen(self.argv, env=dict(os.environ, PYTHONUNBUFFERED="1"),
+                                     preexec_fn=(lambda: os.sched_setaffinity(0, cpus)) if cpus else None)
 
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None

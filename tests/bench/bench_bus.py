@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import base64
 import json
+import os
 import subprocess
 import sys
 import time
@@ -17,7 +18,7 @@ import zenoh
 
 from schemas.codec import codec_for
 from schemas.messages import CameraFrame
-from services.runtime.selfcheck import free_port, run_selfcheck
+from services.runtime.selfcheck import Figures, free_port, run_selfcheck
 from tests.schemas.samples import sample_messages
 
 N_PING = 5000
@@ -105,11 +106,29 @@ def pct(a: np.ndarray, q: float) -> float:
     return float(np.percentile(a, q))
 
 
+def pinned_figures(cpu: int = 0) -> tuple[np.ndarray, "Figures"]:
+    """The raw and typed round trips measured by a fresh process pinned to one CPU before it
+    starts (so Zenoh's own threads, and the children it spawns, are pinned too)."""
+    r = subprocess.run([sys.executable, "-m", "tests.bench.bench_bus", "--pinned-part"], capture_output=True,
+                       preexec_fn=lambda: os.sched_setaffinity(0, {cpu}), timeout=600)
+    if r.returncode != 0:
+        raise RuntimeError(r.stderr.decode()[-2000:])
+    data = msgspec.json.decode(r.stdout.splitlines()[-1])
+    return np.array(data["raw"]), msgspec.convert(data["typed"], Figures)
+
+
+def _pinned_part() -> None:
+    raw = raw_zenoh_roundtrip(N_PING)
+    typed = run_selfcheck("peer", N_PING, 1000, 150.0)
+    print(msgspec.json.encode({"raw": raw.tolist(), "typed": typed}).decode())
+
+
 def main() -> None:
     raw = raw_zenoh_roundtrip(N_PING)
     peer = run_selfcheck("peer", N_PING, 1000, 150.0)
     router = run_selfcheck("router", N_PING, 1000, 150.0)
     flood = run_selfcheck("peer", 200, 1000, 1000.0)
+    raw_pin, peer_pin = pinned_figures()
     out = ["## Bus (issue 2)", "",
            f"StateEstimate round trip between two processes ({N_PING} sequential pings after warm-up; "
            "the echo is published from the subscriber callback). Reference: raw Zenoh bytes on the "
@@ -117,11 +136,21 @@ def main() -> None:
            "| path | p50 (us) | p90 (us) | p99 (us) | lost | p50 vs raw zenoh | target |",
            "|---|---:|---:|---:|---:|---:|---|",
            f"| raw zenoh bytes, peer (reference) | {pct(raw, 50):.0f} | {pct(raw, 90):.0f} | {pct(raw, 99):.0f} | 0 | 1.00 | |"]
-    for f in (peer, router):
-        target = "p50 <= 150, p99 <= 400" if f.via == "peer" else ""
-        met = "" if f.via != "peer" else (" ok" if f.rtt_p50_us <= 150 and f.rtt_p99_us <= 400 else " MISSED")
-        out.append(f"| typed bus, {f.via} | {f.rtt_p50_us:.0f} | {f.rtt_p90_us:.0f} | {f.rtt_p99_us:.0f} | "
-                   f"{f.rtt_lost} | {f.rtt_p50_us / pct(raw, 50):.2f} | {target}{met} |")
+    for label, f, ref in (("typed bus, peer", peer, raw), ("typed bus, router", router, raw),
+                          ("raw zenoh bytes, peer, both processes on CPU 0 (reference)", None, raw_pin),
+                          ("typed bus, peer, both processes on CPU 0", peer_pin, raw_pin)):
+        if f is None:
+            out.append(f"| {label} | {pct(ref, 50):.0f} | {pct(ref, 90):.0f} | {pct(ref, 99):.0f} | 0 | 1.00 | |")
+            continue
+        met = " ok" if f.rtt_p50_us <= 150 and f.rtt_p99_us <= 400 else " MISSED"
+        target = f"p50 <= 150, p99 <= 400{met}" if "router" not in label else ""
+        out.append(f"| {label} | {f.rtt_p50_us:.0f} | {f.rtt_p90_us:.0f} | {f.rtt_p99_us:.0f} | "
+                   f"{f.rtt_lost} | {f.rtt_p50_us / pct(ref, 50):.2f} | {target} |")
+    out += ["", "Across CPUs the round trip is dominated by waking a thread on the other, idle core of "
+            "this VM (raw Zenoh bytes pay it too, and it shrinks when the machine is busy); with "
+            "the two processes on one core (CPU affinity, as `cpus` in a stack file sets for a "
+            "service) that cost goes. Pin the latency-critical chain (bridge, mpc, fusion) "
+            "together on a companion computer."]
     out += ["", "640x480 mono8 CameraFrames from a child process (best effort; shared memory for "
             "payloads >= 64 KiB when available), one-way latency on the shared monotonic clock:", "",
             "| path | sent | received | rate (frames/s) | one-way p50 (ms) | p99 (ms) | target |",
@@ -140,5 +169,7 @@ def main() -> None:
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "--rawpong":
         _rawpong(sys.argv[2])
+    elif sys.argv[1:] == ["--pinned-part"]:
+        _pinned_part()
     else:
         main()

@@ -1,4 +1,5 @@
-"""`contractflight up`: starts a stack, restarts a killed service, stops everything on SIGTERM."""
+"""`contractflight up`: starts a stack (with its CPU affinity), restarts a killed service,
+stops everything on SIGTERM."""
 from __future__ import annotations
 
 import os
@@ -30,6 +31,7 @@ name = "selfcheck-pong"
 command = "selfcheck"
 args = ["--role", "pong", "--connect", "{ep}"]
 restart = true
+cpus = [0]
 ''')
     launcher = spawn("up", "--stack", str(stack), "--grace", "2")
     try:
@@ -44,6 +46,7 @@ restart = true
             while not health and time.monotonic() < deadline:
                 time.sleep(0.1)
             first_pid = health[-1].pid
+            assert os.sched_getaffinity(first_pid) == {0}  # the stack's cpus = [0]
             os.kill(first_pid, signal.SIGKILL)
             assert watcher.wait_for("selfcheck-pong", False, 15)
             assert watcher.wait_for("selfcheck-pong", True, 30), "not restarted"
