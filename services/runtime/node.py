@@ -48,6 +48,8 @@ from services.runtime.stats import Stats
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 #: default bound of a subscription queue [messages]
 DEFAULT_QUEUE = 64
+#: command request ids remembered to answer retries without acting twice
+COMMANDS_REMEMBERED = 256
 #: time spent serving already-queued messages after a stop request [s]
 DRAIN_ON_STOP_S = 0.3
 #: ``on_command`` returns this to answer later with ``Node.reply`` (e.g. after a device's ack)
@@ -88,6 +90,7 @@ class Node:
         self._timers: list[_Timer] = []
         self.bus: Bus | None = None
         self.callback_errors = 0
+        self._answered: dict[int, CommandReply | None] = {}  # request_id -> reply (None: pending)
 
     # ---- what subclasses call from setup() -------------------------------------------
     @classmethod
@@ -137,8 +140,9 @@ class Node:
     def reply(self, cmd: Command, ok: bool, text: str) -> None:
         """Answer ``cmd`` on ``cmd/<service>/reply``; for verbs whose ``on_command``
         returned ``DEFERRED`` (the runtime answers every other command itself)."""
-        self._reply_pub.put(CommandReply(stamp_ns=self.clock.now_ns(), request_id=cmd.request_id,
-                                         ok=ok, message=text))
+        reply = CommandReply(stamp_ns=self.clock.now_ns(), request_id=cmd.request_id, ok=ok, message=text)
+        self._answered[cmd.request_id] = reply
+        self._reply_pub.put(reply)
 
     def stop(self) -> None:
         self.stop_event.set()
@@ -239,6 +243,14 @@ class Node:
     def _on_command_msg(self, cmd: Command) -> None:
         if cmd.target not in (self.service, "*"):
             return
+        if cmd.request_id in self._answered:  # a sender's retry: act once, answer again
+            reply = self._answered[cmd.request_id]
+            if reply is not None:
+                self._reply_pub.put(reply)
+            return
+        self._answered[cmd.request_id] = None
+        while len(self._answered) > COMMANDS_REMEMBERED:
+            self._answered.pop(next(iter(self._answered)))
         if cmd.verb == "ping":
             ok, text = True, "pong"
         elif cmd.verb == "shutdown":
@@ -248,8 +260,7 @@ class Node:
             if result is DEFERRED:
                 return
             ok, text = result if result is not None else (False, f"unknown verb {cmd.verb!r}")
-        self._reply_pub.put(CommandReply(stamp_ns=self.clock.now_ns(), request_id=cmd.request_id,
-                                         ok=ok, message=text))
+        self.reply(cmd, ok, text)
         if cmd.verb == "shutdown":
             self.stop()
 

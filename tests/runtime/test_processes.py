@@ -122,3 +122,32 @@ def test_garbage_on_the_wire_is_counted_and_the_node_lives_on():
             rc, _ = stop(proc)
         assert health and health[-1].decode_errors == 500
         assert rc == 0
+
+
+def test_a_retried_command_is_acted_on_once_and_answered_again():
+    """`contractflight cmd` resends until answered: the node must not act twice."""
+    from schemas.messages import Command, CommandReply
+
+    ep = free_endpoint()
+    with open_session(ZenohConfig(listen=[ep])) as session:
+        watcher = LivelinessWatcher(session, VEHICLE)
+        bus = Bus(session, VEHICLE)
+        replies: list[CommandReply] = []
+        bus.subscribe("cmd/{service}/reply", replies.append, service="selfcheck-pong")
+        pub = bus.publisher("cmd/{service}", "selfcheck-pong")
+        proc = spawn("selfcheck", "--role", "pong", "--connect", ep)
+        try:
+            assert watcher.wait_for("selfcheck-pong", True, 20)
+            time.sleep(0.5)
+            for _ in range(3):
+                pub.put(Command(target="selfcheck-pong", verb="frobnicate", request_id=77))
+                time.sleep(0.3)
+            pub.put(Command(target="selfcheck-pong", verb="shutdown", request_id=78))
+            rc = proc.wait(5)
+        finally:
+            stop(proc)
+        assert rc == 0
+        mine = [r for r in replies if r.request_id == 77]
+        assert len(mine) == 3 and all(not r.ok and "unknown verb" in r.message for r in mine)
+        assert len({r.seq for r in mine}) == 3  # answered again each time...
+        assert len({r.stamp_ns for r in mine}) == 1  # ...with the one reply computed the first time
