@@ -5,6 +5,9 @@ error-aware selection at each alpha) on each trajectory and seed, in lockstep, a
 writes the report: REPORT.md with the J_true / energy / mode-fraction tables, a JSON of
 every flight's score, and PNG plots (J_true vs energy per trajectory; one flight's
 tracking, mode and cost over time).
+
+`contractflight experiment sensitivity`: the sensitivity study (sensitivity.py): the
+verdict over reference speed (--time-scales) x flight volume (--volume-scales).
 """
 from __future__ import annotations
 
@@ -19,6 +22,8 @@ from schemas.profile import load_profile
 from services.experiment.config import FlightConfig, Setting, default_grid
 from services.experiment.flight import fly
 from services.experiment.report import aggregate, markdown_table, plot_flight, plot_performance
+from services.experiment.sensitivity import SensitivityRun, run_study, study_settings
+from services.experiment import sensitivity_report
 
 
 def run_grid(settings: list[Setting], trajectories: list[str], seeds: list[int], out: Path,
@@ -65,7 +70,43 @@ def write_report(scores: list, out: Path, note: str) -> Path:
     return path
 
 
+DEFAULT_TRAJECTORIES = ["deploy/trajectories/hourglass.toml", "deploy/trajectories/spiral.toml"]
+
+
+def sensitivity_main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="contractflight experiment sensitivity",
+                                description="sensitivity of the verdict to reference speed and flight volume",
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--trajectory", action="append", help="trajectory files (default: hourglass and spiral)")
+    p.add_argument("--time-scales", type=float, nargs="+", default=[0.8, 1.0, 1.25, 1.5],
+                   help="reference flown S times faster (waypoint times / S)")
+    p.add_argument("--volume-scales", type=float, nargs="+", default=[1.0, 0.6],
+                   help="X shrunk toward its centre by V, speed limit times V")
+    p.add_argument("--seeds", type=int, default=1, help="flights per setting and cell")
+    p.add_argument("--out", default="out/experiment/sensitivity", help="report directory")
+    p.add_argument("--from-json", type=Path, help="do not fly: rewrite the table and plot from a "
+                   "scores-sensitivity.json of an earlier study")
+    args = p.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.from_json:
+        runs = msgspec.json.decode(args.from_json.read_bytes(), type=list[SensitivityRun])
+    else:
+        base = FlightConfig()
+        modes = [m.id for m in load_profile(base.profile_path).usable_modes()]
+        runs = run_study(args.trajectory or DEFAULT_TRAJECTORIES, args.time_scales, args.volume_scales,
+                         study_settings(modes), list(range(args.seeds)), base)
+        (out / "scores-sensitivity.json").write_bytes(msgspec.json.format(msgspec.json.encode(runs)))
+    sensitivity_report.plot_relative(runs, out / "sensitivity-rampc.png")
+    path = out / "SENSITIVITY.md"
+    path.write_text(sensitivity_report.markdown_table(runs) + "\n")
+    print(f"report: {path}")
+    return 0
+
+
 def main(argv: list[str]) -> int:
+    if argv[:1] == ["sensitivity"]:
+        return sensitivity_main(argv[1:])
     p = argparse.ArgumentParser(prog="contractflight experiment", description=__doc__.splitlines()[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--trajectory", action="append", help="trajectory files (default: hourglass and spiral)")
@@ -81,10 +122,15 @@ def main(argv: list[str]) -> int:
                         "deploy/profiles/sim-vo.toml for vo)")
     p.add_argument("--modes", type=int, nargs="+",
                    help="modes of the fixed-mode baselines (default: the profile's non-dominated modes)")
+    p.add_argument("--time-scale", type=float, default=1.0,
+                   help="fly the reference S times faster (waypoint times / S)")
+    p.add_argument("--volume-scale", type=float, default=1.0,
+                   help="shrink X toward its centre by V (0 < V <= 1), and the speed limit")
     p.add_argument("--out", default="out/experiment", help="report directory")
     args = p.parse_args(argv)
-    trajs = args.trajectory or ["deploy/trajectories/hourglass.toml", "deploy/trajectories/spiral.toml"]
-    base = FlightConfig(estimator=args.estimator, profile=args.profile)
+    trajs = args.trajectory or DEFAULT_TRAJECTORIES
+    base = FlightConfig(estimator=args.estimator, profile=args.profile, time_scale=args.time_scale,
+                        volume_scale=args.volume_scale)
     modes = args.modes or [m.id for m in load_profile(base.profile_path).usable_modes()]
     grid = default_grid(tuple(args.alphas), tuple(modes))
     if args.controllers:

@@ -44,6 +44,9 @@ class FlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     mpc_config / fusion_config / vehicle_config / profile: files (paths as in deploy/);
     profile "" = the estimator's own (PROFILE_FOR_ESTIMATOR: the paper's Table I for
     "injected", the profile measured for our VO on this machine for "vo").
+    time_scale: fly the reference this many times faster (waypoint times / S; scaling.py).
+    volume_scale: X shrunk toward its centre by this factor, speed limit too (scaling.py).
+    Both 1 = the file's reference in deploy/mpc.toml's X.
     """
 
     trajectory: str = "deploy/trajectories/hourglass.toml"
@@ -56,6 +59,8 @@ class FlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     fusion_config: str = "deploy/fusion.toml"
     vehicle_config: str = "deploy/vehicles/hexrotor.toml"
     profile: str = ""
+    time_scale: Pos = 1.0
+    volume_scale: Annotated[float, Meta(gt=0.0, le=1.0)] = 1.0
 
     @property
     def profile_path(self) -> str:

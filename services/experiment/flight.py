@@ -31,6 +31,7 @@ from schemas.stack import load_toml_struct
 from services.experiment.config import FlightConfig, Setting
 from services.experiment.lockstep_vo import LockstepVo, quality_counts
 from services.experiment.metrics import FlightScore, estimator_energy, j_true, mode_fractions
+from services.experiment.scaling import scaled_volume, time_scaled
 from services.experiment.takeoff import takeoff_input, takeoff_target
 from services.fusion.config import FusionConfig
 from services.fusion.core import FusionCore
@@ -74,8 +75,9 @@ class Flight:
         self.mpc_cfg = msgspec.structs.replace(
             base, controller=setting.controller, fixed_mode=setting.fixed_mode,
             initial_mode=setting.fixed_mode if setting.controller in ("fixed_rmpc", "classical") else base.initial_mode,
-            cost=msgspec.structs.replace(base.cost, alpha=setting.alpha), trajectory=cfg.trajectory)
-        self.trajectory = load_trajectory(cfg.trajectory)
+            cost=msgspec.structs.replace(base.cost, alpha=setting.alpha), trajectory=cfg.trajectory,
+            volume=scaled_volume(base.volume, cfg.volume_scale))
+        self.trajectory = time_scaled(load_trajectory(cfg.trajectory), cfg.time_scale)
         self.vehicle = load_vehicle(cfg.vehicle_config)
         self.period_ns = int(round(self.profile.frame_period_s * 1e9))
         self.imu_ns = int(round(1e9 / self.vehicle.imu.rate_hz))
