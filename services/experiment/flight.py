@@ -19,13 +19,14 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import msgspec
 import numpy as np
 
 from bridge.config import SetpointConfig
 from bridge.setpoint_map import SetpointMapper
-from schemas.messages import AttitudeSample, GroundTruth
+from schemas.messages import AttitudeSample, GroundTruth, ImuSample
 from schemas.profile import load_profile
 from schemas.stack import load_toml_struct
 from services.experiment.config import FlightConfig, Setting
@@ -65,11 +66,25 @@ class FlightLog:
         return {k: np.asarray(v) for k, v in self.__dict__.items()}
 
 
+class FlightObserver(Protocol):
+    """Optional hook (e.g. services/vo/sitl_flight.py records a data set): called at each
+    frame instant after the sim stepped there, and with each IMU sample handed to fusion.
+    With an observer the sim renders its camera; the observer drains the frames, so it
+    cannot be combined with the "vo" estimator (which consumes them)."""
+
+    def on_frame_instant(self, sim: Simulator, t_s_ns: int, truth: GroundTruth) -> None: ...
+
+    def on_imu(self, imu: ImuSample) -> None: ...
+
+
 class Flight:
     """Build once per (setting, flight config); ``run()`` flies and scores it."""
 
-    def __init__(self, setting: Setting, cfg: FlightConfig, mpc_base: MpcConfig | None = None) -> None:
-        self.setting, self.cfg = setting, cfg
+    def __init__(self, setting: Setting, cfg: FlightConfig, mpc_base: MpcConfig | None = None,
+                 observer: FlightObserver | None = None) -> None:
+        if observer is not None and cfg.estimator == "vo":
+            raise ValueError("Flight: an observer drains the camera frames the VO needs; use the injected estimator")
+        self.setting, self.cfg, self.observer = setting, cfg, observer
         self.profile = load_profile(cfg.profile_path)
         base = mpc_base or load_toml_struct(cfg.mpc_config, MpcConfig)
         self.mpc_cfg = msgspec.structs.replace(
@@ -85,8 +100,8 @@ class Flight:
         start = self.trajectory.sample(0.0)[:3]
         ground = (float(start[0]), float(start[1]), 0.0)
         self.sim = Simulator(self.vehicle, SimOptions(
-            seed=cfg.seed, camera_enabled=cfg.estimator == "vo", camera_rate_hz=1.0 / self.profile.frame_period_s,
-            start_position_ned_m=ground))
+            seed=cfg.seed, camera_enabled=cfg.estimator == "vo" or observer is not None,
+            camera_rate_hz=1.0 / self.profile.frame_period_s, start_position_ned_m=ground))
         if cfg.estimator == "vo":
             self.estimator = LockstepVo(self.sim, self.profile, initial_mode=self.mpc_cfg.initial_mode,
                                         initial_position_ned_m=ground)
@@ -146,6 +161,8 @@ class Flight:
 
     def _take_frame(self, t_s: int, truth: GroundTruth) -> None:
         """Frame instant t_s,k: the estimator samples it (the VO processes the rendered frame)."""
+        if self.observer is not None:
+            self.observer.on_frame_instant(self.sim, t_s, truth)
         if isinstance(self.estimator, LockstepVo):
             self.estimator.on_frame_instant(t_s, truth.q_wxyz)
         else:
@@ -164,6 +181,8 @@ class Flight:
             for imu in sim.drain_imu():
                 self.fusion.on_attitude(AttitudeSample(stamp_ns=imu.stamp_ns, q_wxyz=q))
                 self.fusion.on_imu(imu)
+                if self.observer is not None:
+                    self.observer.on_imu(imu)
         rng = self.sim.range()
         if rng is not None:
             self.fusion.on_range(rng)

@@ -1,16 +1,19 @@
 """`contractflight profile`: profile the VO over recorded flights (or freshly generated
-synthetic sim flights) and write the contract profile + the two PNG figures."""
+synthetic sim flights and/or closed-loop SITL flights of the sim) and write the contract
+profile + the two PNG figures."""
 from __future__ import annotations
 
 import argparse
 import sys
 from pathlib import Path
+from typing import Callable
 
 from schemas.profile import save_profile
 from schemas.stack import load_toml_struct
 from services.vo.flight_replay import load_flight
 from services.vo.profile_plots import plot_compute_cdf, plot_error_delay
 from services.vo.profiler import ProfilerConfig, profile_flights
+from services.vo.sitl_flight import SitlFlightConfig, record_sitl_flight
 from services.vo.synth_flight import SynthFlightConfig, record_synthetic_flight
 
 
@@ -19,9 +22,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("datasets", nargs="*", help="data set files (.cfrec) from `contractflight record`")
     p.add_argument("--synthetic", type=int, default=0, metavar="N",
                    help="generate N random synthetic sim flights (renderer + smooth trajectories) first")
+    p.add_argument("--sitl", type=int, default=0, metavar="N",
+                   help="fly N closed-loop lockstep sim flights (MPC on the truth-injected estimator, "
+                        "random smooth references, camera rendering; services/vo/sitl_flight.py) first")
     p.add_argument("--duration", type=float, default=20.0, help="synthetic flight length [s]")
-    p.add_argument("--seed", type=int, default=100, help="first seed of the synthetic flights")
-    p.add_argument("--workdir", default="build/vo-datasets", help="where synthetic flights are written")
+    p.add_argument("--sitl-duration", type=float, default=16.0, help="SITL reference length [s]")
+    p.add_argument("--seed", type=int, default=100, help="first seed of the synthetic and SITL flights")
+    p.add_argument("--workdir", default="build/vo-datasets", help="where generated flights are written")
     p.add_argument("--config", help="ProfilerConfig TOML (knob grid, watts per core)")
     p.add_argument("--watts-per-core", type=float, help="CPU power while computing [W] (overrides config)")
     p.add_argument("--name", default="sim-vo", help="profile name")
@@ -30,26 +37,38 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+_KINDS_NOTE = (" (synth-*: kinematic synthetic flights, services/vo/synth_flight.py; sitl-*: closed-loop "
+               "lockstep sim flights, MPC on the truth-injected estimator, services/vo/sitl_flight.py)")
+
+
+def _record(args: argparse.Namespace, n: int, kind: str, record: Callable[[Path, int], int]) -> list[Path]:
+    """Generate n flights ``<kind>-<seed>.cfrec`` in the workdir with record(path, seed)."""
+    work = Path(args.workdir)
+    work.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for k in range(n):
+        path = work / f"{kind}-{args.seed + k}.cfrec"
+        print(f"recording {kind} flight {k + 1}/{n} -> {path}", file=sys.stderr, flush=True)
+        print(f"  {record(path, args.seed + k)} frames", file=sys.stderr)
+        paths.append(path)
+    return paths
+
+
 def main(argv: list[str]) -> int:
     args = _parser().parse_args(argv)
     config = load_toml_struct(args.config, ProfilerConfig) if args.config else ProfilerConfig()
     if args.watts_per_core is not None:
         config.watts_per_core_w = args.watts_per_core
     paths = [Path(d) for d in args.datasets]
-    if args.synthetic:
-        work = Path(args.workdir)
-        work.mkdir(parents=True, exist_ok=True)
-        for k in range(args.synthetic):
-            path = work / f"synth-{args.seed + k}.cfrec"
-            print(f"recording synthetic flight {k + 1}/{args.synthetic} -> {path}", file=sys.stderr)
-            record_synthetic_flight(path, SynthFlightConfig(duration_s=args.duration), args.seed + k)
-            paths.append(path)
+    synth, sitl = SynthFlightConfig(duration_s=args.duration), SitlFlightConfig(duration_s=args.sitl_duration)
+    paths += _record(args, args.synthetic, "synth", lambda path, seed: record_synthetic_flight(path, synth, seed))
+    paths += _record(args, args.sitl, "sitl", lambda path, seed: record_sitl_flight(path, sitl, seed))
     if not paths:
-        print("contractflight profile: give data set files or --synthetic N", file=sys.stderr)
+        print("contractflight profile: give data set files, --synthetic N or --sitl N", file=sys.stderr)
         return 2
     flights = [load_flight(p) for p in paths]
     dataset = (f"{len(flights)} flights, {sum(len(f.frames) for f in flights)} frames: "
-               + ", ".join(p.name for p in paths))
+               + ", ".join(p.name for p in paths) + _KINDS_NOTE)
     profile, runs = profile_flights(flights, config, args.name, dataset,
                                     progress=lambda s: print(s, file=sys.stderr, flush=True))
     out = Path(args.out)

@@ -1,5 +1,6 @@
-"""`contractflight profile` writes a valid profile and the two figures; the committed
-sim profile meets the issue's shape (>= 4 non-dominated modes, delta spanning >= 2x)."""
+"""`contractflight profile` writes a valid profile and the two figures from synthetic and
+closed-loop SITL flights; the committed sim profile meets the issue's shape (>= 4
+non-dominated modes, delta spanning >= 2x)."""
 from __future__ import annotations
 
 from schemas.profile import load_profile
@@ -15,12 +16,14 @@ def test_profile_cli_on_a_sim_data_set_writes_a_loadable_profile_and_plots(tmp_p
     cfg = ProfilerConfig(knobs=[Knobs(n_corners=20), Knobs(n_corners=80), Knobs(n_corners=200)])
     (tmp_path / "p.toml").write_text(tomli_w.dumps(msgspec.to_builtins(cfg)))
     out = tmp_path / "prof" / "test.toml"
-    rc = main(["--synthetic", "2", "--duration", "3", "--workdir", str(tmp_path / "ds"),
+    rc = main(["--synthetic", "1", "--duration", "3", "--sitl", "1", "--sitl-duration", "2",
+               "--workdir", str(tmp_path / "ds"),
                "--config", str(tmp_path / "p.toml"), "--name", "test", "--out", str(out)])
     assert rc == 0
     profile = load_profile(out)
     assert [m.knobs.n_corners for m in sorted(profile.modes, key=lambda m: m.knobs.n_corners)] == [20, 80, 200]
     assert profile.measurement.power_source == "cpu_time_x_watts"
+    assert "synth-100.cfrec, sitl-100.cfrec" in profile.measurement.dataset
     assert all(0 < m.delta_s < profile.frame_period_s and m.epsilon_m > 0 and m.energy_per_frame_j > 0
                for m in profile.modes)
     for fig in ("test-error-delay.png", "test-compute-cdf.png"):
