@@ -14,7 +14,6 @@ Same interface as services/vo/injected.py's InjectedEstimator as the flight uses
 """
 from __future__ import annotations
 
-import heapq
 import math
 import time
 
@@ -25,6 +24,7 @@ from schemas.messages import QUALITY_DEGRADED, QUALITY_LOST, CameraFrame, VoEsti
 from schemas.profile import ContractProfile
 from services.sim.simulator import Simulator
 from services.vo.contract_vo import ContractVo, VoFrame
+from services.vo.release_queue import ReleaseQueue
 from services.vo.vo_config import VoConfig, modes_from_profile
 
 
@@ -59,7 +59,7 @@ class LockstepVo:
         self.records: list[VoFrameRecord] = []
         self.misaligned = 0  # frames whose stamp is not a multiple of T
         self.missing = 0  # frame instants at which the sim rendered no frame
-        self._queue: list[tuple[int, int, VoEstimate]] = []
+        self._releases = ReleaseQueue()
 
     @property
     def mode_id(self) -> int:
@@ -89,7 +89,7 @@ class LockstepVo:
                                           delta_s=est.deadline_s, quality=est.quality, n_features=est.n_features))
         delta_ns = int(round(est.deadline_s * 1e9))  # as the flight rounds apply_at
         release = t_s_ns + max(delta_ns, int(math.ceil(est.compute_time_s * 1e9)))
-        heapq.heappush(self._queue, (release, est.frame_seq, est))
+        self._releases.push(release, est)
         return est
 
     def _vo_frame(self, frame: CameraFrame, q_wxyz) -> VoFrame:
@@ -103,13 +103,10 @@ class LockstepVo:
 
     def due(self, now_ns: int) -> list[VoEstimate]:
         """Estimates whose release time has passed, oldest first."""
-        out = []
-        while self._queue and self._queue[0][0] <= now_ns:
-            out.append(heapq.heappop(self._queue)[2])
-        return out
+        return self._releases.due(now_ns)
 
     def next_release_ns(self) -> int | None:
-        return self._queue[0][0] if self._queue else None
+        return self._releases.next_release_ns()
 
 
 def quality_counts(records: list[VoFrameRecord]) -> dict[str, int]:

@@ -9,13 +9,12 @@ error honours the contract's bound |e|_inf <= epsilon (report eq. (2)).
 """
 from __future__ import annotations
 
-import heapq
-
 import msgspec
 import numpy as np
 
 from schemas.messages import GroundTruth, VoEstimate
 from schemas.profile import ContractProfile, Mode
+from services.vo.release_queue import ReleaseQueue
 
 
 class InjectedConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
@@ -51,10 +50,9 @@ class InjectedEstimator:
         self.period_ns = int(round((self.config.frame_period_s or profile.frame_period_s) * 1e9))
         self.rng = rng
         self._pending_mode: tuple[int, int] | None = None
-        self._queue: list[tuple[int, int, VoEstimate]] = []
+        self._releases = ReleaseQueue(self.config.max_pending)
         self._next_frame_ns: int | None = None
         self.frame_seq = 0
-        self.dropped = 0
 
     def request_mode(self, mode_id: int, from_frame_seq: int = 0) -> None:
         self.profile.mode(mode_id)  # KeyError when unknown
@@ -72,11 +70,7 @@ class InjectedEstimator:
             self._pending_mode = None
         est = self._corrupt(truth)
         self.frame_seq += 1
-        heapq.heappush(self._queue, (truth.stamp_ns + int(round(self.mode.delta_s * 1e9)), est.frame_seq, est))
-        while len(self._queue) > self.config.max_pending:
-            self._queue.pop(0)
-            heapq.heapify(self._queue)
-            self.dropped += 1
+        self._releases.push(truth.stamp_ns + int(round(self.mode.delta_s * 1e9)), est)
         return est
 
     def _corrupt(self, truth: GroundTruth) -> VoEstimate:
@@ -94,10 +88,12 @@ class InjectedEstimator:
 
     def due(self, now_ns: int) -> list[VoEstimate]:
         """Estimates whose release time stamp + delta <= now_ns, oldest first."""
-        out = []
-        while self._queue and self._queue[0][0] <= now_ns:
-            out.append(heapq.heappop(self._queue)[2])
-        return out
+        return self._releases.due(now_ns)
 
     def next_release_ns(self) -> int | None:
-        return self._queue[0][0] if self._queue else None
+        return self._releases.next_release_ns()
+
+    @property
+    def dropped(self) -> int:
+        """Estimates dropped because more than max_pending waited for release."""
+        return self._releases.dropped
