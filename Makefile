@@ -5,7 +5,7 @@ VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 
-.PHONY: demo test bench install clean
+.PHONY: demo test lint bench install clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -20,7 +20,13 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/contractflight demo
 
-test: $(STAMP)
+# lint: ruff (rules in pyproject.toml [tool.ruff]) and mypy ([tool.mypy]) over the whole tree.
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/mypy
+
+# test: lint first (a lint failure stops here), then the suite (README, "What make test runs").
+test: lint
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
