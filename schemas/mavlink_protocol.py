@@ -118,6 +118,8 @@ def set_mode_params(personality: str, name: str) -> tuple[float, float, float]:
 TYPEMASK_BODY_ROLL_RATE_IGNORE = mav.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE      # bit 0
 TYPEMASK_BODY_PITCH_RATE_IGNORE = mav.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE    # bit 1
 TYPEMASK_BODY_YAW_RATE_IGNORE = mav.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE        # bit 2
+#: bit 5: use thrust_body (MAVLink common.xml since 2021; this pymavlink's enum lacks it)
+TYPEMASK_THRUST_BODY_SET = 1 << 5
 TYPEMASK_THROTTLE_IGNORE = mav.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE                  # bit 6
 TYPEMASK_ATTITUDE_IGNORE = mav.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE                  # bit 7
 #: body rates ignored: the autopilot follows the attitude quaternion and the thrust

@@ -68,6 +68,7 @@ def test_offboard_modes_are_attitude_modes() -> None:
 
 def test_type_mask_bits_and_guid_options() -> None:
     assert mp.TYPE_MASK_ATTITUDE_THRUST == 0b111
+    assert mp.TYPEMASK_THRUST_BODY_SET == 1 << 5
     assert mp.TYPEMASK_THROTTLE_IGNORE == 1 << 6 and mp.TYPEMASK_ATTITUDE_IGNORE == 1 << 7
     assert mp.GUID_OPTIONS_THRUST_BIT == 8
     assert mp.guid_options_with_thrust(0b0001, True) == 0b1001
