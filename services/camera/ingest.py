@@ -8,6 +8,7 @@ import cv2
 import msgspec
 import numpy as np
 
+from schemas.image import image_to_frame
 from schemas.messages import CameraFrame, CameraInfo
 
 
@@ -88,5 +89,4 @@ class FrameIngest:
 
     def process(self, image: np.ndarray, stamp_ns: int, seq: int) -> CameraFrame:
         out = self.rectify(image)
-        return CameraFrame(seq=seq, stamp_ns=stamp_ns, width=out.shape[1], height=out.shape[0],
-                           step=out.shape[1], camera_id=self.camera_id, data=out.tobytes())
+        return image_to_frame(out, seq=seq, stamp_ns=stamp_ns, camera_id=self.camera_id)

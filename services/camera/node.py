@@ -12,8 +12,8 @@ from __future__ import annotations
 import threading
 import time
 
-import numpy as np
 
+from schemas.image import frame_to_image
 from schemas.messages import CameraFrame, CameraInfo
 from services.camera.calibration import load_calibration
 from services.camera.ingest import FrameIngest, IngestConfig, exposure_stamp_ns
@@ -93,7 +93,7 @@ class CameraNode(Node):
             self.ratelog.warning("noinfo", "sim frame dropped: no sim/camera_info yet")
             return
         try:
-            image = np.frombuffer(frame.data, np.uint8).reshape(frame.height, frame.step)[:, :frame.width]
+            image = frame_to_image(frame)
         except ValueError as e:
             self.frames.drops += 1
             self.health.error(f"sim frame {frame.seq}: {e}")

@@ -21,6 +21,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from schemas import AttitudeSample, ImuSample, RangeSample, StateEstimate, VoEstimate
+from schemas.frames import quat_to_matrix
 from schemas.messages import QUALITY_DEGRADED, QUALITY_LOST, QUALITY_OK
 from schemas.profile import ContractProfile
 from services.fusion.attitude_history import AttitudeHistory
@@ -28,7 +29,6 @@ from services.fusion.config import FusionConfig
 from services.fusion.consistency import NisMonitor
 from services.fusion.delayed_filter import DelayedFilter
 from services.fusion.measurements import Measurement, range_measurement, vo_measurement
-from services.fusion.model import quat_to_matrix
 
 
 class FusionStatus(msgspec.Struct, kw_only=True):

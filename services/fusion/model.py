@@ -31,20 +31,6 @@ V_IDX = slice(3, 6)
 B_IDX = slice(6, 9)
 
 
-def quat_to_matrix(q_wxyz: np.ndarray) -> np.ndarray:
-    """Rotation matrix body -> NED of a unit quaternion (w, x, y, z), shape (3, 3).
-
-    The Hamilton convention of MAVLink ATTITUDE_QUATERNION (equal to scipy's
-    ``Rotation.from_quat([x, y, z, w]).as_matrix()``), written out for speed.
-    """
-    w, x, y, z = q_wxyz
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-
-
 class Preintegrated:
     """IMU motion over [t_a, t_b] (see module doc).
 

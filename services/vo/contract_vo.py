@@ -29,11 +29,12 @@ import cv2
 import msgspec
 import numpy as np
 
+from schemas.frames import quat_to_matrix
 from schemas.messages import QUALITY_DEGRADED, QUALITY_LOST, QUALITY_OK, CameraInfo, VoEstimate
 from services.vo.corner_detect import detect_corners
 from services.vo.deadline import FrameBudget, StageCost
 from services.vo.frame_quality import FrameVerdict, check_frame
-from services.vo.ground_geometry import GroundCameraModel, quat_wxyz_to_matrix
+from services.vo.ground_geometry import GroundCameraModel
 from services.vo.pose_solve import PosePrior, linear_position, refine_pose
 from services.vo.velocity_fit import VelocityFit
 from services.vo.vo_config import VoConfig, VoMode
@@ -134,7 +135,7 @@ class ContractVo:
         if verdict is not FrameVerdict.OK:
             return self._flagged(frame, budget, QUALITY_DEGRADED if frozen else QUALITY_LOST, reset=not frozen)
         self._prev_image = frame.image
-        R_wb = quat_wxyz_to_matrix(frame.q_wxyz)
+        R_wb = quat_to_matrix(frame.q_wxyz)
         altitude_m, range_ok = self._altitude(frame.range_m, R_wb)
         levels = self.mode.knobs.pyramid_levels
         win = (self.mode.knobs.klt_window_px, self.mode.knobs.klt_window_px)

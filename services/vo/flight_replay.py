@@ -12,6 +12,7 @@ from pathlib import Path
 import msgspec
 import numpy as np
 
+from schemas.image import frame_to_image
 from schemas.messages import AttitudeSample, CameraFrame, CameraInfo, GroundTruth, RangeSample
 from services.vo.dataset import read_records
 
@@ -73,7 +74,7 @@ def load_flight(path: str | Path) -> Flight:
         a, r, g = _latest(a_t, att, f.stamp_ns), _latest(r_t, rng, f.stamp_ns), _nearest(g_t, truth, f.stamp_ns)
         if a is None or g is None:
             continue
-        image = np.frombuffer(f.data, np.uint8).reshape(f.height, f.step)[:, :f.width]
+        image = frame_to_image(f)
         out.append(ReplayFrame(
             stamp_ns=f.stamp_ns, frame_seq=f.seq, image=image, q_wxyz=a.q_wxyz,
             range_m=r.distance_m if r is not None else math.nan,

@@ -7,15 +7,9 @@ intersection). All arrays are float64; pixels (N, 2), ground points (N, 2) [m].
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+from schemas.frames import quat_to_matrix
 from schemas.messages import CameraInfo
-
-
-def quat_wxyz_to_matrix(q_wxyz) -> np.ndarray:
-    """Rotation matrix (3, 3) of a (w, x, y, z) quaternion (normalised here)."""
-    w, x, y, z = (float(v) for v in q_wxyz)
-    return Rotation.from_quat([x, y, z, w]).as_matrix()
 
 
 class GroundCameraModel:
@@ -24,7 +18,7 @@ class GroundCameraModel:
     def __init__(self, info: CameraInfo) -> None:
         self.K = np.asarray(info.k, dtype=float).reshape(3, 3)
         self.K_inv = np.linalg.inv(self.K)
-        self.R_bc = quat_wxyz_to_matrix(info.q_body_cam)
+        self.R_bc = quat_to_matrix(info.q_body_cam)
         self.width, self.height = info.width, info.height
 
     def world_rays(self, pixels: np.ndarray, R_wb: np.ndarray) -> np.ndarray:

@@ -11,6 +11,7 @@ import msgspec
 from msgspec import Meta
 import numpy as np
 
+from schemas.image import frame_to_image
 from schemas.messages import AttitudeSample, CameraFrame, CameraInfo, Contract, GroundTruth, RangeSample, VoEstimate
 from schemas.profile import load_profile
 from services.runtime.node import Node, run_node
@@ -95,7 +96,7 @@ class VoNode(Node):
         if self.vo is None or self.attitude is None:
             self.ratelog.warning("wait", "frame dropped: no CameraInfo or attitude yet")
             return
-        image = np.frombuffer(frame.data, np.uint8).reshape(frame.height, frame.step)[:, :frame.width]
+        image = frame_to_image(frame)
         est = self.vo.process(VoFrame(image=image, stamp_ns=frame.stamp_ns, frame_seq=frame.seq,
                                       q_wxyz=self.attitude.q_wxyz, range_m=self.range_m, arrival_s=arrival))
         self.pub.put(est)

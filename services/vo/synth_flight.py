@@ -10,7 +10,8 @@ import msgspec
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from schemas.messages import AttitudeSample, CameraFrame, GroundTruth, ImuSample, RangeSample
+from schemas.image import image_to_frame
+from schemas.messages import AttitudeSample, GroundTruth, ImuSample, RangeSample
 from services.sim.camera_render import CameraRenderConfig, GroundCamera
 from services.vo.dataset import DatasetWriter
 from services.vo.trajectory import SmoothTrajectory, TrajectoryConfig
@@ -69,6 +70,5 @@ def record_synthetic_flight(path: str | Path, config: SynthFlightConfig, seed: i
             w.write("fcu/range", RangeSample(seq=k, stamp_ns=stamp,
                                              distance_m=float(true_range + rng.normal(0, config.range_noise_std_m))))
             img = camera.render(p, _q_tuple(rot), rng)
-            w.write("sim/camera", CameraFrame(seq=k, stamp_ns=stamp, width=img.shape[1], height=img.shape[0],
-                                              step=img.shape[1], data=img.tobytes()))
+            w.write("sim/camera", image_to_frame(img, seq=k, stamp_ns=stamp))
     return n_frames

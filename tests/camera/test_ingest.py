@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+from schemas.image import frame_to_image
 from schemas.messages import CameraInfo
 from services.camera.calibration import (CalibrationError, calibrate_chessboard, load_calibration,
                                          save_calibration)
@@ -117,7 +118,8 @@ def test_video_file_frames_are_ingested_as_downsized_mono8(tmp_path):
     f = frames[4]
     assert (f.width, f.height, f.encoding, len(f.data)) == (320, 240, "mono8", 320 * 240)
     assert f.stamp_ns == 1_000_000_000 + 4 * 50_000_000 - 10_000_000
-    img = np.frombuffer(f.data, np.uint8).reshape(240, 320)
+    img = frame_to_image(f)
+    assert img.shape == (240, 320)
     assert img[75, 65] > 100 and img[20, 300] < 20  # the moving box, the black background
     assert ingest.info.k[0] == pytest.approx(200.0) and ingest.info.k[2] == pytest.approx(159.5)
 

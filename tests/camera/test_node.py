@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import tomli_w
 
+from schemas.image import frame_to_image
 from schemas.messages import CameraFrame, CameraInfo
 from services.sim.camera_render import GroundCamera
 from tests.bus_probe import BusProbe, wait_running
@@ -60,7 +61,8 @@ def test_camera_node_publishes_a_video_file_as_stamped_mono8_frames_with_camera_
     info: CameraInfo = infos.messages()[-1]
     assert (info.width, info.height, info.rectified) == (320, 240, True)
     assert info.k[0] == 320.0  # no calibration: pinhole f = native width 640, halved by the downsize
-    img = np.frombuffer(f.data, np.uint8).reshape(240, 320)
+    img = frame_to_image(f)
+    assert img.shape == (240, 320)
     assert img.std() > 10, "a rendered ground, not a blank frame"
     print(f"camera file: {src.count} read, {src.drops} dropped, {len(got)} received, "
           f"median gap {np.median(gaps) * 1e3:.1f} ms")

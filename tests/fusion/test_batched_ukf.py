@@ -3,9 +3,9 @@ import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 from scipy.spatial.transform import Rotation
 
+from schemas.frames import quat_to_matrix
 from services.fusion.imu_history import ImuHistory
-from services.fusion.model import (DIM_X, VO_POSITION_VELOCITY, process_noise, propagate_one,
-                                   propagate_sigmas, quat_to_matrix)
+from services.fusion.model import DIM_X, VO_POSITION_VELOCITY, process_noise, propagate_one, propagate_sigmas
 from services.fusion.ukf import BatchedUKF
 
 

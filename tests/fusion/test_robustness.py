@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 from schemas import ImuSample, RangeSample
+from schemas.frames import quat_to_matrix
 from schemas.messages import QUALITY_DEGRADED, QUALITY_OK
 from schemas.profile import load_profile
 from schemas.stack import load_toml_struct
 from services.fusion.config import FusionConfig
 from services.fusion.core import FusionCore
 from services.fusion.measurements import range_measurement
-from services.fusion.model import quat_to_matrix
 from tests.fusion.kinematic import PROFILE, SIGMA_M, SIGMA_V, delayed, replay, sensor_stream
 
 

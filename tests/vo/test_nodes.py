@@ -3,7 +3,6 @@ estimator (release time, error bound, contract switch), the contract VO on rende
 frames (quality, accuracy, garbage input), and `contractflight record` read back."""
 from __future__ import annotations
 
-import math
 import time
 from pathlib import Path
 
@@ -11,6 +10,7 @@ import msgspec
 import numpy as np
 import tomli_w
 
+from schemas.image import image_to_frame
 from schemas.messages import (AttitudeSample, CameraFrame, Contract, GroundTruth, ImuSample,
                               RangeSample, VoEstimate)
 from schemas.profile import load_profile, save_profile
@@ -116,8 +116,7 @@ def _relaxed_profile(path: Path, delta_s: float) -> str:
 
 
 def _frame_msg(image: np.ndarray, stamp_ns: int) -> CameraFrame:
-    return CameraFrame(stamp_ns=stamp_ns, width=image.shape[1], height=image.shape[0], step=image.shape[1],
-                       data=image.tobytes())
+    return image_to_frame(image, stamp_ns=stamp_ns)
 
 
 def _fly_frames(pubs: tuple, camera: GroundCamera, start_ned_m, velocity_ned_mps, n: int,
