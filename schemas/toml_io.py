@@ -4,17 +4,20 @@ from __future__ import annotations
 import re
 import tomllib
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import msgspec
+
+from schemas.resources import resolve
 
 S = TypeVar("S")
 
 
 def read_toml(path: str | Path, error: type[ValueError], what: str = "file") -> dict:
     """Parse a TOML file; a missing or malformed file raises ``error`` naming it
-    (``what`` says what kind of file was expected)."""
-    path = Path(path)
+    (``what`` says what kind of file was expected). ``path`` is resolved by
+    schemas.resources: an existing path wins, else ``deploy/...`` is the shipped copy."""
+    path = resolve(path)
     try:
         return tomllib.loads(path.read_text())
     except FileNotFoundError:
@@ -29,7 +32,7 @@ def describe(message: str, data: object) -> str:
         return message
     text, path = message.rsplit(" - at `$.", 1)
     path = path.rstrip("`")
-    value: object = data
+    value: Any = data  # walked through nested dicts and lists
     for part in re.findall(r"[^.\[\]]+", path):
         try:
             value = value[int(part)] if isinstance(value, list) else value[part]

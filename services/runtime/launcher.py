@@ -17,6 +17,7 @@ import threading
 import time
 from pathlib import Path
 
+from schemas.resources import resolve
 from schemas.stack import ServiceSpec, StackConfig, StackError, load_stack
 from services.runtime.liveliness import LivelinessWatcher
 from services.runtime.node import install_signal_handlers
@@ -163,6 +164,6 @@ def main(argv: list[str]) -> int:
             log.error("stack %s has no service %s", args.stack, ", ".join(sorted(unknown)))
             return 2
         stack.services = [s for s in stack.services if s.name in args.only]
-    launcher = Launcher(stack, Path(args.stack).resolve(), args.grace)
+    launcher = Launcher(stack, resolve(args.stack).resolve(), args.grace)
     install_signal_handlers(launcher.stop.set)
     return launcher.run()

@@ -14,6 +14,7 @@ import os
 
 import zenoh
 
+from schemas.resources import resolve
 from schemas.stack import ZenohConfig
 
 log = logging.getLogger(__name__)
@@ -29,11 +30,11 @@ def build_config(cfg: ZenohConfig) -> zenoh.Config:
     if env_file:
         try:
             log.info("zenoh config from ZENOH_CONFIG=%s (stack settings ignored)", env_file)
-            return zenoh.Config.from_file(env_file)
+            return zenoh.Config.from_file(str(resolve(env_file)))
         except Exception as e:  # zenoh raises its own ZError
             raise SessionConfigError(f"ZENOH_CONFIG={env_file}: {e}") from None
     try:
-        conf = zenoh.Config.from_file(cfg.config_file) if cfg.config_file else zenoh.Config()
+        conf = zenoh.Config.from_file(str(resolve(cfg.config_file))) if cfg.config_file else zenoh.Config()
     except Exception as e:
         raise SessionConfigError(f"zenoh.config_file={cfg.config_file}: {e}") from None
     settings = {

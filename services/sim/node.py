@@ -100,7 +100,7 @@ class SimNode(Node):
 
     def teardown(self) -> None:
         self.stop_event.set()
-        if self._runner is not None:
+        if getattr(self, "_runner", None) is not None:  # setup may have failed before it
             self._runner_thread.join(timeout=2.0)
-        for link in self.endpoint.links:
+        for link in self.endpoint.links if hasattr(self, "endpoint") else ():
             link.close()

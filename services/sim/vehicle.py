@@ -164,7 +164,8 @@ class VehicleConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
                 f"control_rate_hz {self.control_rate_hz}")
 
 
-DEFAULT_VEHICLE_FILE = Path(__file__).resolve().parents[2] / "deploy" / "vehicles" / "hexrotor.toml"
+#: resolved by schemas.resources (the shipped copy when no such file is in the cwd)
+DEFAULT_VEHICLE_FILE = "deploy/vehicles/hexrotor.toml"
 
 
 def load_vehicle(path: str | Path = DEFAULT_VEHICLE_FILE) -> VehicleConfig:
