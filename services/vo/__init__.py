@@ -1,2 +1,2 @@
-"""Contract visual odometry, the truth-injected contract estimator, and the profiler
-that makes the error-delay curve (DESIGN.md §1, §5; the report's Sections III and VII)."""
+"""Contract visual odometry and the truth-injected contract estimator (DESIGN.md §1, §5; the
+report's Section III). The profiler that makes their error-delay curve is services/profiler."""

@@ -12,16 +12,17 @@ import numpy as np
 from schemas.messages import CameraInfo
 from schemas.profile import load_profile
 from services.camera.ingest import FrameIngest
-from services.vo.flight_eval import run_modes_interleaved
-from services.vo.flight_replay import load_flight
-from services.vo.synth_flight import SynthFlightConfig, record_synthetic_flight
+from services.profiler.flight_eval import run_modes_interleaved
+from services.profiler.flight_replay import load_flight
+from services.profiler.synth_flight import SynthFlightConfig, record_synthetic_flight
 from services.vo.vo_config import VoMode
 
 PROFILE = "deploy/profiles/sim-vo.toml"
 
 
 def _pct(x) -> tuple[float, float, float]:
-    return tuple(float(v) * 1e3 for v in np.percentile(np.asarray(x), [50, 90, 99]))
+    p50, p90, p99 = (float(v) * 1e3 for v in np.percentile(np.asarray(x), [50, 90, 99]))
+    return p50, p90, p99
 
 
 def _plain_cv2(frames, n_corners: int) -> list[float]:
@@ -47,10 +48,11 @@ def _vo_section(flight) -> list[str]:
     modes = [VoMode(mode_id=m.id, knobs=m.knobs, deadline_s=0.045) for m in profile.modes]
     results = run_modes_interleaved(flight, modes)
     rows = ["| mode | #C | p50 ms | p90 ms | p99 ms | plain cv2 p90 ms | ratio p90 |", "|---|---|---|---|---|---|---|"]
-    for m, r in zip(modes, results):
+    for m, r in zip(modes, results, strict=True):
         ref = _pct(_plain_cv2(flight.frames, m.knobs.n_corners))
         p = _pct(r.compute_s[3:])
-        rows.append(f"| {m.mode_id} | {m.knobs.n_corners} | {p[0]:.2f} | {p[1]:.2f} | {p[2]:.2f} | {ref[1]:.2f} | {p[1] / ref[1]:.2f} |")
+        rows.append(f"| {m.mode_id} | {m.knobs.n_corners} | {p[0]:.2f} | {p[1]:.2f} | {p[2]:.2f} | "
+                    f"{ref[1]:.2f} | {p[1] / ref[1]:.2f} |")
     return rows
 
 

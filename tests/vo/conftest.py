@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import pytest
 
-from services.vo.flight_replay import Flight, load_flight
-from services.vo.synth_flight import SynthFlightConfig, record_synthetic_flight
+from services.profiler.flight_replay import Flight, load_flight
+from services.profiler.synth_flight import SynthFlightConfig, record_synthetic_flight
 
 
 @pytest.fixture(scope="session")

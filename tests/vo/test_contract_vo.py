@@ -9,7 +9,7 @@ import pytest
 from schemas.messages import QUALITY_DEGRADED, QUALITY_LOST, QUALITY_OK
 from schemas.profile import Knobs
 from services.vo.contract_vo import ContractVo, VoFrame
-from services.vo.flight_eval import run_vo_on_flight
+from services.profiler.flight_eval import run_vo_on_flight
 from services.vo.vo_config import VoMode
 
 RELAXED_S = 0.045  # a deadline that never binds (just below the 50 ms frame period)

@@ -15,8 +15,8 @@ from schemas.messages import (AttitudeSample, CameraFrame, Contract, GroundTruth
                               RangeSample, VoEstimate)
 from schemas.profile import load_profile, save_profile
 from services.sim.camera_render import CameraRenderConfig, GroundCamera
-from services.vo.dataset import read_records
-from services.vo.flight_replay import load_flight
+from services.profiler.dataset import read_records
+from services.profiler.flight_replay import load_flight
 from services.vo.node import VoNodeConfig
 from tests.bus_probe import BusProbe, wait_running
 from tests.procs import spawn, stop

@@ -1,12 +1,12 @@
 """`contractflight record`: capture frames, CameraInfo, IMU, attitude, range and truth
-from the bus into a data set file (services/vo/dataset.py) that `contractflight profile`
+from the bus into a data set file (services/profiler/dataset.py) that `contractflight profile`
 replays."""
 from __future__ import annotations
 
 import msgspec
 
 from services.runtime.node import Node, run_node
-from services.vo.dataset import DatasetWriter
+from services.profiler.dataset import DatasetWriter
 
 RECORDED = ("sim/camera", "sim/camera_info", "camera/frame", "camera/info", "fcu/imu",
             "fcu/attitude", "fcu/range", "sim/truth")

@@ -18,8 +18,8 @@ import msgspec
 import numpy as np
 
 from schemas.profile import ContractProfile, Knobs, Measurement, Mode, validate_profile
-from services.vo.flight_eval import FlightResult, run_modes_interleaved
-from services.vo.flight_replay import Flight
+from services.profiler.flight_eval import FlightResult, run_modes_interleaved
+from services.profiler.flight_replay import Flight
 from services.vo.vo_config import VoConfig, VoMode
 
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from schemas.image import frame_to_image
 from schemas.messages import AttitudeSample, CameraFrame, CameraInfo, GroundTruth, RangeSample
-from services.vo.dataset import read_records
+from services.profiler.dataset import read_records
 
 
 class ReplayFrame(msgspec.Struct, kw_only=True):

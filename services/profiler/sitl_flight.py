@@ -20,8 +20,8 @@ import tomli_w
 from schemas.messages import AttitudeSample, GroundTruth, ImuSample
 from services.experiment.config import FlightConfig, Setting
 from services.experiment.flight import Flight
+from services.profiler.dataset import DatasetWriter
 from services.sim.simulator import Simulator
-from services.vo.dataset import DatasetWriter
 
 
 class SitlFlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):

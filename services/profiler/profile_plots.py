@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from schemas.profile import ContractProfile, Knobs  # noqa: E402
-from services.vo.profiler import ModeRun  # noqa: E402
+from services.profiler.profiler import ModeRun  # noqa: E402
 
 
 def plot_error_delay(profile: ContractProfile, path: str | Path) -> Path:

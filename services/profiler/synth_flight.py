@@ -13,8 +13,8 @@ from scipy.spatial.transform import Rotation
 from schemas.image import image_to_frame
 from schemas.messages import AttitudeSample, GroundTruth, ImuSample, RangeSample
 from services.sim.camera_render import CameraRenderConfig, GroundCamera
-from services.vo.dataset import DatasetWriter
-from services.vo.trajectory import SmoothTrajectory, TrajectoryConfig
+from services.profiler.dataset import DatasetWriter
+from services.profiler.trajectory import SmoothTrajectory, TrajectoryConfig
 
 
 class SynthFlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):

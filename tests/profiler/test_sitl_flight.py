@@ -11,11 +11,11 @@ from scipy.spatial.transform import Rotation
 from schemas.messages import CameraFrame, GroundTruth
 from services.experiment.config import FlightConfig, Setting
 from services.experiment.flight import Flight
-from services.vo.dataset import read_records
-from services.vo.flight_eval import run_modes_interleaved
-from services.vo.flight_replay import load_flight
-from services.vo.profiler import default_knob_grid
-from services.vo.sitl_flight import DatasetRecorder, SitlFlightConfig, record_sitl_flight
+from services.profiler.dataset import read_records
+from services.profiler.flight_eval import run_modes_interleaved
+from services.profiler.flight_replay import load_flight
+from services.profiler.profiler import default_knob_grid
+from services.profiler.sitl_flight import DatasetRecorder, SitlFlightConfig, record_sitl_flight
 from services.vo.vo_config import VoMode
 
 PERIOD_NS = 50_000_000

@@ -10,11 +10,10 @@ from typing import Callable
 
 from schemas.profile import save_profile
 from schemas.stack import load_toml_struct
-from services.vo.flight_replay import load_flight
-from services.vo.profile_plots import plot_compute_cdf, plot_error_delay
-from services.vo.profiler import ProfilerConfig, profile_flights
-from services.vo.sitl_flight import SitlFlightConfig, record_sitl_flight
-from services.vo.synth_flight import SynthFlightConfig, record_synthetic_flight
+from services.profiler.flight_replay import load_flight
+from services.profiler.profile_plots import plot_compute_cdf, plot_error_delay
+from services.profiler.profiler import ProfilerConfig, profile_flights
+from services.profiler.synth_flight import SynthFlightConfig, record_synthetic_flight
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -24,7 +23,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="generate N random synthetic sim flights (renderer + smooth trajectories) first")
     p.add_argument("--sitl", type=int, default=0, metavar="N",
                    help="fly N closed-loop lockstep sim flights (MPC on the truth-injected estimator, "
-                        "random smooth references, camera rendering; services/vo/sitl_flight.py) first")
+                        "random smooth references, camera rendering; services/profiler/sitl_flight.py) first")
     p.add_argument("--duration", type=float, default=20.0, help="synthetic flight length [s]")
     p.add_argument("--sitl-duration", type=float, default=16.0, help="SITL reference length [s]")
     p.add_argument("--seed", type=int, default=100, help="first seed of the synthetic and SITL flights")
@@ -37,8 +36,8 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-_KINDS_NOTE = (" (synth-*: kinematic synthetic flights, services/vo/synth_flight.py; sitl-*: closed-loop "
-               "lockstep sim flights, MPC on the truth-injected estimator, services/vo/sitl_flight.py)")
+_KINDS_NOTE = (" (synth-*: kinematic synthetic flights, services/profiler/synth_flight.py; sitl-*: closed-loop "
+               "lockstep sim flights, MPC on the truth-injected estimator, services/profiler/sitl_flight.py)")
 
 
 def _record(args: argparse.Namespace, n: int, kind: str, record: Callable[[Path, int], int]) -> list[Path]:
@@ -60,9 +59,12 @@ def main(argv: list[str]) -> int:
     if args.watts_per_core is not None:
         config.watts_per_core_w = args.watts_per_core
     paths = [Path(d) for d in args.datasets]
-    synth, sitl = SynthFlightConfig(duration_s=args.duration), SitlFlightConfig(duration_s=args.sitl_duration)
+    synth = SynthFlightConfig(duration_s=args.duration)
     paths += _record(args, args.synthetic, "synth", lambda path, seed: record_synthetic_flight(path, synth, seed))
-    paths += _record(args, args.sitl, "sitl", lambda path, seed: record_sitl_flight(path, sitl, seed))
+    if args.sitl:  # imported here: profiling recorded flights needs neither the sim nor the experiment
+        from services.profiler.sitl_flight import SitlFlightConfig, record_sitl_flight
+        sitl = SitlFlightConfig(duration_s=args.sitl_duration)
+        paths += _record(args, args.sitl, "sitl", lambda path, seed: record_sitl_flight(path, sitl, seed))
     if not paths:
         print("contractflight profile: give data set files, --synthetic N or --sitl N", file=sys.stderr)
         return 2

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from schemas.profile import load_profile
 from schemas.profile import Knobs
-from services.vo.profile_cli import main
-from services.vo.profiler import ProfilerConfig
+from services.profiler.profile_cli import main
+from services.profiler.profiler import ProfilerConfig
 
 
 def test_profile_cli_on_a_sim_data_set_writes_a_loadable_profile_and_plots(tmp_path):

@@ -9,7 +9,7 @@ import numpy as np
 
 from schemas.messages import QUALITY_LOST
 from services.vo.contract_vo import ContractVo, VoFrame
-from services.vo.flight_replay import Flight
+from services.profiler.flight_replay import Flight
 from services.vo.vo_config import VoConfig, VoMode
 
 
