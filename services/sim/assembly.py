@@ -7,7 +7,7 @@ import logging
 from services.sim.config import SimConfig
 from services.sim.mavlink_endpoint import MavlinkEndpoint
 from services.sim.mavlink_links import TcpServerLink, UdpLink
-from services.sim.simulator import Simulator, SimOptions
+from services.sim.simulator import SimOptions, Simulator
 from services.sim.vehicle import DEFAULT_VEHICLE_FILE, load_vehicle
 
 log = logging.getLogger(__name__)

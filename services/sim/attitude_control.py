@@ -12,8 +12,8 @@ parameter (m g / 6 T_max) is exactly hover.
 """
 from __future__ import annotations
 
+from schemas.frames import qconj, qmul
 from services.sim.mixer import Mixer
-from services.sim.quaternion import qconj, qmul
 from services.sim.vehicle import AirframeConfig, AttitudeGains
 
 

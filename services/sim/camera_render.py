@@ -27,8 +27,8 @@ import math
 import cv2
 import msgspec
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+from schemas.frames import quat_to_matrix
 from schemas.messages import CameraInfo
 from services.sim.ground_texture import texture_pyramid
 
@@ -77,11 +77,6 @@ class CameraRenderConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=Tru
     texture_margin_px: int = 1536
 
 
-def _quat_wxyz_to_matrix(q_wxyz: np.ndarray) -> np.ndarray:
-    w, x, y, z = (float(v) for v in q_wxyz)
-    return Rotation.from_quat([x, y, z, w]).as_matrix()
-
-
 class GroundCamera:
     """Renders (H, W) uint8 frames of the ground mat from a pose.
 
@@ -97,7 +92,7 @@ class GroundCamera:
         self.config = config or CameraRenderConfig()
         c = self.config
         self.K = np.array([[c.fx_px, 0.0, c.cx_px], [0.0, c.fy_px, c.cy_px], [0.0, 0.0, 1.0]])
-        self.R_bc = _quat_wxyz_to_matrix(np.asarray(c.q_body_cam))
+        self.R_bc = quat_to_matrix(np.asarray(c.q_body_cam))
         self.t_bc = np.asarray(c.t_body_cam_m, dtype=float)
         self._padded = texture_pyramid(c.seed, c.texture_size_px, c.texture_m_per_px, c.shapes_per_m2,
                                        margin_px=max(c.texture_margin_px, 0))
@@ -129,7 +124,7 @@ class GroundCamera:
 
     def image_from_ground(self, position_ned_m: np.ndarray, q_wxyz: np.ndarray) -> np.ndarray:
         """Homography (3, 3): ground (x, y, 1) [m] -> pixel (u, v, 1), up to scale."""
-        return self._image_from_ground(np.asarray(position_ned_m, dtype=float), _quat_wxyz_to_matrix(q_wxyz))
+        return self._image_from_ground(np.asarray(position_ned_m, dtype=float), quat_to_matrix(q_wxyz))
 
     def _image_from_ground(self, position_ned_m: np.ndarray, R_wb: np.ndarray) -> np.ndarray:
         p_cam = np.asarray(position_ned_m, dtype=float) + R_wb @ self.t_bc
@@ -152,7 +147,7 @@ class GroundCamera:
         q = np.asarray(q_wxyz, dtype=float)
         if q.shape != (4,) or not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-6:
             raise ValueError(f"q_wxyz must be a non-zero finite quaternion, got {q_wxyz!r}")
-        R_wb = _quat_wxyz_to_matrix(q)
+        R_wb = quat_to_matrix(q)
         H_ig = self._image_from_ground(position, R_wb)
         level = self._level_for(max(-position[2], c.min_altitude_m))
         s = c.texture_m_per_px * (2 ** level)

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import math
 
+from schemas.frames import from_euler
 from services.sim.physics import BodyState
-from services.sim.quaternion import from_euler
 from services.sim.vehicle import GRAVITY_MPS2, HoldGains
 
 MAX_HORIZONTAL_SPEED_MPS = 2.0

@@ -15,17 +15,24 @@ or badly signed messages are dropped (only RADIO_STATUS may come unsigned), coun
 """
 from __future__ import annotations
 
-import hashlib
 import logging
+import math
 import struct
 import time
 
 import msgspec
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from schemas.mavlink_protocol import (
+    TYPEMASK_ATTITUDE_IGNORE,
+    TYPEMASK_BODY_PITCH_RATE_IGNORE,
+    TYPEMASK_BODY_ROLL_RATE_IGNORE,
+    TYPEMASK_BODY_YAW_RATE_IGNORE,
+    TYPEMASK_THROTTLE_IGNORE,
+    signing_key,
+)
 from services.runtime.ratelog import RateLimitedLog
 from services.sim import mavlink_telemetry as tel
-from services.sim.flight_modes import px4_custom_mode
 from services.sim.simulator import Simulator
 
 log = logging.getLogger(__name__)
@@ -34,6 +41,10 @@ _rlog = RateLimitedLog(log, 1.0)
 FORCE_DISARM_MAGIC = 21196
 SIGNING_EPOCH_S = 1420070400  # MAVLink 2 signing timestamps: 10 us units since 2015-01-01
 MAX_PACKETS_PER_POLL = 500
+#: ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET (bit 5; common.xml, not in pymavlink 2.4's tables)
+TYPEMASK_THRUST_BODY_SET = 1 << 5
+_RATE_IGNORE = (TYPEMASK_BODY_ROLL_RATE_IGNORE, TYPEMASK_BODY_PITCH_RATE_IGNORE, TYPEMASK_BODY_YAW_RATE_IGNORE)
+_RATE_BITS = _RATE_IGNORE[0] | _RATE_IGNORE[1] | _RATE_IGNORE[2]
 
 
 class EndpointConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
@@ -45,19 +56,6 @@ class EndpointConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     component_id: int = 1
     signing_key: str = ""
     signing_link_id: int = 0
-
-
-def signing_key_bytes(text: str) -> bytes | None:
-    """32-byte key from 64 hex chars, else SHA-256 of the passphrase; None for ""."""
-    if not text:
-        return None
-    try:
-        raw = bytes.fromhex(text)
-        if len(raw) == 32:
-            return raw
-    except ValueError:
-        pass
-    return hashlib.sha256(text.encode()).digest()
 
 
 class _PeerStreams(msgspec.Struct):
@@ -75,11 +73,13 @@ class MavlinkEndpoint:
         self.sim = sim
         self.links = links
         self.cfg = cfg or EndpointConfig()
-        self._key = signing_key_bytes(self.cfg.signing_key)
+        self._key = signing_key(self.cfg.signing_key) if self.cfg.signing_key else None
         self.received = 0
         self.bad_data = 0
         self.rejected_unsigned = 0
         self.ignored = 0
+        self.handler_errors = 0          # messages whose handler raised (the node raises a health flag)
+        self.thrust_body_unreadable = 0
         self._handlers = {
             "COMMAND_LONG": self._on_command_long, "COMMAND_INT": self._on_command_int,
             "SET_MODE": self._on_set_mode, "SET_ATTITUDE_TARGET": self._on_attitude_target,
@@ -112,27 +112,33 @@ class MavlinkEndpoint:
 
     # -- receive ----------------------------------------------------------------------------
     def poll(self) -> int:
-        """Read and handle everything pending on every link; returns packets handled."""
+        """Read and handle everything pending on every link; returns messages handled."""
         n = 0
         for link in self.links:
             for peer, data, addr in link.receive()[:MAX_PACKETS_PER_POLL]:
-                parser = self._parser(peer)
-                if link.kind == "udp":
-                    _start_datagram(parser)
-                before = parser.signing.reject_count + parser.signing.badsig_count
-                try:
-                    msgs = parser.parse_buffer(data) or []
-                except Exception as e:  # pymavlink raises on some malformed input: drop it
-                    self.bad_data += 1
-                    _rlog.warning("parse", "undecodable MAVLink bytes dropped: %s", e)
-                    continue
-                self.rejected_unsigned += parser.signing.reject_count + parser.signing.badsig_count - before
-                if addr != peer.address and any(m.get_type() != "BAD_DATA" for m in msgs):
-                    link.adopt(peer, addr)
-                for msg in msgs:
-                    n += 1
-                    self._dispatch(link, peer, msg)
+                n += self.handle_bytes(link, peer, data, addr)
         return n
+
+    def handle_bytes(self, link, peer, data: bytes, addr=None) -> int:
+        """Parse bytes that came from ``peer`` on ``link`` and handle every message in them, at
+        sim.now_ns (the pushed path of in-process links; poll() uses it too). Returns messages."""
+        parser = self._parser(peer)
+        if link.kind == "udp":
+            _start_datagram(parser)
+        before = parser.signing.reject_count + parser.signing.badsig_count
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except Exception as e:  # pymavlink raises on some malformed input: drop it
+            self.bad_data += 1
+            _rlog.warning("parse", "undecodable MAVLink bytes dropped: %s", e)
+            return 0
+        self.rejected_unsigned += parser.signing.reject_count + parser.signing.badsig_count - before
+        if addr is not None and addr != peer.address and any(m.get_type() != "BAD_DATA" for m in msgs):
+            link.adopt(peer, addr)
+        for msg in msgs:
+            self._dispatch(link, peer, msg)
+        self.send_events()
+        return len(msgs)
 
     def _dispatch(self, link, peer, msg) -> None:
         kind = msg.get_type()
@@ -151,22 +157,35 @@ class MavlinkEndpoint:
             return
         try:
             handler(msg, (link, peer))
-        except (ValueError, TypeError, OverflowError) as e:  # a well-framed message with bad fields
-            self.bad_data += 1
-            _rlog.warning("handler", "%s ignored: %s", kind, e)
+        except Exception as e:  # a handler bug or a well-framed message with bad fields: never fatal
+            self.handler_errors += 1
+            _rlog.error(f"handler/{kind}", "%s handler failed (%d so far): %r", kind, self.handler_errors, e)
 
     # -- setpoints ----------------------------------------------------------------------------
     def _on_attitude_target(self, m, lp) -> None:
+        """SET_ATTITUDE_TARGET (common.xml ATTITUDE_TARGET_TYPEMASK): bit 7 ignores the
+        attitude, bits 0-2 each body rate (used only without an attitude), bit 6 the thrust;
+        bit 5 takes the thrust from thrust_body (z, FRD: -thrust). Applied now."""
         tm = int(m.type_mask)
-        q = None if tm & 0x80 else tuple(float(c) for c in m.q)
+        q = None if tm & TYPEMASK_ATTITUDE_IGNORE else tuple(float(c) for c in m.q)
         rates = None
-        if q is None and (tm & 0x07) != 0x07:
-            rates = tuple(0.0 if tm & (1 << i) else float(r) for i, r in
-                          enumerate((m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate)))
-        thrust = None
-        if not tm & 0x40:
-            thrust = -float(m.thrust_body[2]) if tm & 0x20 else float(m.thrust)
-        self.sim.autopilot.attitude_target(self.sim.now_ns, q_wxyz=q, rates_radps=rates, thrust=thrust)
+        if q is None and (tm & _RATE_BITS) != _RATE_BITS:
+            rates = tuple(0.0 if tm & bit else float(r) for bit, r in
+                          zip(_RATE_IGNORE, (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate)))
+        thrust = None if tm & TYPEMASK_THROTTLE_IGNORE else self._thrust_of(m, tm)
+        self.sim.set_attitude_target_q(q, thrust, rates_radps=rates)
+
+    def _thrust_of(self, m, tm: int) -> float:
+        """thrust, or -thrust_body[2] with bit 5; a dialect without the thrust_body extension
+        (pymavlink's) cannot read it: then the scalar thrust is used, and counted."""
+        if tm & TYPEMASK_THRUST_BODY_SET:
+            body = getattr(m, "thrust_body", None)
+            if body is not None:
+                return -float(body[2])
+            self.thrust_body_unreadable += 1
+            _rlog.warning("thrust_body", "SET_ATTITUDE_TARGET bit 5 (thrust_body) but this dialect has no "
+                                         "thrust_body field: using thrust")
+        return float(m.thrust)
 
     # -- commands -------------------------------------------------------------------------------
     def _on_command_long(self, m, lp) -> None:
@@ -177,8 +196,16 @@ class MavlinkEndpoint:
         params = (m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), m.z)
         self._command(lp, m.command, params, m.get_srcSystem(), m.get_srcComponent())
 
-    def _command(self, lp, cmd: int, p, src_sys: int, src_comp: int) -> None:
-        result, text = self._run_command(lp, int(cmd), p)
+    def _command(self, lp, cmd: int, params, src_sys: int, src_comp: int) -> None:
+        """Run a command and always answer it with a COMMAND_ACK (MAV_RESULT_FAILED if it raised).
+        A NaN param is MAVLink's "unused / default": read as 0, as PX4's integer casts do."""
+        p = tuple(0.0 if math.isnan(x) else float(x) for x in params)
+        try:
+            result, text = self._run_command(lp, int(cmd), p)
+        except Exception as e:
+            self.handler_errors += 1
+            _rlog.error(f"command/{cmd}", "command %d failed: %r", cmd, e)
+            result, text = mav.MAV_RESULT_FAILED, ""
         link, peer = lp
         self._send(link, peer, mav.MAVLink_command_ack_message(int(cmd), result, 0, 0, src_sys, src_comp))
         if text:
@@ -190,11 +217,7 @@ class MavlinkEndpoint:
         if cmd == mav.MAV_CMD_COMPONENT_ARM_DISARM:
             res = ap.arm(now, p[0] > 0.5, force=int(p[1]) == FORCE_DISARM_MAGIC)
         elif cmd == mav.MAV_CMD_DO_SET_MODE:
-            if ap.personality == "px4":
-                custom = px4_custom_mode(int(p[1]), int(p[2]))
-            else:
-                custom = int(p[1])
-            res = ap.set_mode(now, custom)
+            res = ap.set_mode(now, ap.p.set_mode_custom(p[1], p[2]))
         elif cmd == mav.MAV_CMD_NAV_LAND:
             res = ap.land(now)
         elif cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
@@ -257,7 +280,7 @@ class MavlinkEndpoint:
 
     def _on_request_data_stream(self, m, lp) -> None:
         """ArduPilot's legacy stream groups (PX4 ignores REQUEST_DATA_STREAM)."""
-        if self.sim.autopilot.personality != "ardupilot":
+        if not self.sim.autopilot.p.legacy_data_streams:
             return
         if m.req_stream_id == mav.MAV_DATA_STREAM_ALL:
             ids = [i for g in self._DATA_STREAMS.values() for i in g]
@@ -270,8 +293,6 @@ class MavlinkEndpoint:
     def send_due(self) -> int:
         """Send every stream due on every peer, and the autopilot's new STATUSTEXTs."""
         now, sent, cache = self.sim.now_ns, 0, {}
-        events = self.sim.autopilot.events
-        texts, events[:] = list(events), []
         for link in self.links:
             for peer in link.peers():
                 self._parser(peer)
@@ -284,9 +305,31 @@ class MavlinkEndpoint:
                         cache[msg_id] = tel.BUILDERS[msg_id](self.sim)
                     self._send(link, peer, cache[msg_id])
                     sent += 1
+        self.send_events()
+        return sent
+
+    def send_events(self) -> None:
+        """The autopilot's new STATUSTEXTs (mode changes, failsafes) to every peer."""
+        events = self.sim.autopilot.events
+        if not events:
+            return
+        texts, events[:] = list(events), []
+        for link in self.links:
+            for peer in link.peers():
                 for text in texts:
                     self._statustext((link, peer), text, mav.MAV_SEVERITY_INFO)
-        return sent
+
+    def next_due_ns(self) -> int | None:
+        """The earliest instant a telemetry stream is due on any peer (None: no stream)."""
+        due = None
+        for link in self.links:
+            for peer in link.peers():
+                self._parser(peer)
+                st = peer.state
+                for msg_id in st.interval_ns:
+                    t = st.due_ns.get(msg_id, self.sim.now_ns)
+                    due = t if due is None or t < due else due
+        return due
 
     def _statustext(self, lp, text: str, severity: int) -> None:
         self._send(*lp, mav.MAVLink_statustext_message(severity, text[:50].encode(), 0, 0))
@@ -296,7 +339,7 @@ class MavlinkEndpoint:
         store = self.sim.autopilot.params
         spec, value = store.specs[name], store[name]
         ptype = mav.MAV_PARAM_TYPE_INT32 if spec.kind == "int" else mav.MAV_PARAM_TYPE_REAL32
-        if spec.kind == "int" and self.sim.autopilot.personality == "px4":
+        if spec.kind == "int" and self.sim.autopilot.p.params_bytewise:
             value = struct.unpack("<f", struct.pack("<i", int(value)))[0]  # PX4 bytewise encoding
         names = store.names()
         return mav.MAVLink_param_value_message(name.encode(), value, ptype, len(names), names.index(name))
@@ -320,7 +363,7 @@ class MavlinkEndpoint:
             self._statustext(lp, f"unknown parameter {name}", mav.MAV_SEVERITY_WARNING)
             return
         value = float(m.param_value)
-        if store.specs[name].kind == "int" and self.sim.autopilot.personality == "px4":
+        if store.specs[name].kind == "int" and self.sim.autopilot.p.params_bytewise:
             value = float(struct.unpack("<i", struct.pack("<f", m.param_value))[0])
         if not store.set(name, value):
             self._statustext(lp, f"{name}: value {value:g} refused", mav.MAV_SEVERITY_WARNING)

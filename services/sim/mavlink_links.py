@@ -1,5 +1,6 @@
 """Byte transports of the sim's MAVLink endpoint: UDP the way PX4 SITL does it, TCP the
-way ArduPilot SITL does it. No MAVLink here: each peer's bytes go to its own parser.
+way ArduPilot SITL does it, and the autopilot side of an in-process pipe for lockstep
+stacks. No MAVLink here: each peer's bytes go to its own parser.
 
 - ``UdpLink(local_port, remote)``: bound to 127.0.0.1:local_port (0 = ephemeral); sends to
   ``remote`` (PX4 SITL: from 18570 to the GCS on 14550, from 14580 to the offboard API on
@@ -8,16 +9,31 @@ way ArduPilot SITL does it. No MAVLink here: each peer's bytes go to its own par
 - ``TcpServerLink(port)``: listens on host:port (ArduPilot SITL: 5760) and serves every
   connected client; a client that hangs up or errors is dropped.
 
+- ``InprocLink(name)``: the "autopilot" end of services/runtime/mavlink_pipe.py's pipe
+  ``inproc:<name>`` (the bridge holds the "companion" end); one peer, always connected.
+  Bytes are kept for ``receive()`` unless ``set_receiver(push)`` hands them on as they
+  arrive (the lockstep node gives it a Node.input_queue push). No thread, no socket.
+
 All sockets are non-blocking; ``fileno()``s are given to the runner's selector.
 """
 from __future__ import annotations
 
+import collections
 import logging
 import socket
+from collections.abc import Callable
 
 log = logging.getLogger(__name__)
 
 MAX_DATAGRAM = 65535
+INPROC_SCHEME = "inproc:"
+
+
+def inproc_name(url: str) -> str:
+    """NAME of an ``inproc:NAME`` URL; ValueError for anything else."""
+    if not url.startswith(INPROC_SCHEME) or not url[len(INPROC_SCHEME):]:
+        raise ValueError(f"not an in-process MAVLink URL (inproc:NAME): {url!r}")
+    return url[len(INPROC_SCHEME):]
 
 
 class Peer:
@@ -160,3 +176,47 @@ class TcpServerLink:
             conn.close()
         self.clients.clear()
         self.server.close()
+
+
+class InprocLink:
+    """The autopilot end of an in-process MAVLink pipe (see the module doc)."""
+
+    kind = "inproc"
+
+    def __init__(self, name: str) -> None:
+        from services.runtime import mavlink_pipe
+        self.name = name
+        self.end = mavlink_pipe.endpoint(name, "autopilot")
+        self.peer = Peer(f"{INPROC_SCHEME}{name}")
+        self._inbox: collections.deque[bytes] = collections.deque()
+        self.end.set_receiver(self._inbox.append)
+        self.errors = 0
+
+    def set_receiver(self, push: Callable[[bytes], None]) -> None:
+        """Hand incoming bytes to ``push`` as they arrive instead of keeping them for receive()."""
+        while self._inbox:
+            push(self._inbox.popleft())
+        self.end.set_receiver(push)
+
+    def fileno(self) -> int:
+        raise OSError("an in-process MAVLink link has no file descriptor")
+
+    def filenos(self) -> list[int]:
+        return []
+
+    def peers(self) -> list[Peer]:
+        return [self.peer]
+
+    def receive(self) -> list[tuple[Peer, bytes, None]]:
+        out = [(self.peer, data, None) for data in self._inbox]
+        self._inbox.clear()
+        return out
+
+    def adopt(self, peer: Peer, addr) -> None:
+        """The pipe has one fixed peer; nothing to learn."""
+
+    def send(self, peer: Peer, data: bytes) -> None:
+        self.end.send(data)
+
+    def close(self) -> None:
+        self.end.close()

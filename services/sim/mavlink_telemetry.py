@@ -8,7 +8,7 @@ import math
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from services.sim.quaternion import to_euler
+from schemas.frames import to_euler
 from services.sim.simulator import Simulator
 
 #: default stream intervals [Hz] of each personality (PX4 "onboard"/ArduPilot SRx-like)
@@ -40,7 +40,7 @@ def heartbeat(sim: Simulator):
         base |= mav.MAV_MODE_FLAG_SAFETY_ARMED
     if ap.mode.behaviour in ("attitude", "position", "land"):
         base |= mav.MAV_MODE_FLAG_GUIDED_ENABLED
-    autopilot = mav.MAV_AUTOPILOT_PX4 if ap.personality == "px4" else mav.MAV_AUTOPILOT_ARDUPILOTMEGA
+    autopilot = ap.p.mav_autopilot
     status = mav.MAV_STATE_ACTIVE if ap.armed else mav.MAV_STATE_STANDBY
     if ap.failsafe:
         status = mav.MAV_STATE_CRITICAL
@@ -117,6 +117,6 @@ def autopilot_version(sim: Simulator):
     """AUTOPILOT_VERSION (answer to REQUEST_AUTOPILOT_CAPABILITIES / REQUEST_MESSAGE)."""
     caps = (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
             | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
-    version = (1 << 24) if sim.autopilot.personality == "px4" else (4 << 24)
+    version = sim.autopilot.p.flight_sw_version
     return mav.MAVLink_autopilot_version_message(caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
                                                  0, 0, 0, [0] * 18)

@@ -19,7 +19,7 @@ import math
 
 import msgspec
 
-from services.sim.quaternion import level_with_yaw, qnormalize, rotate_inverse, yaw_of
+from schemas.frames import level_with_yaw, qnormalize, rotate_inverse, yaw_of
 from services.sim.vehicle import GRAVITY_MPS2, AirframeConfig
 
 V3 = tuple[float, float, float]

@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 import select
 import threading
-from typing import Callable
+from collections.abc import Callable
 
 from services.runtime.clock import WallClock
 from services.sim.mavlink_endpoint import MavlinkEndpoint

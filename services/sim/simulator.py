@@ -6,13 +6,16 @@ This is the pure in-process API the experiment runner uses (no MAVLink, no Zenoh
 
     sim = Simulator(load_vehicle(), SimOptions(personality="px4", camera_enabled=False))
     sim.start_offboard()                          # stream 1 s of idle setpoints, OFFBOARD, arm
-    sim.set_attitude_target(0.0, 0.05, 0.0, 0.55, apply_at_ns=sim.now_ns + 24_000_000)
+    sim.step_to(sim.now_ns + 24_000_000)
+    sim.set_attitude_target(0.0, 0.05, 0.0, 0.55) # acts from now
     sim.step_to(sim.now_ns + 50_000_000)
     sim.truth(); sim.drain_imu(); sim.drain_frames()
 
-Time is integer ns from 0. ``step_to`` keeps the physics on its fixed grid and also stops
-exactly at every pending setpoint's apply_at_ns (LET, DESIGN.md §1), where the attitude
-loop runs at once, so a setpoint acts from exactly its logical execution time.
+Time is integer ns from 0. ``step_to`` keeps the physics on its fixed grid (a step that
+ends between grid points is split there). A setpoint acts from the instant it is received,
+as on a real autopilot: the attitude loop runs at once on it, between its regular cycles,
+so a companion that sends at a logical execution time (the bridge's LET scheduler,
+DESIGN.md §1) gets exactly that instant.
 """
 from __future__ import annotations
 
@@ -24,11 +27,11 @@ import time
 import msgspec
 import numpy as np
 
+from schemas.frames import from_euler
 from schemas.messages import CameraFrame, CameraInfo, GroundTruth, ImuSample, RangeSample
 from services.sim.attitude_control import AttitudeController
 from services.sim.autopilot import Autopilot, CommandResult
 from services.sim.physics import BodyState, HexrotorPhysics
-from services.sim.quaternion import from_euler
 from services.sim.sensors import ImuModel, RangeFinderModel
 from services.sim.vehicle import VehicleConfig
 from services.sim.wind import WindModel
@@ -109,21 +112,14 @@ class Simulator:
     def step_to(self, t_ns: int) -> None:
         """Advance simulated time to exactly t_ns (no-op if t_ns <= now)."""
         t_ns = int(t_ns)
-        ap = self.autopilot
         while self.now_ns < t_ns:
             t = self.now_ns
             if t >= self._next_ctrl:
                 self._control(t)
                 self._next_ctrl += self._ctrl_ns
-            grid = (t // self._phys_ns + 1) * self._phys_ns
-            t_next = min(grid, t_ns)
-            due = ap.next_apply_ns()
-            if due is not None and t < due < t_next:
-                t_next = due
+            t_next = min((t // self._phys_ns + 1) * self._phys_ns, t_ns)
             self.physics.step((t_next - t) * 1e-9, self._cmds, self.wind.wind_at(t))
             self.now_ns = t_next
-            if due is not None and due == t_next and t_next < self._next_ctrl:
-                self._control(t_next)  # LET: the setpoint acts from its apply instant
             self._sample_sensors(t_next)
 
     def _control(self, t: int) -> None:
@@ -161,23 +157,24 @@ class Simulator:
         self.frames_rendered += 1
 
     # -- inputs (the same autopilot paths MAVLink uses) -----------------------------------
-    def set_attitude_target(self, roll_rad: float, pitch_rad: float, yaw_rad: float, thrust: float,
-                            apply_at_ns: int | None = None) -> bool:
+    def set_attitude_target(self, roll_rad: float, pitch_rad: float, yaw_rad: float, thrust: float) -> bool:
         """Attitude setpoint from Euler angles (ZYX) and thrust in the personality's
         semantics (px4: normalised 0..1; ardupilot: climb rate 0..1 unless GUID_OPTIONS
-        bit 3). apply_at_ns: LET instant (None = now). False if rejected (NaN...)."""
+        bit 3), acting from now. False if rejected (NaN...)."""
         vals = (roll_rad, pitch_rad, yaw_rad, thrust)
         if not all(isinstance(x, (int, float)) and math.isfinite(x) for x in vals):
             self.autopilot.rejected_setpoints += 1
             return False
-        q = from_euler(roll_rad, pitch_rad, yaw_rad)
-        return self.autopilot.attitude_target(self.now_ns, q_wxyz=q, thrust=thrust, apply_at_ns=apply_at_ns)
+        return self.set_attitude_target_q(from_euler(roll_rad, pitch_rad, yaw_rad), thrust)
 
-    def set_attitude_target_q(self, q_wxyz, thrust: float | None, apply_at_ns: int | None = None,
-                              rates_radps=None) -> bool:
-        """Quaternion (body FRD -> NED) form, as SET_ATTITUDE_TARGET carries it."""
-        return self.autopilot.attitude_target(self.now_ns, q_wxyz=q_wxyz, rates_radps=rates_radps,
-                                              thrust=thrust, apply_at_ns=apply_at_ns)
+    def set_attitude_target_q(self, q_wxyz, thrust: float | None, rates_radps=None) -> bool:
+        """Quaternion (body FRD -> NED) form, as SET_ATTITUDE_TARGET carries it (None fields
+        keep the previous setpoint's). The attitude loop runs on it at once unless its
+        regular cycle is due now anyway (the next step_to runs it)."""
+        ok = self.autopilot.attitude_target(self.now_ns, q_wxyz=q_wxyz, rates_radps=rates_radps, thrust=thrust)
+        if ok and self.now_ns < self._next_ctrl:
+            self._control(self.now_ns)
+        return ok
 
     def arm(self, arm: bool = True, force: bool = False) -> CommandResult:
         return self.autopilot.arm(self.now_ns, arm, force)
@@ -192,15 +189,14 @@ class Simulator:
         with GUID_OPTIONS bit 3 (ardupilot: thrust is then normalised like px4), and arm.
         Raises RuntimeError naming the refusal."""
         ap = self.autopilot
-        if ap.personality == "ardupilot":
-            ap.params.set("GUID_OPTIONS", float(int(ap.params["GUID_OPTIONS"]) | 8))
+        ap.p.prepare_offboard(ap)
         period = int(1e9 / rate_hz)
         end = self.now_ns + int(stream_s * 1e9)
         while self.now_ns < end:
             self.set_attitude_target(0.0, 0.0, 0.0, 0.0)
             self.step_to(self.now_ns + period)
         self.set_attitude_target(0.0, 0.0, 0.0, 0.0)
-        for res in (self.set_mode("OFFBOARD" if ap.personality == "px4" else "GUIDED_NOGPS"), self.arm(True)):
+        for res in (self.set_mode(ap.p.offboard_mode), self.arm(True)):
             if not res.accepted:
                 raise RuntimeError(f"start_offboard: {res.reason}")
 
@@ -236,7 +232,3 @@ class Simulator:
 
     def camera_info(self) -> CameraInfo | None:
         return self.camera.camera_info() if self.camera is not None else None
-
-    @property
-    def late_setpoints(self) -> int:
-        return self.autopilot.late_setpoints

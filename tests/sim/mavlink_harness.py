@@ -12,7 +12,7 @@ from pymavlink import mavutil
 from services.sim.mavlink_endpoint import EndpointConfig, MavlinkEndpoint
 from services.sim.mavlink_links import TcpServerLink, UdpLink
 from services.sim.realtime import RealTimeRunner
-from services.sim.simulator import Simulator, SimOptions
+from services.sim.simulator import SimOptions, Simulator
 
 mavlink = mavutil.mavlink
 
@@ -47,8 +47,7 @@ def running_sim(personality: str = "px4", transport: str = "udp", signing_key: s
             client = mavutil.mavlink_connection(f"tcp:127.0.0.1:{link.local_address[1]}",
                                                 source_system=255, source_component=190)
         if client_key:
-            from services.sim.mavlink_endpoint import signing_key_bytes
-            client.setup_signing(signing_key_bytes(client_key), sign_outgoing=True)
+            client.setup_signing(signing_key(client_key), sign_outgoing=True)
         assert client.wait_heartbeat(timeout=5) is not None, "no HEARTBEAT from the sim"
         yield sim, ep, client
     finally:

@@ -1,12 +1,12 @@
-"""Autopilot state machine and LET setpoint application, in lockstep (no sockets)."""
+"""Autopilot state machine and setpoint application, in simulated time (no sockets)."""
 from __future__ import annotations
 
 import math
 
 import pytest
 
-from services.sim.flight_modes import px4_custom_mode, px4_split
-from services.sim.simulator import Simulator, SimOptions
+from schemas.mavlink_protocol import px4_custom_mode, px4_split
+from services.sim.simulator import SimOptions, Simulator
 from tests.sim.hover_client import hold_command
 
 
@@ -29,29 +29,29 @@ def test_px4_custom_mode_layout_main_in_bits_16_to_23_sub_in_24_to_31():
     assert px4_split(px4_custom_mode(4, 6)) == (4, 6)
 
 
-def test_setpoint_with_future_apply_at_acts_exactly_then():
+def test_a_setpoint_acts_from_the_instant_it_is_received_between_control_cycles():
     sim = _sim()
     sim.start_offboard()
     _hover_at(sim, -1.0, 3.0)
-    t_sp = sim.now_ns
-    apply_at = t_sp + 34_000_000                       # not a multiple of the 4 ms control tick
-    sim.set_attitude_target(0.3, 0.0, 0.0, 0.6, apply_at_ns=apply_at)
-    sim.step_to(apply_at - 1)
-    assert sim.autopilot._active.apply_at_ns != apply_at
+    sim.step_to(sim.now_ns + 34_000_000)               # not a multiple of the 4 ms control tick
+    t_rx = sim.now_ns
+    assert t_rx % 4_000_000 != 0
     rate_before = sim.controller.rate_sp[0]
-    sim.step_to(apply_at)
-    assert sim.autopilot._active.apply_at_ns == apply_at
-    assert sim.controller.rate_sp[0] > rate_before + 0.5   # roll demand jumps at apply_at exactly
-    assert sim.late_setpoints == 0
+    assert sim.set_attitude_target(0.3, 0.0, 0.0, 0.6)
+    assert sim.autopilot.active.received_ns == t_rx
+    assert sim.controller.rate_sp[0] > rate_before + 0.5   # the roll demand jumps now, not at 36 ms
+    assert sim.autopilot.active.thrust == 0.6
 
 
-def test_late_setpoint_is_applied_at_once_and_counted():
+def test_ignored_fields_keep_the_previous_setpoint():
     sim = _sim()
     sim.start_offboard()
-    sim.step_to(sim.now_ns + 100_000_000)
-    assert sim.set_attitude_target(0.0, 0.0, 0.0, 0.3, apply_at_ns=sim.now_ns - 10_000_000)
-    sim.step_to(sim.now_ns + 4_000_000)
-    assert sim.late_setpoints == 1 and sim.autopilot._active.thrust == 0.3
+    sim.set_attitude_target(0.1, 0.0, 0.0, 0.4)
+    q = sim.autopilot.active.q_wxyz
+    assert sim.set_attitude_target_q(None, 0.7)                  # attitude ignored (type_mask bit 7)
+    assert sim.autopilot.active.q_wxyz == q and sim.autopilot.active.thrust == 0.7
+    assert sim.set_attitude_target_q(q, None)                    # thrust ignored (bit 6)
+    assert sim.autopilot.active.thrust == 0.7
 
 
 def test_nan_and_zero_quaternion_setpoints_are_rejected_and_counted():

@@ -8,9 +8,8 @@ import time
 
 import pytest
 
-from services.sim.flight_modes import px4_custom_mode
-from tests.sim.mavlink_harness import (attitude_target, command, latest, mavlink, param, running_sim,
-                                       stream_hold)
+from schemas.mavlink_protocol import px4_custom_mode, signing_key
+from tests.sim.mavlink_harness import attitude_target, command, latest, mavlink, param, running_sim, stream_hold
 
 ACCEPTED, DENIED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED
 
@@ -156,8 +155,7 @@ def test_signed_link_rejects_unsigned_setpoints_and_accepts_signed_ones():
         time.sleep(0.1)
         assert sim.autopilot.accepted_setpoints == 0      # harness client is unsigned so far
         assert ep.rejected_unsigned >= 20
-        from services.sim.mavlink_endpoint import signing_key_bytes
-        signed.setup_signing(signing_key_bytes(key), sign_outgoing=True)
+        signed.setup_signing(signing_key(key), sign_outgoing=True)
         for _ in range(20):
             attitude_target(signed, 0.0, 0.0, 0.1)
             time.sleep(0.01)

@@ -7,10 +7,10 @@ import msgspec
 import numpy as np
 import pytest
 
+from schemas.frames import from_euler
 from services.sim.attitude_control import AttitudeController
 from services.sim.physics import HexrotorPhysics
-from services.sim.quaternion import from_euler
-from services.sim.simulator import Simulator, SimOptions
+from services.sim.simulator import SimOptions, Simulator
 from services.sim.vehicle import GRAVITY_MPS2, VehicleConfig, WindConfig, load_vehicle
 from tests.sim.hover_client import hold_command
 
@@ -115,8 +115,9 @@ def test_ten_minutes_of_flight_keep_quaternion_unit_and_energy_bounded():
     for _ in range(int(600 / 0.05)):
         t = sim.truth()
         r, p, thr = hold_command(t.position_ned_m, t.velocity_ned_mps, target, hover)
-        sim.set_attitude_target(r, p, 0.0, thr, apply_at_ns=sim.now_ns + 24_000_000)
-        sim.step_to(sim.now_ns + 50_000_000)
+        sim.step_to(sim.now_ns + 24_000_000)          # the setpoint acts 24 ms after its sample
+        sim.set_attitude_target(r, p, 0.0, thr)
+        sim.step_to(sim.now_ns + 26_000_000)
         max_norm_err = max(max_norm_err, abs(math.sqrt(sum(c * c for c in sim.physics.q)) - 1.0))
         max_energy = max(max_energy, sim.physics.energy_j())
     sim.drain_imu()
@@ -125,4 +126,4 @@ def test_ten_minutes_of_flight_keep_quaternion_unit_and_energy_bounded():
     # 1 m up at 1.5 kg is ~14.7 J; a held hover in gusts stays within a few J of it
     assert max_energy < 14.7 + 10.0
     assert np.all(np.isfinite(sim.physics.p)) and abs(sim.physics.p[2] + 1.0) < 0.3
-    assert sim.late_setpoints == 0 and sim.autopilot.mode.name == "OFFBOARD"
+    assert sim.autopilot.mode.name == "OFFBOARD"

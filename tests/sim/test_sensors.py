@@ -7,10 +7,10 @@ import cv2
 import numpy as np
 import pytest
 
+from schemas.frames import from_euler
 from services.sim.physics import BodyState
-from services.sim.quaternion import from_euler
 from services.sim.sensors import ImuModel, RangeFinderModel
-from services.sim.simulator import Simulator, SimOptions
+from services.sim.simulator import SimOptions, Simulator
 from services.sim.vehicle import GRAVITY_MPS2, ImuConfig, RangeFinderConfig
 
 
