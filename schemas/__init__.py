@@ -3,6 +3,7 @@
 `schemas` is the stack's `msg/` folder (DESIGN.md §3-§5): messages are defined once
 here and every service imports them from here. Nothing in this package imports zenoh.
 """
+from schemas.codec import Codec, DecodeError, codec_for
 from schemas.messages import (
     AttitudeSample,
     AttitudeSetpoint,
@@ -23,8 +24,7 @@ from schemas.messages import (
     VehicleStatus,
     VoEstimate,
 )
-from schemas.topics import QoS, Topic, TOPICS, topic_for, key_for
-from schemas.codec import Codec, codec_for, DecodeError
+from schemas.topics import TOPICS, QoS, Topic, key_for, topic_for
 
 __all__ = [
     "AttitudeSample", "AttitudeSetpoint", "CameraFrame", "CameraInfo", "ClockTick",

@@ -107,7 +107,7 @@ def match_key(key: str) -> tuple[str, Topic, str] | None:
     for t in TOPICS:
         tparts = t.suffix.split("/")
         if "{service}" in t.suffix and len(tparts) == len(rest):
-            service = [r for tp, r in zip(tparts, rest) if tp == "{service}"]
-            if all(tp == r or tp == "{service}" for tp, r in zip(tparts, rest)):
+            service = [r for tp, r in zip(tparts, rest, strict=True) if tp == "{service}"]
+            if all(tp == r or tp == "{service}" for tp, r in zip(tparts, rest, strict=True)):
                 return vehicle, t, service[0]
     return None

@@ -13,6 +13,7 @@ import argparse
 import sys
 
 import msgspec
+import numpy as np
 
 from schemas.profile import ProfileError, load_profile
 from schemas.stack import StackError
@@ -39,6 +40,11 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _interval(lo: np.ndarray, hi: np.ndarray, axis: int, coord: int) -> str:
+    """"[lo, hi]" of one axis coordinate of a box (rows: axes, columns: position, speed, input)."""
+    return f"[{lo[axis, coord]:.2f}, {hi[axis, coord]:.2f}]"
+
+
 def format_design(design: Design) -> str:
     lines = [f"{design.kind} sets, horizon N = {design.horizon}, T = {design.period_s} s",
              "| mode | delta (s) | volume Z_N (m^3) | north (m) | east (m) | altitude (m) "
@@ -47,13 +53,12 @@ def format_design(design: Design) -> str:
     for j, md in enumerate(design.modes):
         ps = design.pairs[(j, j)]
         lo, hi = ps.lo[-1], ps.hi[-1]
-        rng = lambda a, c: f"[{lo[a, c]:.2f}, {hi[a, c]:.2f}]"   # noqa: E731
         alt = f"[{-hi[2, 0]:.2f}, {-lo[2, 0]:.2f}]"
         speed = "/".join(f"{hi[a, 1]:.2f}" for a in range(3))
         rows = sum(t.h.size for t in ps.terminal)
         lines.append(f"| {md.mode_id} | {md.delta_s:.3f} | {design.volume_m3(j):.2f} | "
-                     f"{rng(0, 0)} | {rng(1, 0)} | {alt} | {speed} | {hi[0, 2]:.3f} | "
-                     f"{rng(2, 2)} | {rows} |")
+                     f"{_interval(lo, hi, 0, 0)} | {_interval(lo, hi, 1, 0)} | {alt} | {speed} | "
+                     f"{hi[0, 2]:.3f} | {_interval(lo, hi, 2, 2)} | {rows} |")
     return "\n".join(lines)
 
 

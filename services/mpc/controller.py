@@ -22,20 +22,19 @@ from services.mpc.baselines import classical_selector, fixed_rmpc_selector, mode
 from services.mpc.cache import cached_design
 from services.mpc.config import MpcConfig
 from services.mpc.error_aware import error_costs
-from services.mpc.fallback import (Plan, clamp_input, estimate_is_valid, feedback_input,
-                                   shifted_input)
-from services.mpc.modesets import Design, build_design
+from services.mpc.fallback import Plan, clamp_input, estimate_is_valid, feedback_input, shifted_input
+from services.mpc.modesets import Design, Kind, build_design
 from services.mpc.rampc import ModeSelector
 from services.mpc.reference import MinJerkTrajectory, load_trajectory
 from services.mpc.sampc import sampc_margins
 
 log = logging.getLogger(__name__)
 
-DESIGN_KIND = {"rampc": "robust", "error_aware": "robust", "fixed_rmpc": "robust",
+DESIGN_KIND: dict[str, Kind] = {"rampc": "robust", "error_aware": "robust", "fixed_rmpc": "robust",
                "sampc": "stochastic", "classical": "classical"}
 
 
-def load_design(profile: ContractProfile, config: MpcConfig, kind: str) -> Design:
+def load_design(profile: ContractProfile, config: MpcConfig, kind: Kind) -> Design:
     """The offline sets of one kind, from the cache when possible."""
     def builder(p, c, k):
         fn = sampc_margins(c, p.frame_period_s) if k == "stochastic" else None
@@ -99,9 +98,10 @@ class ContractController:
             flags.append("outside_z0")
         sel = self.selector.step(x_hat, u_prev, i, ref)
         fallback = ""
-        if sel.best >= 0:
-            u = sel.results[sel.best].u[0]
-            self.plan = Plan(sel.results[sel.best].u, frame_seq)
+        best = sel.results[sel.best] if sel.best >= 0 else None
+        if best is not None:
+            u = best.u[0]
+            self.plan = Plan(best.u, frame_seq)
             next_mode = self.design.modes[sel.best].mode_id
         else:
             flags.append("infeasible")

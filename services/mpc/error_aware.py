@@ -20,8 +20,8 @@ import numpy as np
 from schemas.profile import Mode
 from services.mpc.config import MpcConfig
 from services.mpc.gains import closed_loop
-from services.mpc.modesets import Design
 from services.mpc.model import AXIS_INPUT
+from services.mpc.modesets import Design
 from services.mpc.qp import cost_matrices
 from services.mpc.sets import error_box
 

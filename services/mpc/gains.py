@@ -41,8 +41,8 @@ def response_margins(phi: np.ndarray, f_hat: np.ndarray, w: GeneratorSet,
     out = np.zeros((steps, phi.shape[0]))
     l_mat = np.eye(phi.shape[0])
     eye = np.eye(phi.shape[0])
-    for l in range(steps):
-        out[l] = w.mapped(l_mat @ f_hat).support(eye)
+    for step in range(steps):
+        out[step] = w.mapped(l_mat @ f_hat).support(eye)
         l_mat = phi @ l_mat
     return out
 
@@ -74,4 +74,6 @@ def choose_gain(am: AxisModel, w: GeneratorSet, half_widths: np.ndarray, e_r: np
         score = gain_score(am, k, w, half_widths, e_r, tail_steps, switches)
         if score > best_score:
             best_k, best_score = k, score
+    if best_k is None:
+        raise ValueError("choose_gain: the pole grid is empty")
     return best_k, best_score

@@ -30,6 +30,6 @@ def continuous_model(gravity_mps2: float = 9.81) -> tuple[np.ndarray, np.ndarray
     a_c = np.zeros((N_STATE, N_STATE))
     a_c[0:3, 3:6] = np.eye(3)
     b_c = np.zeros((N_STATE, N_INPUT))
-    for axis, (inp, gain) in enumerate(zip(AXIS_INPUT, axis_gains(gravity_mps2))):
+    for axis, (inp, gain) in enumerate(zip(AXIS_INPUT, axis_gains(gravity_mps2), strict=True)):
         b_c[3 + axis, inp] = gain
     return a_c, b_c

@@ -9,8 +9,9 @@ SAMPC), "classical" (zero delay, no W, no E: the separation-of-concerns baseline
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Literal
+from typing import Literal
 
 import numpy as np
 
@@ -84,7 +85,7 @@ def robust_margins(config: MpcConfig, kind: Kind, period_s: float, horizon: int)
 
 
 def _mode_design(config: MpcConfig, kind: Kind, mode: Mode, period_s: float,
-                 others: list[Mode] = ()) -> ModeDesign:
+                 others: Sequence[Mode] = ()) -> ModeDesign:
     a_c, b_c = continuous_model(config.gravity_mps2)
     delta = 0.0 if kind == "classical" else mode.delta_s
     model = discretise(a_c, b_c, period_s, delta)
@@ -127,7 +128,7 @@ def build_design(profile: ContractProfile, config: MpcConfig, kind: Kind,
     fn = margin_fn or robust_margins(config, kind, period, n)
     designs = [_mode_design(config, kind, m, period, modes) for m in modes]
     pairs: dict[tuple[int, int], PairSets] = {}
-    for j, (m, d) in enumerate(zip(modes, designs)):
+    for m, d in zip(modes, designs, strict=True):
         lo, hi = _pair_boxes(config, d, fn, m, m)
         _check_boxes(lo, hi, m, m)
         for axis, am in enumerate(d.axes):
@@ -141,7 +142,7 @@ def build_design(profile: ContractProfile, config: MpcConfig, kind: Kind,
             except EmptySetError as e:
                 raise EmptySetError(f"mode {m.id}: axis {AXES[axis]}: {e}") from None
     for i, mk in enumerate(modes):
-        for j, (m, d) in enumerate(zip(modes, designs)):
+        for j, (m, d) in enumerate(zip(modes, designs, strict=True)):
             lo, hi = _pair_boxes(config, d, fn, mk, m)
             _check_boxes(lo, hi, mk, m)
             terms = []

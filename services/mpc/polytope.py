@@ -24,7 +24,7 @@ class Generator:
     r: np.ndarray
     s: np.ndarray
 
-    def mapped(self, t: np.ndarray) -> "Generator":
+    def mapped(self, t: np.ndarray) -> Generator:
         """The image t @ (this set)."""
         return Generator(t @ self.m, self.r, self.s)
 
@@ -35,10 +35,10 @@ class GeneratorSet:
 
     gens: tuple[Generator, ...] = field(default_factory=tuple)
 
-    def mapped(self, t: np.ndarray) -> "GeneratorSet":
+    def mapped(self, t: np.ndarray) -> GeneratorSet:
         return GeneratorSet(tuple(g.mapped(t) for g in self.gens))
 
-    def __add__(self, other: "GeneratorSet") -> "GeneratorSet":
+    def __add__(self, other: GeneratorSet) -> GeneratorSet:
         return GeneratorSet(self.gens + other.gens)
 
     def support(self, directions: np.ndarray) -> np.ndarray:
@@ -69,11 +69,11 @@ class HPolytope:
     h: np.ndarray
 
     @staticmethod
-    def box(lo: np.ndarray, hi: np.ndarray) -> "HPolytope":
+    def box(lo: np.ndarray, hi: np.ndarray) -> HPolytope:
         n = lo.size
         return HPolytope(np.vstack([np.eye(n), -np.eye(n)]), np.concatenate([hi, -lo]))
 
-    def pontryagin(self, s: GeneratorSet) -> "HPolytope":
+    def pontryagin(self, s: GeneratorSet) -> HPolytope:
         """self - S (exact for H-rep minus a set with a known support function)."""
         return HPolytope(self.H, self.h - s.support(self.H))
 
@@ -106,7 +106,7 @@ class HPolytope:
         lo = np.array([-self.support(-eye[i]) for i in range(n)])
         return lo, hi
 
-    def without_redundant(self, tol: float = 1e-9) -> "HPolytope":
+    def without_redundant(self, tol: float = 1e-9) -> HPolytope:
         """Drop rows implied by the others (one LP per row)."""
         keep = np.ones(self.h.size, dtype=bool)
         for i in range(self.h.size):

@@ -53,8 +53,8 @@ class QpData:
 
     P: sp.csc_matrix
     A: sp.csc_matrix
-    l: np.ndarray
-    u: np.ndarray
+    lower: np.ndarray   # OSQP l: lower <= A y <= upper
+    upper: np.ndarray   # OSQP u
     n_eq: int
     horizon: int
     a: np.ndarray
@@ -129,8 +129,8 @@ class ModeQP:
         self.n_u = 3 * (self.n + 1)
         self.n_y = self.data.P.shape[0]
         self.q_diag = np.diag(self.data.q_mat).copy()
-        self._l = self.data.l.copy()
-        self._u = self.data.u.copy()
+        self._l = self.data.lower.copy()
+        self._u = self.data.upper.copy()
         s = config.solver
         self.solver = osqp.OSQP()
         self.solver.setup(self.data.P, np.zeros(self.n_y), self.data.A, self._l,
@@ -156,10 +156,10 @@ class ModeQP:
         return self.solve_prepared(self.first_state(x_hat, u_prev), q,
                                    const + float(e0 * self.q_diag @ e0))
 
-    def warm_start_from(self, other: "ModeQP") -> None:
+    def warm_start_from(self, other: ModeQP) -> None:
         """Start from another pair's last solution (same variables; the dual of rows the
         two share, zero on the terminal rows when their counts differ)."""
-        if other.last_x is None:
+        if other.last_x is None or other.last_y is None:
             return
         y = other.last_y
         if y.size != self._l.size:

@@ -64,11 +64,11 @@ class ModeSelector:
         e0 = x_hat - ref[0]
         const += float(e0 * first_qp.q_diag @ e0)
         first = first_qp.first_state(x_hat, u_prev)
-        switched = self.last_i is not None and self.last_i != i
+        switched_from = self.last_i if self.last_i != i else None
         for j in self.allowed:
             qp = self.qps[(i, j)]
-            if switched:
-                qp.warm_start_from(self.qps[(self.last_i, j)])
+            if switched_from is not None:
+                qp.warm_start_from(self.qps[(switched_from, j)])
             res = qp.solve_prepared(first, q, const)
             results[j] = res
             if res.ok:

@@ -60,18 +60,17 @@ def gamma_sequence(am: AxisModel, k: np.ndarray, w_same: GeneratorSet, w_switch:
                    bound: str) -> np.ndarray:
     """(horizon + 1, 3): gamma~_j per coordinate (eq. 22-33)."""
     phi = closed_loop(am, k)
-    powers = [np.linalg.matrix_power(phi, l) @ am.f_hat for l in range(horizon + 1)]
+    powers = [np.linalg.matrix_power(phi, i) @ am.f_hat for i in range(horizon + 1)]
     out = np.zeros((horizon + 1, 3))
     for comp in range(3):
         c = np.eye(3)[comp]
-        kappa = np.array([w_same.mapped(powers[l]).support(c[None, :])[0]
-                          for l in range(horizon + 1)])
+        kappa = np.array([w_same.mapped(p).support(c[None, :])[0] for p in powers])
         gam = np.zeros(horizon + 1)
         for j in range(horizon + 1):
             terms = _terms(e_k if j == 0 else e, -am.f_hat, c)
-            for l in range(j):
-                terms += _terms(w_switch if l == j - 1 else w_same, powers[l], c)
-            a, r, s = zip(*terms)
+            for i in range(j):
+                terms += _terms(w_switch if i == j - 1 else w_same, powers[i], c)
+            a, r, s = zip(*terms, strict=True)
             gam[j] = backoff(list(a), list(r), list(s), zeta_i, bound)
         for j in range(horizon + 1):
             cands = [gam[j]] + [gam[j - r] + kappa[j - r:j].sum() for r in range(1, j)]

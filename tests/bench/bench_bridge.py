@@ -19,9 +19,9 @@ import time
 
 import numpy as np
 
-from bridge.link import mavlink, mavutil
-from bridge.setpoint_map import SetpointMapper
 from bridge.config import SetpointConfig
+from bridge.link import mavutil
+from bridge.setpoint_map import SetpointMapper
 from schemas.codec import codec_for
 from schemas.messages import AttitudeSetpoint, VehicleStatus
 from schemas.stack import ZenohConfig

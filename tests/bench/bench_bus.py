@@ -82,23 +82,29 @@ def _json_pair(msg):
     return run
 
 
+def _msgspec_pair(msg):
+    """The bus's codec: encode + decode of one message."""
+    codec = codec_for(type(msg))
+
+    def run():
+        return codec.decode(codec.encode(msg))
+
+    return run
+
+
 def codec_table() -> list[str]:
     rows = ["| message | msgspec enc+dec (us) | json enc+dec (us) | speed-up | target |",
             "|---|---:|---:|---:|---|"]
     msgs = sample_messages() + [CameraFrame(width=640, height=480, step=640, data=bytes(640 * 480))]
     for msg in msgs:
-        codec = codec_for(type(msg))
-
-        def ours():
-            return codec.decode(codec.encode(msg))
-
-        ref = _json_pair(msg)
+        ours, ref = _msgspec_pair(msg), _json_pair(msg)
         n = 200 if isinstance(msg, CameraFrame) and msg.width == 640 else 5000
         t_ours = min(timeit.repeat(ours, number=n, repeat=5)) / n * 1e6
         t_ref = min(timeit.repeat(ref, number=n, repeat=5)) / n * 1e6
         name = type(msg).__name__ + (" 640x480" if isinstance(msg, CameraFrame) and msg.width == 640 else "")
         ratio = t_ref / t_ours
-        rows.append(f"| {name} | {t_ours:.2f} | {t_ref:.2f} | {ratio:.1f}x | >= 5x {'ok' if ratio >= 5 else 'MISSED'} |")
+        verdict = "ok" if ratio >= 5 else "MISSED"
+        rows.append(f"| {name} | {t_ours:.2f} | {t_ref:.2f} | {ratio:.1f}x | >= 5x {verdict} |")
     return rows
 
 
@@ -106,7 +112,7 @@ def pct(a: np.ndarray, q: float) -> float:
     return float(np.percentile(a, q))
 
 
-def pinned_figures(cpu: int = 0) -> tuple[np.ndarray, "Figures"]:
+def pinned_figures(cpu: int = 0) -> tuple[np.ndarray, Figures]:
     """The raw and typed round trips measured by a fresh process pinned to one CPU before it
     starts (so Zenoh's own threads, and the children it spawns, are pinned too)."""
     r = subprocess.run([sys.executable, "-m", "tests.bench.bench_bus", "--pinned-part"], capture_output=True,
@@ -135,7 +141,8 @@ def main() -> None:
            "same two-process path (no codec, no typed bus).", "",
            "| path | p50 (us) | p90 (us) | p99 (us) | lost | p50 vs raw zenoh | target |",
            "|---|---:|---:|---:|---:|---:|---|",
-           f"| raw zenoh bytes, peer (reference) | {pct(raw, 50):.0f} | {pct(raw, 90):.0f} | {pct(raw, 99):.0f} | 0 | 1.00 | |"]
+           f"| raw zenoh bytes, peer (reference) | {pct(raw, 50):.0f} | {pct(raw, 90):.0f} | "
+           f"{pct(raw, 99):.0f} | 0 | 1.00 | |"]
     for label, f, ref in (("typed bus, peer", peer, raw), ("typed bus, router", router, raw),
                           ("raw zenoh bytes, peer, both processes on CPU 0 (reference)", None, raw_pin),
                           ("typed bus, peer, both processes on CPU 0", peer_pin, raw_pin)):

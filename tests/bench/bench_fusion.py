@@ -60,7 +60,9 @@ def _timed(fn, n: int) -> list[float]:
 def _filters(core: FusionCore):
     """(batched, reference) UKFs at the same state, and the inputs of one step."""
     filt = core.filter
-    t, x, p = filt.latest()
+    latest = filt.latest()
+    assert latest is not None, "the fusion core is initialised before the benchmark"
+    t, x, p = latest
     pre = filt.imu.preintegrate(t - 20_000_000, t)
     q = process_noise(pre.dt_s, 0.005, 0.001)
     fast = BatchedUKF(DIM_X, 0.5, 2.0, 0.0)

@@ -54,6 +54,7 @@ def fly(ctl: ContractController, traj: MinJerkTrajectory, steps: int) -> Round:
         out = ctl.step(x, k * PERIOD_NS, k, mode, u_prev)
         step.append(time.perf_counter() - t0)
         solve.append(out.status.solve_time_s)
+        assert out.u is not None, f"step {k}: no input ({out.status.flags})"
         m = ctl.design.modes[mode_index(ctl.design, mode)].model
         x = m.a @ x + m.b1 @ u_prev + m.b2 @ out.u
         u_prev, mode = out.u, out.contract.mode_id

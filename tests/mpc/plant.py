@@ -56,9 +56,12 @@ def simulate(ctl: ContractController, steps: int, rng: np.random.Generator, x0: 
         ref = refs(k) if refs is not None else None
         out = ctl.step(x - e, k * int(t * 1e9), k, mode, u_prev, ref)
         u = out.u
+        assert u is not None, f"step {k}: the controller emitted no input ({out.status.flags})"
         if not (in_x(cfg, x) and in_u(cfg, u)):
             run.violations += 1
-        run.x.append(x.copy()), run.u.append(u.copy()), run.modes.append(mode)
+        run.x.append(x.copy())
+        run.u.append(u.copy())
+        run.modes.append(mode)
         run.flags.append(list(out.status.flags) + ([out.status.fallback] if out.status.fallback else []))
         model = ctl.design.modes[[m.mode_id for m in ctl.design.modes].index(mode)].model
         if ctl.design.kind == "classical":  # the plant still has the real delay

@@ -82,13 +82,14 @@ def test_nan_estimate_gives_no_setpoint_and_is_flagged(robust, profile, config):
 def test_infeasible_qp_falls_back_to_shifted_plan_then_feedback_clamped(robust, profile, config):
     ctl = ContractController(config, profile, hourglass(), design=robust)
     ok = ctl.step(np.array([0, 0, -1.0, 0, 0, 0]), 0, 0, 3, np.zeros(3))
+    assert ok.setpoint is not None and ok.u is not None and ctl.plan is not None
     assert ok.status.fallback == "" and ok.setpoint.apply_at_ns == 38_000_000
     far = np.array([2.45, 0, -1.0, 1.9, 0, 0])  # cannot stop before the wall: infeasible
     out = ctl.step(far, 50_000_000, 1, 3, ok.u)
-    assert "infeasible" in out.status.flags and out.status.fallback == "shifted"
+    assert "infeasible" in out.status.flags and out.status.fallback == "shifted" and out.u is not None
     np.testing.assert_allclose(out.u, np.clip(ctl.plan.u[1], -4, 4))
     out = ctl.step(far, 20 * 50_000_000, 20, 3, ok.u)
-    assert out.status.fallback == "feedback"
+    assert out.status.fallback == "feedback" and out.u is not None
     assert abs(out.u[0]) <= 0.5236 and abs(out.u[1]) <= 0.5236 and abs(out.u[2]) <= 4.0
 
 

@@ -35,15 +35,16 @@ def cvxpy_qp(design, i, j, config, x_hat, u_prev, ref):
 
 
 @pytest.mark.parametrize("pair", [(3, 3), (0, 3), (2, 1)])
-def test_osqp_solution_equals_cvxpy(robust, config, pair):
+def test_osqp_solution_equals_cvxpy(robust, config, pair: tuple[int, int]):
+    i, j = pair
     tight = msgspec.structs.replace(config, solver=msgspec.structs.replace(
         config.solver, eps_abs=1e-8, eps_rel=1e-8, polish=True, max_iter=20000))
-    qp = ModeQP(robust, *pair, tight)
+    qp = ModeQP(robust, i, j, tight)
     ref = spiral().horizon(2.0, robust.horizon, robust.period_s)
     x_hat = np.array([1.0, 0.5, -1.2, -0.4, 0.6, 0.1])
     u_prev = np.array([0.05, -0.1, 0.3])
     res = qp.solve(x_hat, u_prev, ref)
-    value, u = cvxpy_qp(robust, *pair, tight, x_hat, u_prev, ref)
+    value, u = cvxpy_qp(robust, i, j, tight, x_hat, u_prev, ref)
     assert res.ok
     assert res.cost == pytest.approx(value, rel=1e-5, abs=1e-6)
     np.testing.assert_allclose(res.u, u, atol=1e-4)

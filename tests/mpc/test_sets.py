@@ -14,7 +14,7 @@ from services.mpc.sets import error_box, w_hat
 
 def test_tightened_sets_shrink_monotonically(robust):
     """Z_{j+1}(eps_k, eps) is a subset of Z_j(eps, eps) (eq. 13b) for every mode pair."""
-    for (i, j), ps in robust.pairs.items():
+    for (_, j), ps in robust.pairs.items():
         same = robust.pairs[(j, j)]
         assert np.all(ps.lo[1:] >= same.lo[:-1] - 1e-12)
         assert np.all(ps.hi[1:] <= same.hi[:-1] + 1e-12)
@@ -33,17 +33,17 @@ def test_tightening_matches_brute_force_sampled_disturbances(robust, profile, co
         phi = closed_loop(am, md.gains[axis])
         w = w_hat(config, am, mode, mode, axis, robust.period_s)
         total = np.zeros((4000, 3))
-        for l in range(n):
+        for step in range(n):
             samples = w.sample(rng, 4000, vertices=True)
-            total += samples @ (np.linalg.matrix_power(phi, l) @ am.f_hat).T
+            total += samples @ (np.linalg.matrix_power(phi, step) @ am.f_hat).T
         e = error_box(mode, axis)[0]
         total[:, :2] += rng.choice([-1, 1], size=(4000, 2)) * e
         m_n = (robust.pairs[(j, j)].hi[0, axis] + np.r_[e, 0]) - robust.pairs[(j, j)].hi[n, axis]
         assert np.all(np.abs(total).max(axis=0) <= m_n + 1e-9)
         for comp in range(3):  # the aligned vertex sequence attains the margin exactly
             c = np.eye(3)[comp]
-            reach = sum(np.abs(c @ np.linalg.matrix_power(phi, l) @ am.f_hat @ g.m) @ g.r
-                        for l in range(n) for g in w.gens)
+            reach = sum(np.abs(c @ np.linalg.matrix_power(phi, step) @ am.f_hat @ g.m) @ g.r
+                        for step in range(n) for g in w.gens)
             assert reach + (e[comp] if comp < 2 else 0.0) == pytest.approx(m_n[comp], rel=1e-9)
 
 

@@ -9,7 +9,8 @@ COV = [0.0] * 36
 def sample_messages() -> list[m.Message]:
     return [
         m.CameraFrame(seq=3, stamp_ns=10, width=4, height=2, step=4, data=bytes(range(8))),
-        m.CameraInfo(width=640, height=480, k=(400.0, 0.0, 320.0, 0.0, 400.0, 240.0, 0.0, 0.0, 1.0), d=[0.1, -0.01, 0.0, 0.0, 0.0]),
+        m.CameraInfo(width=640, height=480, k=(400.0, 0.0, 320.0, 0.0, 400.0, 240.0, 0.0, 0.0, 1.0),
+                     d=[0.1, -0.01, 0.0, 0.0, 0.0]),
         m.ImuSample(stamp_ns=5, accel_mps2=(0.1, 0.0, -9.8), gyro_radps=(0.0, 0.01, 0.0)),
         m.AttitudeSample(q_wxyz=(1.0, 0.0, 0.0, 0.0), rates_radps=(0.0, 0.0, 0.1)),
         m.RangeSample(distance_m=1.02, quality=90),

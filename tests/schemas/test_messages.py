@@ -35,7 +35,9 @@ def test_keys_follow_the_design_layout():
     assert topic_for("sim/camera").type is CameraFrame
     assert key_for("health/{service}", "v2", "mpc") == "cf/v2/health/mpc"
     for t in TOPICS:
-        vehicle, topic, _ = match_key(t.key("v9", "svc"))
+        matched = match_key(t.key("v9", "svc"))
+        assert matched is not None
+        vehicle, topic, _ = matched
         assert vehicle == "v9" and topic is t
 
 
