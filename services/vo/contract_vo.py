@@ -31,6 +31,7 @@ import numpy as np
 
 from schemas.frames import quat_to_matrix
 from schemas.messages import QUALITY_DEGRADED, QUALITY_LOST, QUALITY_OK, CameraInfo, VoEstimate
+from services.vo.contract_switch import ContractSwitch
 from services.vo.corner_detect import detect_corners
 from services.vo.deadline import FrameBudget, StageCost
 from services.vo.frame_quality import FrameVerdict, check_frame
@@ -96,7 +97,7 @@ class ContractVo:
         self.model = GroundCameraModel(camera)
         self.modes = dict(modes)
         self.mode = self.modes[min(self.modes) if initial_mode is None else initial_mode]
-        self._pending: tuple[int, int] | None = None
+        self._switch = ContractSwitch(self.mode.mode_id, self.modes)
         self.stats = VoStats()
         self.position = np.asarray(initial_position_ned_m, dtype=float).copy()
         self.velocity = np.zeros(3)
@@ -113,16 +114,11 @@ class ContractVo:
     # -- contract -----------------------------------------------------------------------
     def request_mode(self, mode_id: int, from_frame_seq: int = 0) -> None:
         """Use mode ``mode_id`` for frames with seq >= from_frame_seq (KeyError if unknown)."""
-        if mode_id not in self.modes:
-            raise KeyError(f"unknown VO mode {mode_id}; modes: {sorted(self.modes)}")
-        self._pending = (mode_id, from_frame_seq)
+        self._switch.request(mode_id, from_frame_seq)
 
     def _apply_pending(self, frame_seq: int) -> None:
-        if self._pending is not None and frame_seq >= self._pending[1]:
-            if self._pending[0] != self.mode.mode_id:
-                self.stats.mode_switches += 1
-            self.mode = self.modes[self._pending[0]]
-            self._pending = None
+        self.mode = self.modes[self._switch.mode_for(frame_seq)]
+        self.stats.mode_switches = self._switch.switches
 
     # -- per frame ----------------------------------------------------------------------
     def process(self, frame: VoFrame) -> VoEstimate:

@@ -14,6 +14,7 @@ import numpy as np
 
 from schemas.messages import GroundTruth, VoEstimate
 from schemas.profile import ContractProfile, Mode
+from services.vo.contract_switch import ContractSwitch
 from services.vo.release_queue import ReleaseQueue
 
 
@@ -49,14 +50,13 @@ class InjectedEstimator:
         self.mode: Mode = profile.mode(initial_mode) if initial_mode is not None else usable[0]
         self.period_ns = int(round((self.config.frame_period_s or profile.frame_period_s) * 1e9))
         self.rng = rng
-        self._pending_mode: tuple[int, int] | None = None
+        self._switch = ContractSwitch(self.mode.id, {m.id for m in profile.modes})
         self._releases = ReleaseQueue(self.config.max_pending)
         self._next_frame_ns: int | None = None
         self.frame_seq = 0
 
     def request_mode(self, mode_id: int, from_frame_seq: int = 0) -> None:
-        self.profile.mode(mode_id)  # KeyError when unknown
-        self._pending_mode = (mode_id, from_frame_seq)
+        self._switch.request(mode_id, from_frame_seq)  # KeyError when unknown
 
     def on_truth(self, truth: GroundTruth) -> VoEstimate | None:
         """Sample the truth at the next frame instant it reaches; returns the queued estimate."""
@@ -65,9 +65,7 @@ class InjectedEstimator:
         if truth.stamp_ns < self._next_frame_ns:
             return None
         self._next_frame_ns += self.period_ns * max(1, 1 + (truth.stamp_ns - self._next_frame_ns) // self.period_ns)
-        if self._pending_mode is not None and self.frame_seq >= self._pending_mode[1]:
-            self.mode = self.profile.mode(self._pending_mode[0])
-            self._pending_mode = None
+        self.mode = self.profile.mode(self._switch.mode_for(self.frame_seq))
         est = self._corrupt(truth)
         self.frame_seq += 1
         self._releases.push(truth.stamp_ns + int(round(self.mode.delta_s * 1e9)), est)
