@@ -63,12 +63,14 @@ class ServiceSpec(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 class StackConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """A whole stack: one vehicle's services on one Zenoh network.
 
-    clock: "wall" (real time, monotonic) or "topic" (stepped by ``cf/<vehicle>/clock``).
+    clock: "wall" (real time, monotonic), "topic" (stepped by ``cf/<vehicle>/clock``) or
+    "lockstep" (every node in one process on an in-process bus, served by a deterministic
+    executor on a stepped clock: services/runtime/lockstep.py).
     health_period_s: period of Health messages [s].
     """
 
     vehicle: VehicleName = "v1"
-    clock: Literal["wall", "topic"] = "wall"
+    clock: Literal["wall", "topic", "lockstep"] = "wall"
     health_period_s: Annotated[float, Meta(gt=0.0)] = 1.0
     zenoh: ZenohConfig = msgspec.field(default_factory=ZenohConfig)
     services: list[ServiceSpec] = []

@@ -16,6 +16,7 @@ import zenoh
 from schemas.codec import DecodeError, codec_for
 from schemas.messages import Message
 from schemas.topics import QoS, Topic, topic_for
+from services.runtime.liveliness import LivelinessWatcher, declare_alive
 from services.runtime.ratelog import RateLimitedLog
 from services.runtime.stats import Stats, TopicCounter
 
@@ -131,6 +132,14 @@ class Bus:
         s = Subscription(self, topic_for(what), sink, service, key)
         self._entities.append(s)
         return s
+
+    def declare_alive(self, service: str) -> zenoh.LivelinessToken:
+        """This node's token ``cf/<vehicle>/alive/<service>`` (``.undeclare()`` at shutdown)."""
+        return declare_alive(self.session, self.vehicle, service)
+
+    def watch_liveliness(self, on_change: Callable[[str, bool], None]) -> LivelinessWatcher:
+        """``on_change(service, alive)`` on a Zenoh thread for this vehicle's tokens."""
+        return LivelinessWatcher(self.session, self.vehicle, on_change)
 
     def close(self) -> None:
         for e in reversed(self._entities):

@@ -62,4 +62,7 @@ class LivelinessWatcher:
             return self._lock.wait_for(lambda: (service in self._alive) == alive, timeout_s)
 
     def close(self) -> None:
-        self._sub.undeclare()
+        """Stop watching (a second call does nothing)."""
+        sub, self._sub = self._sub, None
+        if sub is not None:
+            sub.undeclare()

@@ -1,10 +1,14 @@
-"""The Node base: every service process is one Node (DESIGN.md §3, the adapter layer).
+"""The Node base: every service is one Node (DESIGN.md §3, the adapter layer).
 
-A node declares its inputs, outputs and periodic work in ``setup``; the runtime opens
-the Zenoh session, declares the liveliness token, publishes Health at 1 Hz, answers
-commands on ``cf/<vehicle>/cmd/<service>``, and runs every callback and timer on ONE
-worker thread, so the core it wraps needs no locks. SIGINT/SIGTERM stop it cleanly
-within a second (every wait in the runtime is at most 0.1 s).
+A node declares its inputs, outputs and periodic work in ``setup``; the runtime gives it
+a bus, declares its liveliness token, publishes Health, answers commands on
+``cf/<vehicle>/cmd/<service>`` and serves every callback and timer in one order, so the
+core it wraps needs no locks. The same class runs on either transport:
+
+- a process (``run``): a Zenoh session, one worker thread (services/runtime/thread_driver.py);
+  SIGINT/SIGTERM stop it within a second (every wait is at most 0.1 s);
+- lockstep (``start_lockstep``): a LocalBus in one process with the other nodes, served by
+  the stack's LockstepExecutor on the SteppedClock (services/runtime/lockstep.py).
 
 Example (see docs/ARCHITECTURE.md)::
 
@@ -24,52 +28,40 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import threading
-import time
-from pathlib import Path
 from typing import Any, Callable
 
 import msgspec
 
-from schemas.messages import ClockTick, Command, CommandReply, Message
-from schemas.stack import StackConfig, StackError, ZenohConfig, load_stack, load_toml_struct
+from schemas.messages import ClockTick, Command
+from schemas.stack import StackConfig
 from schemas.topics import Topic, topic_for
-from services.runtime.bus import Bus, Publisher
 from services.runtime.clock import Clock, SteppedClock, WallClock
+from services.runtime.command_server import COMMANDS_REMEMBERED, DEFERRED, CommandServer
 from services.runtime.health import HealthState
-from services.runtime.inbox import Inbox
-from services.runtime.liveliness import declare_alive
+from services.runtime.lockstep_driver import LockstepDriver
+from services.runtime.node_cli import (DEFAULT_ROUTER, add_common_arguments, build_parser,  # noqa: F401
+                                       install_signal_handlers, load_node_config, run_node,
+                                       session_or_exit, stack_from_args, stack_or_exit)
 from services.runtime.ratelog import RateLimitedLog
-from services.runtime.session import SessionConfigError, open_session
 from services.runtime.stats import Stats
+from services.runtime.thread_driver import ThreadDriver
 
-#: where services look for the stack's router when no endpoint is configured
-DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+__all__ = ["Node", "NoConfig", "DEFERRED", "COMMANDS_REMEMBERED", "run_node", "build_parser"]
+
 #: default bound of a subscription queue [messages]
 DEFAULT_QUEUE = 64
-#: command request ids remembered to answer retries without acting twice
-COMMANDS_REMEMBERED = 256
 #: time spent serving already-queued messages after a stop request [s]
 DRAIN_ON_STOP_S = 0.3
-#: ``on_command`` returns this to answer later with ``Node.reply`` (e.g. after a device's ack)
-DEFERRED = ("deferred", "")
 
 
 class NoConfig(msgspec.Struct):
     """Config of a node that has none."""
 
 
-class _Timer:
-    __slots__ = ("period_ns", "next_ns", "fn", "overruns")
-
-    def __init__(self, period_ns: int, next_ns: int, fn: Callable[[int], None]) -> None:
-        self.period_ns, self.next_ns, self.fn, self.overruns = period_ns, next_ns, fn, 0
-
-
 class Node:
-    """Base class of a service process. Subclasses set ``service`` and ``config_type``
-    and override ``setup`` (and optionally ``teardown``, ``on_command``)."""
+    """Base class of a service. Subclasses set ``service`` and ``config_type`` and override
+    ``setup`` (and optionally ``teardown``, ``on_command``, ``add_arguments``)."""
 
     service: str = "node"
     config_type: type = NoConfig
@@ -84,15 +76,18 @@ class Node:
         self.ratelog = RateLimitedLog(self.log)
         self.stats = Stats()
         self.health = HealthState(self.service, self.stats)
-        self.clock: Clock = clock or (SteppedClock() if stack.clock == "topic" else WallClock())
+        self.clock: Clock = clock or (SteppedClock() if stack.clock != "wall" else WallClock())
         self.stop_event = threading.Event()
-        self._inbox = Inbox()
-        self._timers: list[_Timer] = []
-        self.bus: Bus | None = None
+        self.lockstep = False
+        self.bus: Any = None
         self.callback_errors = 0
-        self._answered: dict[int, CommandReply | None] = {}  # request_id -> reply (None: pending)
+        self._driver: Any = None
+        self._token: Any = None
+        self._watchers: list[Any] = []
+        self._commands = CommandServer(self.service, self.on_command, lambda r: self._reply_pub.put(r),
+                                       lambda: self.clock.now_ns(), self.stop)
 
-    # ---- what subclasses call from setup() -------------------------------------------
+    # ---- what subclasses override ---------------------------------------------------------
     @classmethod
     def add_arguments(cls, parser: argparse.ArgumentParser) -> None:
         """Extra command-line options of this service (values land in ``self.args``)."""
@@ -107,261 +102,156 @@ class Node:
         """Handle a service-specific command verb; None means unknown verb."""
         return None
 
-    def publisher(self, what: type | str | Topic, service: str = "") -> Publisher:
+    # ---- what subclasses call -------------------------------------------------------------
+    def publisher(self, what: type | str | Topic, service: str = "") -> Any:
         return self.bus.publisher(what, service)
 
     def subscribe(self, what: type | str | Topic, callback: Callable[[Any], None], *,
                   latest: bool = False, maxlen: int = DEFAULT_QUEUE, service: str = "",
-                  key: str | None = None) -> None:
-        """Deliver decoded messages to ``callback`` on the worker thread.
+                  key: str | None = None) -> Any:
+        """Deliver messages to ``callback`` in the node's order (the worker, or the executor).
 
         latest=True keeps only the newest pending message (newest wins); otherwise a
         FIFO of ``maxlen`` whose oldest entry is dropped (and counted) when full.
         """
-        topic = topic_for(what)
-        holder: dict[str, Any] = {}
-        slot = self._inbox.slot(callback, 1 if latest else maxlen,
-                                lambda: _count_drop(holder["sub"]))
-        holder["sub"] = self.bus.subscribe(topic, lambda m: self._inbox.push(slot, m), service, key)
+        subs: list[Any] = []
+        push = self._driver.queue(callback, 1 if latest else maxlen, lambda: _count_drop(subs[0]))
+        subs.append(self.bus.subscribe(topic_for(what), push, service, key))
+        return subs[0]
 
     def every(self, period_s: float, fn: Callable[[int], None]) -> None:
         """Call ``fn(now_ns)`` every ``period_s`` seconds of stack time (no catch-up bursts)."""
         period_ns = int(round(period_s * 1e9))
         if period_ns <= 0:
             raise ValueError(f"timer period must be > 0 s, got {period_s}")
-        self._timers.append(_Timer(period_ns, self.clock.now_ns() + period_ns, fn))
+        self._driver.every(period_ns, fn)
 
     def at(self, t_ns: int, fn: Callable[[int], None]) -> None:
-        """Call ``fn(now_ns)`` once, on the worker thread, as soon as the stack clock reaches
-        ``t_ns`` (the worker sleeps until exactly then: for logical-execution-time work).
-        Call it from the worker thread (setup, callbacks, timers)."""
-        self._timers.append(_Timer(0, int(t_ns), fn))
+        """Call ``fn(now_ns)`` once, in the node's order, when the stack clock reaches ``t_ns``
+        (the worker sleeps until exactly then: for logical-execution-time work). Call it from
+        the node's own callbacks, timers or setup."""
+        self._driver.at(int(t_ns), fn)
+
+    def input_queue(self, callback: Callable[[Any], None], maxlen: int = DEFAULT_QUEUE,
+                    on_drop: Callable[[], None] | None = None) -> Callable[[Any], None]:
+        """A thread-safe, never-blocking push for inputs that are not bus messages (e.g. a
+        receive thread); items reach ``callback`` in the node's order. A full queue drops its
+        oldest item and calls ``on_drop``."""
+        return self._driver.queue(callback, maxlen, on_drop)
+
+    def watch_liveliness(self, callback: Callable[[str, bool], None]) -> Any:
+        """``callback(service, alive)`` in the node's order for every token of this vehicle
+        (those alive now first). Returns the watcher (``.alive()``, ``.close()``)."""
+        def on_change(item: tuple[str, bool]) -> None:
+            callback(*item)
+
+        on_change.__name__ = getattr(callback, "__name__", "on_liveliness")
+        push = self.input_queue(on_change)
+        watcher = self.bus.watch_liveliness(lambda service, alive: push((service, alive)))
+        self._watchers.append(watcher)
+        return watcher
 
     def reply(self, cmd: Command, ok: bool, text: str) -> None:
         """Answer ``cmd`` on ``cmd/<service>/reply``; for verbs whose ``on_command``
         returned ``DEFERRED`` (the runtime answers every other command itself)."""
-        reply = CommandReply(stamp_ns=self.clock.now_ns(), request_id=cmd.request_id, ok=ok, message=text)
-        self._answered[cmd.request_id] = reply
-        self._reply_pub.put(reply)
+        self._commands.reply(cmd, ok, text)
 
     def stop(self) -> None:
+        """End the node: a process leaves its worker loop; in lockstep the node is served no
+        more and its token goes at once (as a process's does when it exits)."""
         self.stop_event.set()
-        self._inbox.wake()
+        if self._driver is not None:
+            self._driver.wake()
+            if self.lockstep:
+                self._driver.close()
+                self._undeclare_token()
 
-    # ---- the runtime ----------------------------------------------------------------
+    @property
+    def _inbox(self) -> Any:
+        """Deprecated: the process driver's inbox, until bridge/node.py uses input_queue."""
+        return self._driver.inbox
+
+    # ---- the two ways to run ------------------------------------------------------------------
     def run(self) -> int:
-        """Open the session, set up, serve until stopped, tear down, close."""
+        """As a process: open the session, set up, serve until stopped, tear down, close."""
+        from services.runtime.bus import Bus
+        from services.runtime.session import open_session
+
         zcfg = self.stack.zenoh
         with open_session(zcfg) as session:
-            self.bus = Bus(session, self.vehicle, self.stats, shm=zcfg.shm)
-            token = None
+            bus = Bus(session, self.vehicle, self.stats, shm=zcfg.shm)
+            driver = ThreadDriver(self.clock, self._callback_failed, self.health, self.stop_event)
             try:
-                self._declare_runtime_topics()
-                self.setup()
-                # alive only once every input is subscribed: whoever waits for the token
-                # may publish to us at once
-                token = declare_alive(session, self.vehicle, self.service)
-                self.health.state = "running"
-                reporter = threading.Thread(target=self._health_loop, name=f"{self.service}-health",
-                                            daemon=True)
-                reporter.start()
-                self._serve()
-                self._drain(DRAIN_ON_STOP_S)
+                self._start(bus, driver)
+                driver.serve()
+                driver.drain(DRAIN_ON_STOP_S)
             finally:
-                self.health.state = "stopping"
-                try:
-                    self.teardown()
-                finally:
-                    if token is not None:
-                        token.undeclare()
-                    self.bus.close()
+                self._finish()
         return 0
 
+    def start_lockstep(self, network: Any, executor: Any) -> None:
+        """In lockstep: a LocalBus on ``network``, served by ``executor`` (LockstepStack calls it)."""
+        from services.runtime.local_bus import LocalBus
+
+        self.lockstep = True
+        self.clock = clock = executor.clock
+        self.stats = Stats(lambda: clock.now_ns() / 1e9)
+        self.health = HealthState(self.service, self.stats, lambda: clock.now_ns() / 1e9, lockstep=True)
+        self._start(LocalBus(network, self.vehicle, self.stats),
+                    LockstepDriver(executor, self._callback_failed))
+
+    def close_lockstep(self) -> None:
+        """In lockstep: stop serving this node, tear it down, release its bus entities."""
+        self.stop()
+        self._finish()
+
+    def _start(self, bus: Any, driver: Any) -> None:
+        self.bus, self._driver = bus, driver
+        self._declare_runtime_topics()
+        self.setup()
+        # alive only once every input is subscribed: whoever waits for the token may publish
+        # to us at once
+        self._token = bus.declare_alive(self.service)
+        self.health.state = "running"
+        driver.start_health(self.stack.health_period_s, self._publish_health)
+
+    def _finish(self) -> None:
+        if self.bus is None:  # never started
+            return
+        self.health.state = "stopping"
+        try:
+            self.teardown()
+        finally:
+            for w in self._watchers:
+                w.close()
+            self._undeclare_token()
+            self.bus.close()
+
+    def _undeclare_token(self) -> None:
+        token, self._token = self._token, None
+        if token is not None:
+            token.undeclare()
+
     def _declare_runtime_topics(self) -> None:
-        if isinstance(self.clock, SteppedClock):
-            clock = self.clock
-            self.bus.subscribe(ClockTick, lambda t: (clock.advance_to(t.stamp_ns), self._inbox.wake()))
+        if not self.lockstep and isinstance(self.clock, SteppedClock):
+            clock, driver = self.clock, self._driver
+            self.bus.subscribe(ClockTick, lambda t: (clock.advance_to(t.stamp_ns), driver.wake()))
         self._health_pub = self.bus.publisher("health/{service}", self.service)
         self._reply_pub = self.bus.publisher("cmd/{service}/reply", self.service)
-        self.subscribe("cmd/{service}", self._on_command_msg, service=self.service)
+        self.subscribe("cmd/{service}", self._commands.on_message, service=self.service)
 
-    def _serve(self) -> None:
-        stepped = isinstance(self.clock, SteppedClock)
-        while not self.stop_event.is_set():
-            now = self.clock.now_ns()
-            next_due = self._run_due_timers(now)
-            wait_s = 0.1 if (stepped or next_due is None) else (next_due - self.clock.now_ns()) / 1e9
-            item = self._inbox.pop(max(0.0, min(wait_s, 0.1)))
-            self.health.worker_beat = time.monotonic()
-            if item is not None:
-                slot, msg = item
-                self._guarded(slot.callback, msg)
-
-    def _drain(self, budget_s: float) -> None:
-        """Serve what is already queued at stop (a recorder keeps its tail), for at most budget_s."""
-        deadline = time.monotonic() + budget_s
-        while time.monotonic() < deadline:
-            item = self._inbox.pop(0.0)
-            if item is None:
-                return
-            slot, msg = item
-            self._guarded(slot.callback, msg)
-
-    def _run_due_timers(self, now: int) -> int | None:
-        next_due = None
-        for t in list(self._timers):
-            if t.next_ns <= now and t.period_ns == 0:  # one-shot (Node.at)
-                self._timers.remove(t)
-                self._guarded(t.fn, now)
-                continue
-            if t.next_ns <= now:
-                self._guarded(t.fn, now)
-                t.next_ns += t.period_ns
-                if t.next_ns <= now:  # behind: skip missed periods rather than burst
-                    t.overruns += 1
-                    t.next_ns = now + t.period_ns
-            next_due = t.next_ns if next_due is None else min(next_due, t.next_ns)
-        return next_due
-
-    def _guarded(self, fn: Callable, arg: Any) -> None:
+    def _publish_health(self) -> None:
         try:
-            fn(arg)
+            self._health_pub.put(self.health.message(self.clock.now_ns()))
         except Exception as e:
-            self.callback_errors += 1
-            self.health.error(f"{getattr(fn, '__name__', fn)}: {e!r}")
-            self.ratelog.error(f"cb/{getattr(fn, '__name__', '')}", "callback %s failed: %r",
-                               getattr(fn, "__name__", fn), e)
+            self.ratelog.warning("health", "health publish failed: %r", e)
 
-    def _health_loop(self) -> None:
-        period = self.stack.health_period_s
-        while not self.stop_event.wait(period):
-            try:
-                self._health_pub.put(self.health.message(self.clock.now_ns()))
-            except Exception as e:
-                self.ratelog.warning("health", "health publish failed: %r", e)
-
-    def _on_command_msg(self, cmd: Command) -> None:
-        if cmd.target not in (self.service, "*"):
-            return
-        if cmd.request_id in self._answered:  # a sender's retry: act once, answer again
-            reply = self._answered[cmd.request_id]
-            if reply is not None:
-                self._reply_pub.put(reply)
-            return
-        self._answered[cmd.request_id] = None
-        while len(self._answered) > COMMANDS_REMEMBERED:
-            self._answered.pop(next(iter(self._answered)))
-        if cmd.verb == "ping":
-            ok, text = True, "pong"
-        elif cmd.verb == "shutdown":
-            ok, text = True, "shutting down"
-        else:
-            result = self.on_command(cmd)
-            if result is DEFERRED:
-                return
-            ok, text = result if result is not None else (False, f"unknown verb {cmd.verb!r}")
-        self.reply(cmd, ok, text)
-        if cmd.verb == "shutdown":
-            self.stop()
+    def _callback_failed(self, fn: Callable, e: BaseException) -> None:
+        name = getattr(fn, "__name__", repr(fn))
+        self.callback_errors += 1
+        self.health.error(f"{name}: {e!r}")
+        self.ratelog.error(f"cb/{name}", "callback %s failed: %r", name, e)
 
 
-def _count_drop(sub) -> None:
+def _count_drop(sub: Any) -> None:
     sub.counter.drops += 1
-
-
-# ---- command line -----------------------------------------------------------------------
-def add_common_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options every node (and bus tool) accepts."""
-    g = parser.add_argument_group("bus")
-    g.add_argument("--stack", metavar="FILE", help="stack file (TOML): vehicle, zenoh, services")
-    g.add_argument("--vehicle", help="vehicle name in cf/<vehicle>/... (default: stack's, else v1)")
-    g.add_argument("--mode", choices=["peer", "client", "router"], help="zenoh session mode")
-    g.add_argument("--connect", action="append", metavar="ENDPOINT",
-                   help=f"zenoh endpoint to connect to, repeatable (default {DEFAULT_ROUTER} "
-                        "when neither --connect nor --listen nor a stack file is given)")
-    g.add_argument("--listen", action="append", metavar="ENDPOINT",
-                   help="zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7448 (repeatable)")
-    g.add_argument("--clock", choices=["wall", "topic"],
-                   help="stack clock: wall (real time) or topic (stepped by cf/<vehicle>/clock)")
-
-
-def stack_from_args(args: argparse.Namespace) -> StackConfig:
-    """The stack file (or defaults) with command-line overrides applied."""
-    stack = load_stack(args.stack) if args.stack else StackConfig()
-    z = stack.zenoh
-    connect = list(args.connect or z.connect)
-    listen = list(args.listen or z.listen)
-    if not args.stack and not connect and not listen and (args.mode or "peer") != "router":
-        connect = [DEFAULT_ROUTER]
-    zenoh_cfg = msgspec.structs.replace(z, mode=args.mode or z.mode, connect=connect, listen=listen)
-    return msgspec.structs.replace(stack, vehicle=args.vehicle or stack.vehicle,
-                                   clock=args.clock or stack.clock, zenoh=zenoh_cfg)
-
-
-def stack_or_exit(args: argparse.Namespace) -> StackConfig:
-    """``stack_from_args`` for command-line tools: a bad stack file logs and exits 2."""
-    try:
-        return stack_from_args(args)
-    except StackError as e:
-        logging.getLogger("cf.cli").error("%s", e)
-        raise SystemExit(2) from None
-
-
-def session_or_exit(cfg: ZenohConfig):
-    """``open_session`` for command-line tools: a bad zenoh config logs and exits 2."""
-    try:
-        return open_session(cfg)
-    except SessionConfigError as e:
-        logging.getLogger("cf.cli").error("%s", e)
-        raise SystemExit(2) from None
-
-
-def build_parser(node_cls: type[Node], prog: str | None = None) -> argparse.ArgumentParser:
-    doc = (node_cls.__doc__ or "").strip()
-    parser = argparse.ArgumentParser(prog=prog or f"contractflight {node_cls.service}",
-                                     description=doc.splitlines()[0] if doc else None,
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    parser.add_argument("--config", metavar="FILE",
-                        help=f"{node_cls.config_type.__name__} TOML file (default: the stack's "
-                             "entry for this service, else built-in defaults)")
-    add_common_arguments(parser)
-    node_cls.add_arguments(parser)
-    return parser
-
-
-def load_node_config(node_cls: type[Node], args: argparse.Namespace, stack: StackConfig):
-    path = args.config
-    if not path and args.stack:
-        try:
-            spec = stack.service(node_cls.service)
-            if spec.config:
-                path = str(Path(args.stack).parent / spec.config)
-        except KeyError:
-            pass
-    return load_toml_struct(path, node_cls.config_type) if path else node_cls.config_type()
-
-
-def run_node(node_cls: type[Node], argv: list[str], prog: str | None = None) -> int:
-    """Parse options, build the node, run it until SIGINT/SIGTERM. Returns the exit code."""
-    args = build_parser(node_cls, prog).parse_args(argv)
-    try:
-        stack = stack_from_args(args)
-        config = load_node_config(node_cls, args, stack)
-    except StackError as e:
-        logging.getLogger(f"cf.{node_cls.service}").error("%s", e)
-        return 2
-    node = node_cls(stack, config, args)
-    install_signal_handlers(node.stop)
-    node.log.info("starting %s on vehicle %s (%s, connect=%s, listen=%s)", node.service,
-                  stack.vehicle, stack.zenoh.mode, stack.zenoh.connect, stack.zenoh.listen)
-    rc = node.run()
-    node.log.info("%s stopped", node.service)
-    return rc
-
-
-def install_signal_handlers(stop: Callable[[], None]) -> None:
-    def handler(signum, _frame):
-        stop()
-
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)

@@ -3,27 +3,32 @@ from __future__ import annotations
 
 import threading
 import time
+from typing import Callable
 
 from schemas.messages import TopicStats
+
+#: a time source in seconds (time.monotonic in a process, the stack clock in lockstep)
+TimeSource = Callable[[], float]
 
 
 class TopicCounter:
     """Counts of one topic in one direction. Increments are GIL-atomic enough for
     statistics; ``snapshot`` computes the rate since the previous snapshot."""
 
-    __slots__ = ("key", "direction", "count", "drops", "decode_errors", "_last_count", "_last_t")
+    __slots__ = ("key", "direction", "count", "drops", "decode_errors", "_last_count", "_last_t", "_time_s")
 
-    def __init__(self, key: str, direction: str) -> None:
+    def __init__(self, key: str, direction: str, time_s: TimeSource = time.monotonic) -> None:
         self.key = key
         self.direction = direction
         self.count = 0
         self.drops = 0
         self.decode_errors = 0
         self._last_count = 0
-        self._last_t = time.monotonic()
+        self._time_s = time_s
+        self._last_t = time_s()
 
     def snapshot(self) -> TopicStats:
-        now = time.monotonic()
+        now = self._time_s()
         dt = max(now - self._last_t, 1e-9)
         rate = (self.count - self._last_count) / dt
         self._last_count, self._last_t = self.count, now
@@ -32,10 +37,11 @@ class TopicCounter:
 
 
 class Stats:
-    """All counters of one node."""
+    """All counters of one node; rates are per second of ``time_s``."""
 
-    def __init__(self) -> None:
+    def __init__(self, time_s: TimeSource = time.monotonic) -> None:
         self._lock = threading.Lock()
+        self._time_s = time_s
         self.counters: list[TopicCounter] = []
 
     def counter(self, key: str, direction: str) -> TopicCounter:
@@ -43,7 +49,7 @@ class Stats:
             for c in self.counters:
                 if c.key == key and c.direction == direction:
                     return c
-            c = TopicCounter(key, direction)
+            c = TopicCounter(key, direction, self._time_s)
             self.counters.append(c)
             return c
 

@@ -1,0 +1,50 @@
+"""The lockstep driver of a Node: its inputs and timers are served by the stack's
+LockstepExecutor (services/runtime/executor.py), on the one thread, in the executor's
+order; Health is an executor timer. ``close`` stops serving this node only."""
+from __future__ import annotations
+
+from typing import Any, Callable
+
+from services.runtime.executor import ErrorHandler, InputQueue, LockstepExecutor, Timer
+
+
+class LockstepDriver:
+    lockstep = True
+
+    def __init__(self, executor: LockstepExecutor, on_error: ErrorHandler) -> None:
+        self.executor, self.on_error = executor, on_error
+        self.clock = executor.clock
+        self._queues: list[InputQueue] = []
+        self._timers: list[Timer] = []
+        self.closed = False
+
+    def queue(self, callback: Callable[[Any], None], maxlen: int,
+              on_drop: Callable[[], None] | None) -> Callable[[Any], None]:
+        q = self.executor.queue(callback, maxlen, on_drop, self.on_error)
+        self._queues.append(q)
+        return q.push
+
+    def every(self, period_ns: int, fn: Callable[[int], None]) -> None:
+        self._timers.append(self.executor.every(period_ns, fn, self.on_error))
+
+    def at(self, t_ns: int, fn: Callable[[int], None]) -> None:
+        def once(now_ns: int) -> None:
+            if not self.closed:
+                fn(now_ns)
+
+        once.__name__ = getattr(fn, "__name__", "at")  # errors name the node's callback
+        self.executor.at(t_ns, once, self.on_error)
+
+    def start_health(self, period_s: float, publish: Callable[[], None]) -> None:
+        self.every(int(round(period_s * 1e9)), lambda now_ns: publish())
+
+    def wake(self) -> None:
+        """Nothing sleeps in lockstep."""
+
+    def close(self) -> None:
+        """Serve nothing more of this node (pending inputs are discarded, timers cancelled)."""
+        self.closed = True
+        for q in self._queues:
+            q.close()
+        for t in self._timers:
+            t.cancel()
