@@ -18,9 +18,8 @@ from pathlib import Path
 
 import msgspec
 
-from schemas.profile import load_profile
-from services.experiment.config import FlightConfig, Setting, default_grid
-from services.experiment.flight import fly
+from services.experiment.config import STACK_FOR_ESTIMATOR, FlightConfig, Setting, default_grid
+from services.experiment.flight import fly, stack_profile
 from services.experiment.report import aggregate, markdown_table, plot_flight, plot_performance
 from services.experiment.sensitivity import SensitivityRun, run_study, study_settings
 from services.experiment import sensitivity_report
@@ -93,7 +92,7 @@ def sensitivity_main(argv: list[str]) -> int:
         runs = msgspec.json.decode(args.from_json.read_bytes(), type=list[SensitivityRun])
     else:
         base = FlightConfig()
-        modes = [m.id for m in load_profile(base.profile_path).usable_modes()]
+        modes = [m.id for m in stack_profile(base.stack).usable_modes()]
         runs = run_study(args.trajectory or DEFAULT_TRAJECTORIES, args.time_scales, args.volume_scales,
                          study_settings(modes), list(range(args.seeds)), base)
         (out / "scores-sensitivity.json").write_bytes(msgspec.json.format(msgspec.json.encode(runs)))
@@ -114,12 +113,12 @@ def main(argv: list[str]) -> int:
     p.add_argument("--alphas", type=float, nargs="+", default=[0.0, 0.001, 0.01, 0.1, 1.0],
                    help="alpha values [1/W] for RAMPC / SAMPC / error-aware")
     p.add_argument("--controllers", nargs="+", help="only these controller kinds")
-    p.add_argument("--estimator", choices=["injected", "vo"], default="injected",
-                   help="injected: truth + the profiled error, released at t_s + delta; vo: the contract "
-                        "VO on the sim's rendered frames, released at t_s + max(delta, compute time)")
-    p.add_argument("--profile", default="",
-                   help="contract profile (default: the paper's Table I for injected, "
-                        "deploy/profiles/sim-vo.toml for vo)")
+    p.add_argument("--estimator", choices=sorted(STACK_FOR_ESTIMATOR), default="injected",
+                   help="the stack flown: injected = " + STACK_FOR_ESTIMATOR["injected"] + " (truth + the "
+                        "profiled error, released at t_s + delta); vo = " + STACK_FOR_ESTIMATOR["vo"] +
+                        " (the contract VO on the sim's rendered frames)")
+    p.add_argument("--stack", help="fly this lockstep stack file instead (overrides --estimator); its MPC "
+                                   "service's profile is the experiment's")
     p.add_argument("--modes", type=int, nargs="+",
                    help="modes of the fixed-mode baselines (default: the profile's non-dominated modes)")
     p.add_argument("--time-scale", type=float, default=1.0,
@@ -129,20 +128,19 @@ def main(argv: list[str]) -> int:
     p.add_argument("--out", default="out/experiment", help="report directory")
     args = p.parse_args(argv)
     trajs = args.trajectory or DEFAULT_TRAJECTORIES
-    base = FlightConfig(estimator=args.estimator, profile=args.profile, time_scale=args.time_scale,
+    base = FlightConfig(stack=args.stack or STACK_FOR_ESTIMATOR[args.estimator], time_scale=args.time_scale,
                         volume_scale=args.volume_scale)
-    modes = args.modes or [m.id for m in load_profile(base.profile_path).usable_modes()]
+    profile = stack_profile(base.stack)
+    modes = args.modes or [m.id for m in profile.usable_modes()]
     grid = default_grid(tuple(args.alphas), tuple(modes))
     if args.controllers:
         grid = [s for s in grid if s.controller in args.controllers]
     out = Path(args.out)
     scores = run_grid(grid, trajs, list(range(args.seeds)), out, base)
-    what = ("the contract VO on the sim's rendered downward camera (released at t_s + max(delta, "
-            "compute time); deadline misses are setpoints applied late)" if args.estimator == "vo"
-            else "truth-injected contract estimator")
-    note = (f"{len(scores)} lockstep SITL flights ({args.seeds} seeds per setting), {what}, profile "
-            f"{base.profile_path}, UKF fusion, LET actuation. J_true is eq. (8) on the true state; "
-            "energy is sum of power(delta_k) * delta_k.")
+    note = (f"{len(scores)} lockstep SITL flights ({args.seeds} seeds per setting) of the stack {base.stack} "
+            f"(estimator: {scores[0].estimator if scores else '?'}), profile {profile.name}: the stack's real "
+            "nodes (sim, bridge with its LET scheduler, estimator, UKF fusion, contract MPC) on the in-process "
+            "bus. J_true is eq. (8) on the true state; energy is sum of power(delta_k) * delta_k.")
     path = write_report(scores, out, note)
     print(f"report: {path}")
     return 0

@@ -9,9 +9,11 @@ from msgspec import Meta
 Pos = Annotated[float, Meta(gt=0.0)]
 NonNeg = Annotated[float, Meta(ge=0.0)]
 
-#: the contract profile each estimator flies with when FlightConfig.profile is "".
-PROFILE_FOR_ESTIMATOR = {"injected": "deploy/profiles/paper-odroid-svo.toml",
-                         "vo": "deploy/profiles/sim-vo.toml"}
+#: the stack each estimator flies in (``contractflight experiment --estimator``): the
+#: truth-injected contract estimator (the paper's Table I profile), or the sim camera ->
+#: camera ingest -> contract VO (the profile measured for our VO on this machine)
+STACK_FOR_ESTIMATOR = {"injected": "deploy/stacks/lockstep-injected.toml",
+                       "vo": "deploy/stacks/lockstep-vo.toml"}
 
 
 class Setting(msgspec.Struct, forbid_unknown_fields=True, kw_only=True, frozen=True):
@@ -33,38 +35,28 @@ class Setting(msgspec.Struct, forbid_unknown_fields=True, kw_only=True, frozen=T
 
 
 class FlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
-    """One lockstep flight.
+    """One lockstep flight of a stack's real nodes (flight.py).
 
-    trajectory: reference file (deploy/trajectories/*.toml). seed: sim + estimator noise.
-    estimator: "injected" (truth-injected contract estimator, what the report flew) or
-    "vo" (the contract VO on the sim's rendered downward camera, lockstep_vo.py).
-    takeoff_s: climb to the start of the reference under the take-off law [s];
-    settle_s: hover there before the reference starts (not scored) [s].
+    stack: the stack file (``clock = "lockstep"``, deploy/stacks/lockstep-*.toml): which
+    sim, bridge, estimator, fusion and MPC services fly, with their configs.
+    trajectory: reference file (deploy/trajectories/*.toml). seed: every service whose
+    config has a ``seed`` (sim noise, injected errors) gets this one.
+    takeoff_s: the MPC node's climb to the start of the reference (its ``takeoff``
+    command) [s]; settle_s: hover there before ``start`` (not scored) [s].
     extra_s: scored hover after the reference ends [s].
-    mpc_config / fusion_config / vehicle_config / profile: files (paths as in deploy/);
-    profile "" = the estimator's own (PROFILE_FOR_ESTIMATOR: the paper's Table I for
-    "injected", the profile measured for our VO on this machine for "vo").
     time_scale: fly the reference this many times faster (waypoint times / S; scaling.py).
     volume_scale: X shrunk toward its centre by this factor, speed limit too (scaling.py).
-    Both 1 = the file's reference in deploy/mpc.toml's X.
+    Both 1 = the file's reference in the stack's MPC config's X.
     """
 
+    stack: str = STACK_FOR_ESTIMATOR["injected"]
     trajectory: str = "deploy/trajectories/hourglass.toml"
     seed: int = 0
-    estimator: Literal["injected", "vo"] = "injected"
     takeoff_s: Pos = 3.0
     settle_s: NonNeg = 1.5
     extra_s: NonNeg = 0.5
-    mpc_config: str = "deploy/mpc.toml"
-    fusion_config: str = "deploy/fusion.toml"
-    vehicle_config: str = "deploy/vehicles/hexrotor.toml"
-    profile: str = ""
     time_scale: Pos = 1.0
     volume_scale: Annotated[float, Meta(gt=0.0, le=1.0)] = 1.0
-
-    @property
-    def profile_path(self) -> str:
-        return self.profile or PROFILE_FOR_ESTIMATOR[self.estimator]
 
 
 def default_grid(alphas: tuple[float, ...] = (0.0, 0.001, 0.01, 0.1, 1.0),

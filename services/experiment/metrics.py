@@ -4,6 +4,9 @@ from __future__ import annotations
 import msgspec
 import numpy as np
 
+from schemas.messages import QUALITY_DEGRADED, QUALITY_LOST, VoEstimate
+from services.mpc.config import FlightVolume, InputLimits
+
 
 class FlightScore(msgspec.Struct, kw_only=True):
     """J_true: time average of (x - x_ref)' Q (x - x_ref) + u' R u on the TRUE state.
@@ -42,6 +45,16 @@ class FlightScore(msgspec.Struct, kw_only=True):
     vo_compute_max_ms: float = 0.0
 
 
+#: FlightScore fields measured on the wall clock (MPC solve time, VO compute time): they
+#: differ from run to run; everything else of a lockstep flight is reproducible bit for bit
+WALL_CLOCK_FIELDS = ("mean_solve_ms", "vo_compute_p50_ms", "vo_compute_max_ms")
+
+
+def without_wall_clock(score: FlightScore) -> FlightScore:
+    """The score with its wall-clock fields zeroed: what two runs of a flight must share."""
+    return msgspec.structs.replace(score, **{f: 0.0 for f in WALL_CLOCK_FIELDS})
+
+
 def j_true(x: np.ndarray, x_ref: np.ndarray, u: np.ndarray, q: np.ndarray, r: np.ndarray,
            period_s: float) -> float:
     """Eq. (8): (1/T_max) sum_k (x_k - x_ref_k)' Q (x_k - x_ref_k) + u_k' R u_k, with
@@ -54,6 +67,28 @@ def j_true(x: np.ndarray, x_ref: np.ndarray, u: np.ndarray, q: np.ndarray, r: np
 def estimator_energy(modes: np.ndarray, delta_s: dict[int, float], power_w: dict[int, float]) -> float:
     """Sum over frames of power(delta_k) * delta_k [J]."""
     return float(sum(power_w[int(m)] * delta_s[int(m)] for m in modes))
+
+
+def violations(x: np.ndarray, u: np.ndarray, volume: FlightVolume, inputs: InputLimits) -> int:
+    """Steps with the true state x (K, 6) outside X or the input u (K, 3) outside U."""
+    alt = -x[:, 2]
+    out_x = ((x[:, 0] < volume.north_min_m) | (x[:, 0] > volume.north_max_m) | (x[:, 1] < volume.east_min_m)
+             | (x[:, 1] > volume.east_max_m) | (alt < volume.altitude_min_m) | (alt > volume.altitude_max_m)
+             | np.any(np.abs(x[:, 3:]) > volume.speed_max_mps, axis=1))
+    out_u = np.any(np.abs(u[:, :2]) > inputs.tilt_max_rad + 1e-9, axis=1)
+    return int(np.count_nonzero(out_x | out_u))
+
+
+def vo_figures(estimates: list[VoEstimate]) -> dict:
+    """The estimator's flags and deadline misses over the scored frames, and its compute
+    time [ms] (all 0 for the injected estimator, which is never flagged nor late)."""
+    if not estimates or all(e.source != "vo" for e in estimates):
+        return {}
+    compute_ms = np.array([1e3 * e.compute_time_s for e in estimates])
+    return {"vo_degraded": sum(e.quality == QUALITY_DEGRADED for e in estimates),
+            "vo_lost": sum(e.quality == QUALITY_LOST for e in estimates),
+            "deadline_missed": sum(not e.deadline_met for e in estimates),
+            "vo_compute_p50_ms": float(np.median(compute_ms)), "vo_compute_max_ms": float(compute_ms.max())}
 
 
 def mode_fractions(modes: np.ndarray, mode_ids: list[int]) -> dict[int, float]:

@@ -1,14 +1,19 @@
-"""The MPC node: on each StateEstimate for frame k (kind "frame"), call the controller
-core and publish AttitudeSetpoint (apply_at_ns = t_s,k + delta_k), Contract for frame
-k+1 and ControllerStatus. The previous input u_{k-1} is the last one this node sent."""
+"""The MPC node: on each StateEstimate for frame k (kind "frame"), fly frame k in the
+phase the operator commands chose (phases.py): nothing on the ground (idle), the take-off
+law after ``takeoff``, the contract MPC after ``start`` (reference clock t0 = the first
+frame stamped at or after the command). Each flown frame gives an AttitudeSetpoint
+(apply_at_ns = t_s,k + delta_k), the Contract for frame k+1 and a ControllerStatus.
+The previous input u_{k-1} is the last one this node sent."""
 from __future__ import annotations
 
+import msgspec
 import numpy as np
 
-from schemas.messages import AttitudeSetpoint, Contract, ControllerStatus, StateEstimate
+from schemas.messages import AttitudeSetpoint, Command, Contract, ControllerStatus, StateEstimate
 from schemas.profile import load_profile
 from services.mpc.config import MpcConfig
 from services.mpc.controller import ContractController
+from services.mpc.phases import IDLE, TAKEOFF, FlightPhases, takeoff_messages
 from services.runtime.node import Node, run_node
 
 
@@ -18,16 +23,36 @@ class MpcNode(Node):
     service = "mpc"
     config_type = MpcConfig
 
+    @classmethod
+    def add_arguments(cls, parser) -> None:
+        parser.add_argument("--profile", metavar="FILE",
+                            help="contract profile (overrides the config's `profile_path`)")
+
     def setup(self) -> None:
-        profile = load_profile(self.config.profile_path)
-        self.core = ContractController(self.config, profile)
+        profile_path = getattr(self.args, "profile", None) or self.config.profile_path
+        self.config = msgspec.structs.replace(self.config, profile_path=profile_path)
+        self.profile = load_profile(profile_path)
+        self.core = ContractController(self.config, self.profile)
+        self.phases = FlightPhases(self.core.trajectory.sample(0.0))
         self.u_prev = np.zeros(3)
         self.mode_k = self.config.initial_mode
         self.last_frame = -1
+        self._blind_timer = False
         self.pub_sp = self.publisher(AttitudeSetpoint)
         self.pub_contract = self.publisher(Contract)
         self.pub_status = self.publisher(ControllerStatus)
         self.subscribe(StateEstimate, self.on_estimate, latest=True)
+
+    def on_command(self, cmd: Command) -> tuple[bool, str] | None:
+        if cmd.verb == "takeoff":
+            ok, text = self.phases.command_takeoff(cmd.value)
+            if ok and not self._blind_timer:
+                self._blind_timer = True
+                self.every(self.profile.frame_period_s, self.blind_tick)
+            return ok, text
+        if cmd.verb == "start":
+            return self.phases.command_start(self.clock.now_ns())
+        return None
 
     def on_estimate(self, msg: StateEstimate) -> None:
         if msg.kind != "frame" or msg.frame_seq <= self.last_frame:
@@ -37,15 +62,39 @@ class MpcNode(Node):
         self.last_frame = msg.frame_seq
         x_hat = np.array(msg.position_ned_m + msg.velocity_ned_mps, float)
         mode_k = msg.mode_id if msg.mode_id in {m.id for m in self.core.modes} else self.mode_k
+        phase = self.phases.on_frame(msg.stamp_ns, x_hat)
+        if phase == IDLE:
+            return
+        if phase == TAKEOFF:
+            u = self.phases.takeoff_u(msg.stamp_ns, x_hat)
+            sp, contract, status = takeoff_messages(self.profile, self.config.controller, u, msg.stamp_ns,
+                                                    msg.frame_seq, mode_k)
+            self._send(sp, u, contract, status)
+            return
+        self.core.start_ns = self.phases.start_ns
         out = self.core.step(x_hat, msg.stamp_ns, msg.frame_seq, mode_k, self.u_prev)
-        if out.setpoint is not None:
-            self.pub_sp.put(out.setpoint)
-            self.u_prev = out.u
         self.health.flag("mpc_fallback", bool(out.status.fallback))
         self.health.flag("nan_estimate", "nan_estimate" in out.status.flags)
-        self.mode_k = out.contract.mode_id
-        self.pub_contract.put(out.contract)
-        self.pub_status.put(out.status)
+        self._send(out.setpoint, out.u, out.contract, out.status)
+
+    def _send(self, sp: AttitudeSetpoint | None, u, contract: Contract, status: ControllerStatus) -> None:
+        if sp is not None:
+            self.pub_sp.put(sp)
+            self.u_prev = np.asarray(u, float)
+        self.mode_k = contract.mode_id
+        self.pub_contract.put(contract)
+        self.pub_status.put(status)
+
+    def blind_tick(self, now_ns: int) -> None:
+        """Every frame period while taking off with no estimate yet: the take-off law's blind
+        climb (level, above hover thrust), applied one delta later like every setpoint."""
+        if not self.phases.blind:
+            return
+        u = self.phases.takeoff_u(now_ns, np.full(6, np.nan))
+        sp, _, _ = takeoff_messages(self.profile, self.config.controller, u, now_ns, self.last_frame + 1,
+                                    self.mode_k)
+        self.pub_sp.put(sp)
+        self.u_prev = u
 
 
 def main(argv: list[str]) -> int:

@@ -1,7 +1,10 @@
-"""Take-off and hover law used before the MPC takes over (the report's flights start in
-hover): a PD on the fused estimate toward a moving target, giving u = [roll, pitch,
-thrust_accel] in the MPC's convention (DESIGN.md §2). Linearised hover model:
-a_n = -g*pitch, a_e = g*roll, a_d = -thrust_accel."""
+"""Take-off and hover law used by the MPC node before the reference starts (the report's
+flights start in hover): a PD on the fused estimate toward a moving target, giving
+u = [roll, pitch, thrust_accel] in the MPC's convention (DESIGN.md §2). Linearised hover
+model: a_n = -g*pitch, a_e = g*roll, a_d = -thrust_accel.
+
+The contract MPC cannot take off by itself: on the ground the state is below X's
+altitude floor, so every mode's QP is infeasible until the vehicle is in the air."""
 from __future__ import annotations
 
 import numpy as np

@@ -1,13 +1,15 @@
-"""A closed-loop SITL flight recorded as a data set: the lockstep flight of
-services/experiment/flight.py (sim + truth-injected contract estimator + UKF fusion + the
-contract MPC) along a random smooth reference, with the sim's camera rendering and a
-recording hook (flight.FlightObserver). The VO is not in the loop, so the recording does
-not depend on the profile being made; the motion is that of the flying hexrotor (its
-attitude loop's tilts, the MPC's accelerations, wind), not a kinematic pose sequence.
+"""A closed-loop SITL flight recorded as a data set: the lockstep stack
+deploy/stacks/lockstep-record.toml (sim with its camera rendering, bridge, truth-injected
+contract estimator, UKF fusion, contract MPC: the real nodes, services/experiment/flight.py
+flies them) along a random smooth reference, recorded from what it taps on the bus. The VO
+is not in the loop, so the recording does not depend on the profile being made; the motion
+is that of the flying hexrotor (its attitude loop's tilts, the MPC's accelerations, wind),
+not a kinematic pose sequence.
 
-Recorded at each frame instant t_s,k = kT once the vehicle is above min_altitude_m: the
-frame exposed at t_s,k, the truth and the attitude at t_s,k (the sim's true q, what the
-lockstep VO gets), the newest range reading; and every IMU sample from then on.
+Recorded at each frame the sim renders (at t_s,k = kT) once the vehicle is above
+min_altitude_m: the frame, the truth and the attitude at t_s,k (the sim's true q at the
+frame instant), the newest range reading (fcu/range); and every IMU sample (fcu/imu) from
+then on.
 """
 from __future__ import annotations
 
@@ -17,11 +19,13 @@ import msgspec
 import numpy as np
 import tomli_w
 
-from schemas.messages import AttitudeSample, GroundTruth, ImuSample
+from schemas.messages import AttitudeSample, CameraFrame, CameraInfo, GroundTruth, ImuSample, RangeSample
 from services.experiment.config import FlightConfig, Setting
 from services.experiment.flight import Flight
 from services.profiler.dataset import DatasetWriter
-from services.sim.simulator import Simulator
+
+#: the stack the recordings fly
+RECORD_STACK = "deploy/stacks/lockstep-record.toml"
 
 
 class SitlFlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
@@ -29,8 +33,8 @@ class SitlFlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True)
     mean_speed_mps: (min, max) mean speed of a segment [m/s] (a min-jerk peak is 1.875x:
     the hourglass's diagonals peak at 1.4 m/s); half_side_m: waypoints within
     +-half_side_m north/east [m]; altitude_m: (min, max) waypoint height [m]; min_altitude_m: record once the vehicle is this high [m] (a
-    camera on the ground sees a blank mat). setting / profile: the controller and the
-    injected estimator's profile ("" = its own, the paper's Table I)."""
+    camera on the ground sees a blank mat). setting: the controller. stack: the lockstep
+    stack flown (RECORD_STACK: the truth-injected estimator, the paper's Table I profile)."""
 
     duration_s: float = 16.0
     segment_s: tuple[float, float] = (1.6, 3.0)
@@ -39,7 +43,7 @@ class SitlFlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True)
     altitude_m: tuple[float, float] = (0.7, 1.3)
     min_altitude_m: float = 0.6
     setting: Setting = msgspec.field(default_factory=lambda: Setting(controller="rampc", alpha=0.0))
-    profile: str = ""
+    stack: str = RECORD_STACK
 
 
 def random_reference(config: SitlFlightConfig, rng: np.random.Generator, name: str) -> dict:
@@ -62,27 +66,46 @@ def random_reference(config: SitlFlightConfig, rng: np.random.Generator, name: s
 
 
 class DatasetRecorder:
-    """FlightObserver writing the frame instants and IMU to a data set (module doc)."""
+    """Bus taps writing the frame instants and IMU to a data set (module doc)."""
 
     def __init__(self, writer: DatasetWriter, min_altitude_m: float) -> None:
         self.writer, self.min_altitude_m = writer, min_altitude_m
         self.recording = False
         self.frames = 0
+        self._info: CameraInfo | None = None
+        self._truth: dict[int, GroundTruth] = {}
+        self._range: RangeSample | None = None
         self._last_range_ns = -1
 
-    def on_frame_instant(self, sim: Simulator, t_s_ns: int, truth: GroundTruth) -> None:
-        frames = sim.drain_frames()
+    def taps(self) -> list[tuple[type | str, object]]:
+        """(topic, callback) pairs for Flight(taps=...)."""
+        return [("sim/camera_info", self.on_info), (GroundTruth, self.on_truth), (RangeSample, self.on_range),
+                (ImuSample, self.on_imu), ("sim/camera", self.on_frame)]
+
+    def on_info(self, info: CameraInfo) -> None:
+        self._info = info
+
+    def on_truth(self, truth: GroundTruth) -> None:
+        self._truth[truth.stamp_ns] = truth
+
+    def on_range(self, rng: RangeSample) -> None:
+        self._range = rng
+
+    def on_frame(self, frame: CameraFrame) -> None:
+        truth = self._truth.pop(frame.stamp_ns, None)
+        self._truth = {t: m for t, m in self._truth.items() if t > frame.stamp_ns}
+        if truth is None or self._info is None:
+            return
         if not self.recording and -truth.position_ned_m[2] >= self.min_altitude_m:
             self.recording = True
-            self.writer.write("sim/camera_info", sim.camera_info())
-        frame = next((f for f in frames if f.stamp_ns == t_s_ns), None)
-        if not self.recording or frame is None:
+            self.writer.write("sim/camera_info", self._info)
+        if not self.recording:
             return
         w = self.writer
         w.write("sim/truth", truth)
-        w.write("fcu/attitude", AttitudeSample(seq=self.frames, stamp_ns=t_s_ns, q_wxyz=truth.q_wxyz))
-        rng = sim.range()
-        if rng is not None and rng.stamp_ns != self._last_range_ns:
+        w.write("fcu/attitude", AttitudeSample(seq=self.frames, stamp_ns=frame.stamp_ns, q_wxyz=truth.q_wxyz))
+        rng = self._range
+        if rng is not None and rng.stamp_ns <= frame.stamp_ns and rng.stamp_ns != self._last_range_ns:
             self._last_range_ns = rng.stamp_ns
             w.write("fcu/range", rng)
         w.write("sim/camera", frame)
@@ -99,8 +122,8 @@ def record_sitl_flight(path: str | Path, config: SitlFlightConfig, seed: int) ->
     path = Path(path)
     ref_path = path.with_name(f"{path.stem}-reference.toml")
     ref_path.write_text(tomli_w.dumps(random_reference(config, np.random.default_rng(seed), path.stem)))
-    cfg = FlightConfig(trajectory=str(ref_path), seed=seed, estimator="injected", profile=config.profile)
+    cfg = FlightConfig(stack=config.stack, trajectory=str(ref_path), seed=seed)
     with DatasetWriter(path) as writer:
         recorder = DatasetRecorder(writer, config.min_altitude_m)
-        Flight(config.setting, cfg, observer=recorder).run()
+        Flight(config.setting, cfg, taps=recorder.taps()).run()
     return recorder.frames

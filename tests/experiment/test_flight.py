@@ -1,13 +1,17 @@
-"""Lockstep flights of the whole loop (sim + injected contract estimator + UKF + contract
-MPC + the bridge's setpoint mapping): they track, respect X and U, and score correctly."""
+"""Lockstep flights of the stack's real nodes (deploy/stacks/lockstep-injected.toml: sim,
+bridge with its LET scheduler over in-process MAVLink, truth-injected contract estimator,
+UKF fusion, contract MPC): they track, respect X and U, score correctly, and the same
+flight flown twice gives the same score bit for bit."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+import msgspec
+
 from services.experiment.config import FlightConfig, Setting, default_grid
-from services.experiment.flight import fly
-from services.experiment.metrics import j_true
+from services.experiment.flight import Flight, fly
+from services.experiment.metrics import WALL_CLOCK_FIELDS, j_true, without_wall_clock
 
 
 @pytest.fixture(scope="module")
@@ -17,7 +21,8 @@ def rampc_flight():
 
 def test_rampc_flies_the_hourglass_within_centimetres_and_inside_x_and_u(rampc_flight):
     """With deploy/mpc.toml's weights (R = 4 on tilt: the attitude loop lags ~0.15 s)
-    measured rms 1.3 cm. With R = 1 the MPC excited that lag: rms 10.6 cm."""
+    measured rms 1.5 cm (1.3 cm with the old hand-built wiring). With R = 1 the MPC
+    excited that lag: rms 10.6 cm."""
     score, log = rampc_flight
     assert score.steps == 290  # 14 s reference + 0.5 s hover at 20 Hz
     assert score.violations == 0 and score.late == 0
@@ -60,3 +65,23 @@ def test_the_grid_has_both_baselines_at_every_mode_and_every_alpha():
     assert sum(s.controller == "classical" for s in grid) == 4
     for c in ("rampc", "sampc", "error_aware"):
         assert sorted(s.alpha for s in grid if s.controller == c) == [0.0, 0.001, 0.01, 0.1, 1.0]
+
+
+SHORT = FlightConfig(trajectory="deploy/trajectories/hourglass.toml", takeoff_s=2.0, settle_s=0.5, extra_s=0.0,
+                     time_scale=2.0, seed=4)
+
+
+def test_the_same_lockstep_flight_flown_twice_scores_the_same_bit_for_bit():
+    """Only the wall-clock figures (MPC solve time) may differ; every setpoint, estimate and
+    truth sample, and so every score, is the same: the stack's executor is deterministic."""
+    first, second = (Flight(Setting(controller="rampc", alpha=0.01), SHORT) for _ in range(2))
+    a, b = first.run(), second.run()
+    assert msgspec.msgpack.encode(without_wall_clock(a)) == msgspec.msgpack.encode(without_wall_clock(b))
+    assert a.steps == first.n_scored and a.steps > 100
+    for key, la in first.log.arrays().items():
+        if key != "solve_ms":
+            np.testing.assert_array_equal(la, second.log.arrays()[key], err_msg=key)
+    sp_a = [msgspec.msgpack.encode(first.recorder.setpoints[k]) for k in sorted(first.recorder.setpoints)]
+    sp_b = [msgspec.msgpack.encode(second.recorder.setpoints[k]) for k in sorted(second.recorder.setpoints)]
+    assert sp_a == sp_b
+    assert set(WALL_CLOCK_FIELDS) == {"mean_solve_ms", "vo_compute_p50_ms", "vo_compute_max_ms"}

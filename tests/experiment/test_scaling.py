@@ -1,5 +1,6 @@
 """The sensitivity knobs of the experiment (services/experiment/scaling.py): --time-scale
-flies the reference faster, --volume-scale shrinks the MPC's X; both 1 = today's flight."""
+flies the reference faster, --volume-scale shrinks the MPC's X; both 1 = today's flight.
+Both reach the MPC node through its config (the stack's, with the setting's overrides)."""
 from __future__ import annotations
 
 import numpy as np
@@ -10,6 +11,7 @@ from services.experiment.config import FlightConfig, Setting
 from services.experiment.flight import Flight
 from services.experiment.scaling import scaled_volume, time_scaled
 from services.mpc.config import MpcConfig
+from services.mpc.controller import ContractController
 from services.mpc.reference import load_trajectory
 
 RAMPC = Setting(controller="rampc", alpha=0.0)
@@ -36,7 +38,11 @@ def test_time_scale_multiplies_the_max_reference_speed_and_divides_the_duration(
     for t in (0.7, 3.1, 8.0):
         np.testing.assert_allclose(fast.trajectory.sample(t / 1.5), base.sample(t) * np.r_[1, 1, 1, 1.5, 1.5, 1.5],
                                    atol=1e-9)
-    assert fast.controller.trajectory is fast.trajectory  # the MPC tracks the scaled reference
+    # the MPC node tracks the scaled reference: its config's trajectory file rebuilds it exactly
+    given = load_trajectory(fast.mpc_cfg.trajectory)
+    np.testing.assert_array_equal(given.times, fast.trajectory.times)
+    np.testing.assert_array_equal(given.velocities, fast.trajectory.velocities)
+    np.testing.assert_array_equal(given.positions, fast.trajectory.positions)
 
 
 def test_volume_scale_shrinks_x_toward_its_centre_and_the_speed_limit(default_flight):
@@ -46,10 +52,12 @@ def test_volume_scale_shrinks_x_toward_its_centre_and_the_speed_limit(default_fl
     assert (v.altitude_min_m + v.altitude_max_m) == pytest.approx(v0.altitude_min_m + v0.altitude_max_m)
     assert v.altitude_max_m - v.altitude_min_m == pytest.approx(0.6 * (v0.altitude_max_m - v0.altitude_min_m))
     assert v.speed_max_mps == pytest.approx(0.6 * v0.speed_max_mps)
-    # the MPC's tightened sets are built on the smaller X
-    j = small.controller.design.modes[-1].mode_id, default_flight.controller.design.modes[-1].mode_id
-    assert small.controller.design.volume_m3(j[0]) < 0.6 ** 3 * default_flight.controller.design.volume_m3(j[1]) * 1.01
-    assert small.controller.design.pairs[(j[0], j[0])].hi[0, 0, 0] <= 1.5
+    # the MPC node's tightened sets are built on the smaller X its config is given
+    small_sets = ContractController(small.mpc_cfg, small.profile).design
+    sets = ContractController(default_flight.mpc_cfg, default_flight.profile).design
+    j = small_sets.modes[-1].mode_id, sets.modes[-1].mode_id
+    assert small_sets.volume_m3(j[0]) < 0.6 ** 3 * sets.volume_m3(j[1]) * 1.01
+    assert small_sets.pairs[(j[0], j[0])].hi[0, 0, 0] <= 1.5
 
 
 def test_scale_one_returns_the_inputs_and_bad_scales_are_refused():

@@ -1,7 +1,9 @@
-"""`contractflight mpc run` as a real process on a real Zenoh session: each StateEstimate
-for frame k (a hover at 1 m) gives an AttitudeSetpoint applied at t_s,k + delta_k, a
-Contract from frame k + 1 and a ControllerStatus; a NaN estimate gives no setpoint and a
-flag; SIGTERM ends it within a second."""
+"""`contractflight mpc run` as a real process on a real Zenoh session: before the operator's
+`start` it sends nothing; after it each StateEstimate for frame k (a hover at 1 m) gives an
+AttitudeSetpoint applied at t_s,k + delta_k, a Contract from frame k + 1 and a
+ControllerStatus; a NaN estimate gives no setpoint and a flag; SIGTERM ends it within a
+second. The phase core (services/mpc/phases.py): the reference clock starts at the first
+frame stamped at or after `start`, the take-off law climbs from where the vehicle is."""
 from __future__ import annotations
 
 import math
@@ -10,13 +12,16 @@ import time
 from pathlib import Path
 
 import msgspec
+import numpy as np
 import pytest
 import tomli_w
 
 from schemas import StateEstimate
 from schemas.messages import AttitudeSetpoint, Contract, ControllerStatus, Health
 from schemas.stack import ZenohConfig
+from services.mpc.phases import IDLE, REFERENCE, TAKEOFF, TAKEOFF_FLAG, FlightPhases, takeoff_messages
 from services.runtime.bus import Bus
+from services.runtime.cmd_cmd import send_command
 from services.runtime.liveliness import LivelinessWatcher
 from services.runtime.session import open_session
 from tests.mpc.conftest import PROFILE
@@ -75,10 +80,10 @@ def _estimate(k: int, stamp_ns: int, mode_id: int, position=HOVER_NED_M) -> Stat
                          covariance=[0.0] * 36, kind="frame", frame_seq=k, mode_id=mode_id)
 
 
-def _wait_until_serving(pub, box: Inbox, proc, t0_ns: int, mode_id: int) -> int:
-    """Publish estimates for frames 0, 1, ... until the node answers one; returns the next k."""
+def _wait_until_serving(pub, box: Inbox, proc, t0_ns: int, mode_id: int, first_k: int = 0) -> int:
+    """Publish estimates for frames first_k, ... until the node answers one; returns the next k."""
     deadline = time.monotonic() + STARTUP_S
-    k = 0
+    k = first_k
     while time.monotonic() < deadline and proc.poll() is None:
         pub.put(_estimate(k, t0_ns + k * PERIOD_NS, mode_id))
         if box.wait(box.status_for(k), 0.2) is not None:
@@ -115,8 +120,16 @@ def test_mpc_node_answers_each_frame_flags_nan_and_exits_on_sigterm(node, profil
     pub = bus.publisher(StateEstimate)
     mode_id = profile.usable_modes()[-1].id
     assert watcher.wait_for("mpc", True, STARTUP_S), (tmp_path / "mpc.log").read_text()
-    t0_ns = time.time_ns()
-    k0 = _wait_until_serving(pub, box, proc, t0_ns, mode_id)
+    t0_ns = time.monotonic_ns()  # the stack clock (WallClock) of every process on this host
+    for k in range(3):  # on the ground, before any command: nothing sent
+        pub.put(_estimate(k, t0_ns - (3 - k) * PERIOD_NS, mode_id))
+    time.sleep(0.5)
+    assert not box.got[AttitudeSetpoint] and not box.got[ControllerStatus]
+    reply = send_command(bus, "mpc", "start", timeout_s=10.0)
+    assert reply is not None and reply.ok, reply
+    t0_ns = time.monotonic_ns()  # frames stamped after the command fly the reference
+    k0 = _wait_until_serving(pub, box, proc, t0_ns, mode_id, first_k=3)
+    assert status_flags_ok(box, k0 - 1)
     delta_ns = {m.id: round(m.delta_s * 1e9) for m in profile.usable_modes()}
     for k in range(k0, k0 + 10):
         stamp = t0_ns + k * PERIOD_NS
@@ -148,3 +161,55 @@ def test_mpc_node_answers_each_frame_flags_nan_and_exits_on_sigterm(node, profil
     rc, took = stop(proc)
     assert rc == 0, (tmp_path / "mpc.log").read_text()
     assert took < 1.0, f"took {took:.2f} s to exit"
+
+
+def status_flags_ok(box: Inbox, k: int) -> bool:
+    """Frames after `start` are flown on the reference: no take-off flag."""
+    status = box.status_for(k)(box)
+    return status is not None and TAKEOFF_FLAG not in status.flags
+
+
+GOAL = np.array([0.5, -0.5, -1.0, 0.0, 0.0, 0.0])  # r(0): [p, v]
+
+
+def test_the_reference_clock_starts_at_the_first_frame_stamped_at_or_after_start():
+    ph = FlightPhases(GOAL)
+    ground = np.zeros(6)
+    assert ph.on_frame(0, ground) == IDLE
+    ok, _ = ph.command_start(now_ns=120)
+    assert ok and not ph.command_start(now_ns=130)[0]  # once
+    assert ph.on_frame(100, ground) == IDLE and ph.start_ns is None  # taken before the command
+    assert ph.on_frame(150, ground) == REFERENCE and ph.start_ns == 150
+    assert ph.on_frame(200, ground) == REFERENCE and ph.start_ns == 150
+    assert not ph.command_takeoff(3.0)[0]  # no take-off once the reference runs
+
+
+def test_takeoff_climbs_from_the_first_estimate_after_the_command_toward_r0_unsaturated(profile):
+    ph = FlightPhases(GOAL)
+    assert ph.command_takeoff(2.0)[0] and ph.takeoff_s == 2.0
+    ground = np.zeros(6)
+    assert ph.on_frame(1_000_000_000, ground) == TAKEOFF
+    u0 = ph.takeoff_u(1_000_000_000, ground)
+    np.testing.assert_allclose(u0, 0.0, atol=1e-12)  # target = where it is, at rest: no push yet
+    u = ph.takeoff_u(1_500_000_000, ground)  # a quarter of the climb in: target above and ahead
+    assert u[2] > 0.0 and abs(u[2]) < 4.0 and max(abs(u[0]), abs(u[1])) < 0.35
+    assert u[0] < 0.0 and u[1] < 0.0  # toward east -0.5 (roll < 0) and north +0.5 (pitch < 0)
+    at_goal = ph.takeoff_u(5_000_000_000, GOAL)
+    np.testing.assert_allclose(at_goal, 0.0, atol=1e-12)  # climb done: hold r(0)
+    mode = profile.usable_modes()[0]
+    sp, contract, status = takeoff_messages(profile, "rampc", u, 1_500_000_000, 30, mode.id)
+    assert sp.apply_at_ns == 1_500_000_000 + round(mode.delta_s * 1e9) and sp.mode_id == mode.id
+    assert contract.from_frame_seq == 31 and contract.mode_id == mode.id
+    assert TAKEOFF_FLAG in status.flags and status.fallback == ""
+
+
+def test_a_takeoff_without_any_estimate_is_a_level_blind_climb():
+    ph = FlightPhases(GOAL)
+    ph.command_takeoff(0.0)
+    assert ph.blind
+    nan = np.full(6, np.nan)
+    assert ph.on_frame(0, nan) == TAKEOFF and ph.blind
+    np.testing.assert_array_equal(ph.takeoff_u(0, nan), [0.0, 0.0, 1.0])
+    ph.on_frame(50_000_000, np.r_[0.0, 0.0, -0.3, 0.0, 0.0, -0.5])
+    assert not ph.blind  # the first fix: the PD law from here
+    np.testing.assert_array_equal(ph.takeoff_u(100_000_000, nan), [0.0, 0.0, 0.0])  # a loss: hover thrust
