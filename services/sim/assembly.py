@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import logging
 
+from services.runtime import mavlink_pipe
 from services.sim.config import SimConfig
 from services.sim.mavlink_endpoint import MavlinkEndpoint
-from services.sim.mavlink_links import TcpServerLink, UdpLink
+from services.sim.mavlink_links import InprocLink, TcpServerLink, UdpLink
 from services.sim.simulator import SimOptions, Simulator
 from services.sim.vehicle import DEFAULT_VEHICLE_FILE, load_vehicle
 
@@ -21,8 +22,15 @@ def build_simulator(cfg: SimConfig) -> Simulator:
 
 
 def build_links(cfg: SimConfig) -> list:
-    """The personality's SITL ports (see LinksConfig)."""
+    """The in-process links of links.urls, else the personality's SITL ports (see LinksConfig)."""
     lc = cfg.links
+    if lc.urls:
+        names = [mavlink_pipe.parse_url(u) for u in lc.urls]
+        bad = [u for u, n in zip(lc.urls, names, strict=True) if n is None]
+        if bad:
+            raise ValueError(f"MAVLink URLs must be inproc:NAME (udp/tcp are set by the port options): {bad}")
+        log.info("MAVLink in-process: %s", ", ".join(lc.urls))
+        return [InprocLink(n) for n in names if n is not None]
     use = lc.use if lc.use != "auto" else ("udp" if cfg.personality == "px4" else "tcp")
     links: list = []
     if use in ("udp", "both"):

@@ -2,8 +2,10 @@
 
 personality: "px4" or "ardupilot". vehicle_file: vehicle TOML ("" = the default
 deploy/vehicles/hexrotor.toml). clock: "realtime" (paced by the wall clock at ``speed``
-sim s per wall s) or "lockstep" (time moves only on a ``step`` command and is published
-on the clock topic). seed: wind/sensor/camera noise seed.
+sim s per wall s) or "lockstep" (a process that is the clock master over Zenoh: time moves
+only on a ``step`` command and is published on the clock topic). In a lockstep stack
+(stack clock = "lockstep", one process) the stack's executor drives the sim instead and
+this field is not used. seed: wind/sensor/camera noise seed.
 camera_enabled / camera_rate_hz [Hz] / camera: the downward camera and its renderer.
 truth_rate_hz: GroundTruth publication rate on sim/truth [Hz].
 links: where the MAVLink endpoint listens/sends (see LinksConfig).
@@ -25,7 +27,9 @@ class LinksConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """MAVLink transports. PX4 SITL: UDP from gcs_local_port to gcs_remote_port (14550)
     and from offboard_local_port to offboard_remote_port (14540). ArduPilot SITL: a TCP
     server on tcp_port (5760). 0 as a local port = ephemeral; enable flags pick links;
-    "auto" picks per personality (px4: both UDP, ardupilot: TCP)."""
+    "auto" picks per personality (px4: both UDP, ardupilot: TCP).
+    urls: in-process links ``inproc:NAME`` (services/runtime/mavlink_pipe.py) for a
+    lockstep stack; when given they are the only links (no sockets are opened)."""
 
     host: str = "127.0.0.1"
     use: Literal["auto", "udp", "tcp", "both"] = "auto"
@@ -34,6 +38,7 @@ class LinksConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     offboard_local_port: Port = 14580
     offboard_remote_port: Port = 14540
     tcp_port: Port = 5760
+    urls: list[str] = []
 
 
 class SimConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):

@@ -123,7 +123,7 @@ class MavlinkEndpoint:
         """Parse bytes that came from ``peer`` on ``link`` and handle every message in them, at
         sim.now_ns (the pushed path of in-process links; poll() uses it too). Returns messages."""
         parser = self._parser(peer)
-        if link.kind == "udp":
+        if link.kind in ("udp", "inproc"):   # each datagram / pipe send holds whole messages
             _start_datagram(parser)
         before = parser.signing.reject_count + parser.signing.badsig_count
         try:

@@ -23,17 +23,11 @@ import logging
 import socket
 from collections.abc import Callable
 
+from services.runtime import mavlink_pipe
+
 log = logging.getLogger(__name__)
 
 MAX_DATAGRAM = 65535
-INPROC_SCHEME = "inproc:"
-
-
-def inproc_name(url: str) -> str:
-    """NAME of an ``inproc:NAME`` URL; ValueError for anything else."""
-    if not url.startswith(INPROC_SCHEME) or not url[len(INPROC_SCHEME):]:
-        raise ValueError(f"not an in-process MAVLink URL (inproc:NAME): {url!r}")
-    return url[len(INPROC_SCHEME):]
 
 
 class Peer:
@@ -184,10 +178,9 @@ class InprocLink:
     kind = "inproc"
 
     def __init__(self, name: str) -> None:
-        from services.runtime import mavlink_pipe
         self.name = name
         self.end = mavlink_pipe.endpoint(name, "autopilot")
-        self.peer = Peer(f"{INPROC_SCHEME}{name}")
+        self.peer = Peer(f"inproc:{name}")
         self._inbox: collections.deque[bytes] = collections.deque()
         self.end.set_receiver(self._inbox.append)
         self.errors = 0

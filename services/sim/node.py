@@ -1,11 +1,19 @@
-"""The sim's Zenoh adapter: publishes GroundTruth on sim/truth, CameraFrame on sim/camera
-(+ CameraInfo on sim/camera_info), and in lockstep ClockTick on clock; the vehicle's
-other interface is its MAVLink endpoint (IMU, attitude, range go out as MAVLink).
+"""The sim's node adapter: publishes GroundTruth on sim/truth, CameraFrame on sim/camera
+(+ CameraInfo on sim/camera_info); the vehicle's other interface is its MAVLink endpoint
+(IMU, attitude, range go out as MAVLink).
 
-Real-time clock: a RealTimeRunner thread paces the simulator; publishing happens in its
-on_tick (publishers are thread-safe; nothing else touches the simulator). Lockstep: time
-moves only on a ``step`` command (``cmd/sim``, value = seconds to advance): the worker
-steps in control ticks, serving MAVLink between them, publishes, then a ClockTick.
+Three ways to run, one publishing path (``_publish``):
+- in a lockstep stack (``self.lockstep``, stack clock "lockstep"): no thread. The node
+  advances the physics with one executor timer at a time, chained to its own next event
+  instant (telemetry due on a MAVLink peer, truth publication, camera exposure), and
+  before handling any MAVLink bytes (in-process links, ``--mavlink inproc:NAME``) it steps
+  the physics to the current stack time, so a setpoint the bridge sends at apply_at acts
+  from exactly then;
+- real time (config clock "realtime"): a RealTimeRunner thread paces the simulator over
+  UDP/TCP and publishes in its on_tick (publishers are thread-safe; nothing else touches
+  the simulator);
+- clock master over Zenoh (config clock "lockstep" in a process): time moves only on a
+  ``step`` command (``cmd/sim``, value = seconds), published as a ClockTick.
 """
 from __future__ import annotations
 
@@ -22,8 +30,10 @@ from services.sim.config import SimConfig
 from services.sim.realtime import RealTimeRunner
 from services.sim.sim_args import add_sim_arguments, apply_sim_arguments
 
-LOCKSTEP_CHUNK_NS = 4_000_000
+STEP_CHUNK_NS = 4_000_000
 CAMERA_INFO_PERIOD_NS = 1_000_000_000
+#: MAVLink byte chunks queued for the lockstep handler before the oldest is dropped
+MAVLINK_QUEUE = 4096
 
 
 class SimNode(Node):
@@ -31,39 +41,108 @@ class SimNode(Node):
 
     service = "sim"
     config_type = SimConfig
+    # set before setup runs: teardown works whatever failed
+    endpoint = None
+    _runner_thread: threading.Thread | None = None
 
     @classmethod
     def add_arguments(cls, parser) -> None:
         add_sim_arguments(parser)
 
     def setup(self) -> None:
+        self._runner: RealTimeRunner | None = None
+        self._event_ns: int | None = None     # the one chained lockstep event pending
         self.cfg = apply_sim_arguments(self.config, self.args)
         self.sim = build_simulator(self.cfg)
         self.endpoint = build_endpoint(self.cfg, self.sim)
         self.truth_pub = self.publisher(GroundTruth)
         self.cam_pub = self.publisher(topic_for("sim/camera"))
         self.info_pub = self.publisher(topic_for("sim/camera_info"))
-        self.clock_pub = self.publisher(ClockTick)
         self._truth_ns = int(1e9 / self.cfg.truth_rate_hz)
         self._next_truth = self._next_info = 0
-        self._runner = None
-        # stamps go out on the stack clock (DESIGN.md §2): in real time the sim's own time
-        # (which its MAVLink side reports as time since boot) plus the stack time at start
-        self._stamp_offset_ns = self.clock.now_ns() - self.sim.now_ns if self.cfg.clock == "realtime" else 0
-        if self.cfg.clock == "realtime":
+        # stamps go out on the stack clock (DESIGN.md §2): the sim's own time (which its
+        # MAVLink side reports as time since boot) plus the stack time at start
+        realtime = not self.lockstep and self.cfg.clock == "realtime"
+        self._stamp_offset_ns = self.clock.now_ns() - self.sim.now_ns if realtime or self.lockstep else 0
+        if self.lockstep:
+            self._start_lockstep()
+        elif realtime:
             self._runner = RealTimeRunner(self.sim, self.endpoint, self.cfg.speed, on_tick=self._publish)
             self._runner_thread = threading.Thread(target=self._runner.run, args=(self.stop_event,),
                                                    name="sim-realtime", daemon=True)
             self._runner_thread.start()
-        self.log.info("sim %s, clock %s, camera %s", self.cfg.personality, self.cfg.clock,
+        else:
+            self.clock_pub = self.publisher(ClockTick)
+        self.log.info("sim %s, %s, camera %s", self.cfg.personality,
+                      "lockstep stack" if self.lockstep else f"clock {self.cfg.clock}",
                       "on" if self.cfg.camera_enabled else "off")
 
+    # -- lockstep stack ---------------------------------------------------------------------
+    def _start_lockstep(self) -> None:
+        links = self.endpoint.links
+        if any(link.kind != "inproc" for link in links):
+            raise ValueError("a lockstep stack needs in-process MAVLink links: --mavlink inproc:NAME")
+        if not links:
+            self.log.warning("lockstep without a MAVLink link: truth and camera only")
+        for link in links:
+            link.set_receiver(self.input_queue(self._mavlink_handler(link), maxlen=MAVLINK_QUEUE,
+                                               on_drop=self._count_mavlink_drop))
+        self._schedule(self.clock.now_ns())
+
+    def _mavlink_handler(self, link):
+        def on_mavlink(data: bytes) -> None:
+            self._advance(self.clock.now_ns())
+            self.endpoint.handle_bytes(link, link.peer, data)
+            self._schedule(self._next_event_ns())   # e.g. SET_MESSAGE_INTERVAL made a stream due sooner
+        return on_mavlink
+
+    def _count_mavlink_drop(self) -> None:
+        self.stats.counter("mavlink", "in").drops += 1
+
+    def _advance(self, now_ns: int) -> None:
+        """Physics to the stack time now (never backwards)."""
+        self.sim.step_to(now_ns - self._stamp_offset_ns)
+
+    def _on_event(self, now_ns: int) -> None:
+        if now_ns != self._event_ns:   # superseded by an earlier event that rescheduled
+            return
+        self._event_ns = None
+        self._advance(now_ns)
+        self.endpoint.send_due()
+        self._publish()
+        self._schedule(self._next_event_ns())
+
+    def _next_event_ns(self) -> int:
+        """Stack time of the next telemetry send, truth publication or camera exposure, rounded
+        up to the physics grid (as an autopilot sends on its loop's ticks): observing then
+        never splits a physics step; only a MAVLink message arriving off the grid does."""
+        sim = self.sim
+        t = self._next_truth
+        due = self.endpoint.next_due_ns()
+        if due is not None and due < t:
+            t = due
+        cam = sim.next_exposure_ns()
+        if cam is not None and cam < t:
+            t = cam
+        grid = sim.physics_step_ns
+        t = -(-max(t, sim.now_ns) // grid) * grid
+        return t + self._stamp_offset_ns
+
+    def _schedule(self, t_ns: int) -> None:
+        if self._event_ns is not None and self._event_ns <= t_ns:
+            return
+        self._event_ns = t_ns
+        self.at(t_ns, self._on_event)
+
+    # -- publishing (every mode) ---------------------------------------------------------------
     def _publish(self) -> None:
         sim = self.sim
         now = sim.now_ns
         off = self._stamp_offset_ns
         if now >= self._next_truth:
-            self._next_truth = now + self._truth_ns
+            self._next_truth += self._truth_ns
+            if self._next_truth <= now:    # behind (real time on a loaded machine): no burst
+                self._next_truth = now + self._truth_ns
             truth = sim.truth()
             truth.stamp_ns += off
             self.truth_pub.put(truth)
@@ -78,19 +157,21 @@ class SimNode(Node):
         h = self.health
         h.flag("offboard_lost", sim.autopilot.failsafe == "offboard_lost")
         h.flag("guided_timeout", sim.autopilot.failsafe == "guided_timeout")
+        h.flag("mavlink_handler_errors", self.endpoint.handler_errors > 0)
 
+    # -- clock master over Zenoh ------------------------------------------------------------------
     def on_command(self, cmd: Command):
         if cmd.verb != "step":
             return None
-        if self.cfg.clock != "lockstep":
-            return False, "step needs clock = lockstep"
+        if self.lockstep or self.cfg.clock != "lockstep":
+            return False, "step needs a sim process with clock = lockstep (a lockstep stack steps itself)"
         if not (0.0 < cmd.value <= 60.0):
             return False, f"step value must be in (0, 60] s, got {cmd.value}"
         t0, wall0 = self.sim.now_ns, time.perf_counter()
         target = t0 + int(round(cmd.value * 1e9))
         while self.sim.now_ns < target:
             self.endpoint.poll()
-            self.sim.step_to(min(target, self.sim.now_ns + LOCKSTEP_CHUNK_NS))
+            self.sim.step_to(min(target, self.sim.now_ns + STEP_CHUNK_NS))
             self.endpoint.send_due()
             self._publish()
         wall = max(time.perf_counter() - wall0, 1e-9)
@@ -100,7 +181,8 @@ class SimNode(Node):
 
     def teardown(self) -> None:
         self.stop_event.set()
-        if getattr(self, "_runner", None) is not None:  # setup may have failed before it
+        if self._runner_thread is not None:
             self._runner_thread.join(timeout=2.0)
-        for link in self.endpoint.links if hasattr(self, "endpoint") else ():
-            link.close()
+        if self.endpoint is not None:
+            for link in self.endpoint.links:
+                link.close()

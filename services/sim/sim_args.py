@@ -26,6 +26,8 @@ def add_sim_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--udp-local-ports", type=int, nargs=2, metavar=("GCS", "OFFBOARD"),
                    help="our UDP source ports (18570 14580; 0 = ephemeral)")
     g.add_argument("--tcp-port", type=int, metavar="PORT", help="TCP server port (5760; 0 = ephemeral)")
+    g.add_argument("--mavlink", action="append", metavar="URL",
+                   help="in-process MAVLink link inproc:NAME (repeatable; lockstep stacks): replaces the ports")
     g.add_argument("--signing-key", metavar="KEY",
                    help="MAVLink 2 signing key: 64 hex chars or a passphrase; unsigned input is then ignored")
 
@@ -53,6 +55,8 @@ def apply_sim_arguments(cfg: SimConfig, args: argparse.Namespace) -> SimConfig:
             links = rep(links, **{field: getattr(args, opt)})
     if get("udp_local_ports"):
         links = rep(links, gcs_local_port=args.udp_local_ports[0], offboard_local_port=args.udp_local_ports[1])
+    if get("mavlink"):
+        links = rep(links, urls=list(args.mavlink))
     cfg = rep(cfg, links=links)
     if get("signing_key"):
         cfg = rep(cfg, mavlink=rep(cfg.mavlink, signing_key=args.signing_key))

@@ -109,6 +109,11 @@ class Simulator:
         self._truth_seq = 0
 
     # -- stepping ------------------------------------------------------------------------
+    @property
+    def physics_step_ns(self) -> int:
+        """The physics grid [ns] (1 / physics_rate_hz)."""
+        return self._phys_ns
+
     def step_to(self, t_ns: int) -> None:
         """Advance simulated time to exactly t_ns (no-op if t_ns <= now)."""
         t_ns = int(t_ns)
@@ -229,6 +234,10 @@ class Simulator:
         out = list(self._frames)
         self._frames.clear()
         return out
+
+    def next_exposure_ns(self) -> int | None:
+        """Sim time of the next camera exposure (None: no camera)."""
+        return self._next_cam if self.camera is not None else None
 
     def camera_info(self) -> CameraInfo | None:
         return self.camera.camera_info() if self.camera is not None else None

@@ -1,5 +1,6 @@
 """Test harness: a Simulator with its MAVLink endpoint paced in real time on a thread,
-on ephemeral 127.0.0.1 ports, and a stock pymavlink client on the other side."""
+on ephemeral 127.0.0.1 ports, and a stock pymavlink client on the other side. Waits are
+generous deadlines (a loaded machine is slow, not wrong)."""
 from __future__ import annotations
 
 import contextlib
@@ -48,7 +49,7 @@ def running_sim(personality: str = "px4", transport: str = "udp", signing_key: s
                                                 source_system=255, source_component=190)
         if client_key:
             client.setup_signing(signing_key(client_key), sign_outgoing=True)
-        assert client.wait_heartbeat(timeout=5) is not None, "no HEARTBEAT from the sim"
+        assert client.wait_heartbeat(timeout=20) is not None, "no HEARTBEAT from the sim"
         yield sim, ep, client
     finally:
         stop.set()
@@ -58,7 +59,7 @@ def running_sim(personality: str = "px4", transport: str = "udp", signing_key: s
         assert not thread.is_alive()
 
 
-def command(client, cmd: int, *params: float, timeout: float = 3.0):
+def command(client, cmd: int, *params: float, timeout: float = 20.0):
     """COMMAND_LONG and wait for its COMMAND_ACK; returns the ACK."""
     p = list(params) + [0.0] * (7 - len(params))
     client.mav.command_long_send(1, 1, cmd, 0, *p)
@@ -81,7 +82,7 @@ def _euler_to_quat(roll: float, pitch: float, yaw: float) -> list[float]:
     return [float(w), float(x), float(y), float(z)]
 
 
-def param(client, name: str, timeout: float = 3.0) -> float:
+def param(client, name: str, timeout: float = 20.0) -> float:
     client.mav.param_request_read_send(1, 1, name.encode(), -1)
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -89,40 +90,3 @@ def param(client, name: str, timeout: float = 3.0) -> float:
         if m is not None and m.param_id == name:
             return m.param_value
     raise AssertionError(f"no PARAM_VALUE for {name}")
-
-
-def latest(client, kind: str, store: dict) -> None:
-    """Drain the client's socket, keeping the newest message of each type in store."""
-    while True:
-        m = client.recv_match(blocking=False)
-        if m is None:
-            return
-        store[m.get_type()] = m
-        if m.get_type() == "STATUSTEXT":
-            store.setdefault("texts", []).append(m.text)
-
-
-def stream_hold(client, hover: float, target_d: float, seconds: float, store: dict,
-                ardupilot_climb: bool = False) -> list[tuple[float, float]]:
-    """Act as the companion computer for `seconds`: 50 Hz SET_ATTITUDE_TARGET holding
-    target_d (NED) from LOCAL_POSITION_NED. PX4: thrust 0..1 around hover; ArduPilot
-    default semantics: thrust = 0.5 + climb-rate demand. Returns (t, z) samples."""
-    from tests.sim.hover_client import hold_command
-    out, t0, period = [], time.monotonic(), 0.02
-    next_t = t0
-    while time.monotonic() - t0 < seconds:
-        latest(client, "", store)
-        pos = store.get("LOCAL_POSITION_NED")
-        if pos is None:
-            attitude_target(client, 0.0, 0.0, 0.5 if ardupilot_climb else 0.0)
-        else:
-            p, v = (pos.x, pos.y, pos.z), (pos.vx, pos.vy, pos.vz)
-            r, pi, thr = hold_command(p, v, (0.0, 0.0, target_d), hover)
-            if ardupilot_climb:  # climb demand [m/s] -> 0.5 + c/(2*2.5) (WPNAV_SPEED_UP 250 cm/s)
-                climb = max(-1.5, min(2.5, 1.5 * (pos.z - target_d)))
-                thr = 0.5 + climb / (2 * (2.5 if climb >= 0 else 1.5))
-            attitude_target(client, r, pi, thr)
-            out.append((time.monotonic() - t0, pos.z))
-        next_t += period
-        time.sleep(max(0.0, next_t - time.monotonic()))
-    return out

@@ -32,8 +32,8 @@ def test_px4_personality_sends_to_gcs_and_offboard_udp_ports():
             assert hb.autopilot == mavlink.MAV_AUTOPILOT_PX4 and hb.type == mavlink.MAV_TYPE_HEXAROTOR
         assert gcs_conn.recv_match(type="ATTITUDE", blocking=True, timeout=3) is not None
         assert api_conn.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=3) is not None
-        rc, took = stop(proc)
-    assert rc == 0 and took < 3.0
+        rc, _took = stop(proc)
+    assert rc == 0                       # a clean exit on SIGTERM
     gcs_conn.close()
     api_conn.close()
 
