@@ -118,7 +118,7 @@ def load_trajectory(path: str | Path) -> MinJerkTrajectory:
 
 def hourglass(side_m: float = 1.5, height_m: float = 1.0, duration_s: float = 14.0
               ) -> MinJerkTrajectory:
-    """Straight lines between the corners of an hourglass, stopping at each (DESIGN §7)."""
+    """Straight lines between the corners of an hourglass, stopping at each (DESIGN.md §7)."""
     h = side_m / 2.0
     corners = [(0, 0), (h, h), (h, -h), (-h, h), (-h, -h), (0, 0)]
     times = np.linspace(0.0, duration_s, len(corners))
@@ -129,7 +129,7 @@ def hourglass(side_m: float = 1.5, height_m: float = 1.0, duration_s: float = 14
 def spiral(radius_m: float = 1.5, turns: float = 2.0, height_m: float = 1.0,
            z_amp_m: float = 0.3, z_periods: float = 3.0, duration_s: float = 17.0,
            n_points: int = 25) -> MinJerkTrajectory:
-    """Spiral converging to the origin in x-y, sinusoidal z around height_m (DESIGN §7)."""
+    """Spiral converging to the origin in x-y, sinusoidal z around height_m (DESIGN.md §7)."""
     s = np.linspace(0.0, 1.0, n_points)
     ang = 2.0 * math.pi * turns * s
     rad = radius_m * (1.0 - s)
