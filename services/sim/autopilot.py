@@ -115,6 +115,14 @@ def personality_for(name: str) -> Personality:
     raise ValueError(f"personality must be 'px4' or 'ardupilot', not {name!r}")
 
 
+def _tuple4(v) -> tuple[float, float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]), float(v[3]))
+
+
+def _tuple3(v) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
 def _valid_setpoint(q_wxyz, rates_radps, thrust) -> bool:
     """SET_ATTITUDE_TARGET sanity: finite fields, a quaternion of norm ~1, something to apply."""
     if q_wxyz is not None:
@@ -140,7 +148,7 @@ class Autopilot:
         self.params = ParamStore(self.p.param_specs(hover_thrust))
         self.hold = HoldController(hold)
         self.t_boot_ns = t_boot_ns
-        self.mode: FlightMode = mode_by_name(self.modes, self.p.initial_mode)
+        self.mode: FlightMode = self.mode_named(self.p.initial_mode)
         self.armed = False
         self.failsafe = ""
         self.events: list[str] = []          # STATUSTEXT lines for the endpoint to send
@@ -193,8 +201,8 @@ class Autopilot:
         if not self.setpoint_fresh(t_ns):
             self._stream_start_ns = t_ns
         self._last_sp_ns = t_ns
-        q = None if q_wxyz is None else qnormalize(tuple(float(c) for c in q_wxyz))
-        rates = None if rates_radps is None else tuple(float(c) for c in rates_radps)
+        q = None if q_wxyz is None else qnormalize(_tuple4(q_wxyz))
+        rates = None if rates_radps is None else _tuple3(rates_radps)
         prev = self._active
         if q is None and rates is None and prev is not None:
             q, rates = prev.q_wxyz, prev.rates_radps
@@ -246,6 +254,13 @@ class Autopilot:
                                         f"{self.p.stream_warmup_s:g} s")
         self.enter(mode)
         return CommandResult(True)
+
+    def mode_named(self, name: str) -> FlightMode:
+        """The personality's mode of this name (KeyError: not in its table)."""
+        mode = mode_by_name(self.modes, name)
+        if mode is None:
+            raise KeyError(f"{self.personality} has no mode {name!r}")
+        return mode
 
     def set_mode_by_name(self, t_ns: int, name: str) -> CommandResult:
         mode = mode_by_name(self.modes, name)

@@ -23,7 +23,7 @@ from schemas.mavlink_protocol import (
     px4_custom_mode,
 )
 from services.sim.autopilot import Autopilot, ControlDemand
-from services.sim.flight_modes import PX4_MODES, PX4_RC_MODES, mode_by_name
+from services.sim.flight_modes import PX4_MODES, PX4_RC_MODES
 from services.sim.params import ParamSpec, px4_params
 from services.sim.physics import BodyState
 
@@ -77,7 +77,7 @@ class Px4:
             return
         name = OFFBOARD_LOSS_ACTION.get(int(ap.params["COM_OBL_RC_ACT"]), "AUTO.LAND")
         ap.say(f"Failsafe: offboard lost, switching to {name}")
-        ap.enter(mode_by_name(ap.modes, name))
+        ap.enter(ap.mode_named(name))
         ap.failsafe = "offboard_lost"
 
     def land_disarm_delay_s(self, ap: Autopilot) -> float | None:

@@ -77,6 +77,12 @@ class CameraRenderConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=Tru
     texture_margin_px: int = 1536
 
 
+def _k9(K: np.ndarray) -> tuple[float, float, float, float, float, float, float, float, float]:
+    """The 3x3 intrinsics row-major, as CameraInfo.k carries them."""
+    k = [float(v) for v in K.ravel()]
+    return (k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8])
+
+
 class GroundCamera:
     """Renders (H, W) uint8 frames of the ground mat from a pose.
 
@@ -117,9 +123,9 @@ class GroundCamera:
         """Intrinsics and mounting of the rendered frames (ideal pinhole: rectified)."""
         c = self.config
         return CameraInfo(
-            width=c.width_px, height=c.height_px, k=tuple(float(v) for v in self.K.ravel()),
-            d=[], distortion_model="none", q_body_cam=tuple(c.q_body_cam),
-            t_body_cam_m=tuple(c.t_body_cam_m), rectified=True, camera_id="down",
+            width=c.width_px, height=c.height_px, k=_k9(self.K),
+            d=[], distortion_model="none", q_body_cam=c.q_body_cam,
+            t_body_cam_m=c.t_body_cam_m, rectified=True, camera_id="down",
         )
 
     def image_from_ground(self, position_ned_m: np.ndarray, q_wxyz: np.ndarray) -> np.ndarray:

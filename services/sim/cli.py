@@ -31,8 +31,12 @@ def run_standalone(cfg: SimConfig) -> int:
     stop = threading.Event()
     install_signal_handlers(stop.set)
     log.info("sim %s running (MAVLink only, speed %.1fx); Ctrl-C stops", cfg.personality, cfg.speed)
+
+    def discard_frames() -> None:  # no bus: rendered frames have nowhere to go
+        sim.drain_frames()
+
     try:
-        RealTimeRunner(sim, endpoint, cfg.speed, on_tick=sim.drain_frames).run(stop)
+        RealTimeRunner(sim, endpoint, cfg.speed, on_tick=discard_frames).run(stop)
     finally:
         for link in endpoint.links:
             link.close()

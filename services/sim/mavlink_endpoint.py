@@ -105,6 +105,10 @@ class MavlinkEndpoint:
             peer.state = _PeerStreams(interval_ns=iv, due_ns={k: now for k in iv})
         return peer.parser
 
+    def _reply(self, lp: tuple, msg) -> None:
+        """Send msg to the (link, peer) a message came from."""
+        self._send(lp[0], lp[1], msg)
+
     def _send(self, link, peer, msg) -> None:
         if msg is None or peer.address is None:
             return
@@ -171,7 +175,7 @@ class MavlinkEndpoint:
         rates = None
         if q is None and (tm & _RATE_BITS) != _RATE_BITS:
             rates = tuple(0.0 if tm & bit else float(r) for bit, r in
-                          zip(_RATE_IGNORE, (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate)))
+                          zip(_RATE_IGNORE, (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate), strict=True))
         thrust = None if tm & TYPEMASK_THROTTLE_IGNORE else self._thrust_of(m, tm)
         self.sim.set_attitude_target_q(q, thrust, rates_radps=rates)
 
@@ -225,12 +229,12 @@ class MavlinkEndpoint:
         elif cmd == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
             iv = lp[1].state.interval_ns.get(int(p[0]), -1) if lp[1].state else -1
             us = -1 if iv < 0 else iv // 1000
-            self._send(*lp, mav.MAVLink_message_interval_message(int(p[0]), us))
+            self._reply(lp, mav.MAVLink_message_interval_message(int(p[0]), us))
             return mav.MAV_RESULT_ACCEPTED, ""
         elif cmd == mav.MAV_CMD_REQUEST_MESSAGE:
             return self._request_message(lp, int(p[0])), ""
         elif cmd == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            self._send(*lp, tel.autopilot_version(self.sim))
+            self._reply(lp, tel.autopilot_version(self.sim))
             return mav.MAV_RESULT_ACCEPTED, ""
         else:
             return mav.MAV_RESULT_UNSUPPORTED, ""
@@ -241,7 +245,7 @@ class MavlinkEndpoint:
     def _on_set_mode(self, m, lp) -> None:
         res = self.sim.autopilot.set_mode(self.sim.now_ns, int(m.custom_mode))
         result = mav.MAV_RESULT_ACCEPTED if res.accepted else mav.MAV_RESULT_DENIED
-        self._send(*lp, mav.MAVLink_command_ack_message(mav.MAVLINK_MSG_ID_SET_MODE, result, 0, 0,
+        self._reply(lp, mav.MAVLink_command_ack_message(mav.MAVLINK_MSG_ID_SET_MODE, result, 0, 0,
                                                         m.get_srcSystem(), m.get_srcComponent()))
         if not res.accepted:
             self._statustext(lp, res.reason, mav.MAV_SEVERITY_WARNING)
@@ -263,9 +267,9 @@ class MavlinkEndpoint:
 
     def _request_message(self, lp, msg_id: int) -> int:
         if msg_id == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            self._send(*lp, tel.autopilot_version(self.sim))
+            self._reply(lp, tel.autopilot_version(self.sim))
         elif msg_id in tel.BUILDERS:
-            self._send(*lp, tel.BUILDERS[msg_id](self.sim))
+            self._reply(lp, tel.BUILDERS[msg_id](self.sim))
         else:
             return mav.MAV_RESULT_UNSUPPORTED
         return mav.MAV_RESULT_ACCEPTED
@@ -332,7 +336,7 @@ class MavlinkEndpoint:
         return due
 
     def _statustext(self, lp, text: str, severity: int) -> None:
-        self._send(*lp, mav.MAVLink_statustext_message(severity, text[:50].encode(), 0, 0))
+        self._reply(lp, mav.MAVLink_statustext_message(severity, text[:50].encode(), 0, 0))
 
     # -- parameters and time ----------------------------------------------------------------------
     def _param_value(self, name: str):
@@ -346,7 +350,7 @@ class MavlinkEndpoint:
 
     def _on_param_list(self, m, lp) -> None:
         for name in self.sim.autopilot.params.names():
-            self._send(*lp, self._param_value(name))
+            self._reply(lp, self._param_value(name))
 
     def _on_param_read(self, m, lp) -> None:
         names = self.sim.autopilot.params.names()
@@ -354,7 +358,7 @@ class MavlinkEndpoint:
         if m.param_index >= 0:
             name = names[m.param_index] if m.param_index < len(names) else ""
         if name in names:
-            self._send(*lp, self._param_value(name))
+            self._reply(lp, self._param_value(name))
 
     def _on_param_set(self, m, lp) -> None:
         store = self.sim.autopilot.params
@@ -367,11 +371,11 @@ class MavlinkEndpoint:
             value = float(struct.unpack("<i", struct.pack("<f", m.param_value))[0])
         if not store.set(name, value):
             self._statustext(lp, f"{name}: value {value:g} refused", mav.MAV_SEVERITY_WARNING)
-        self._send(*lp, self._param_value(name))  # echo the value now in force
+        self._reply(lp, self._param_value(name))  # echo the value now in force
 
     def _on_timesync(self, m, lp) -> None:
         if m.tc1 == 0:
-            self._send(*lp, mav.MAVLink_timesync_message(self.sim.now_ns, m.ts1))
+            self._reply(lp, mav.MAVLink_timesync_message(self.sim.now_ns, m.ts1))
 
 
 def _start_datagram(parser: mav.MAVLink) -> None:

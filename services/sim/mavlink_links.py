@@ -22,6 +22,7 @@ import collections
 import logging
 import socket
 from collections.abc import Callable
+from typing import Any
 
 from services.runtime import mavlink_pipe
 
@@ -33,10 +34,10 @@ MAX_DATAGRAM = 65535
 class Peer:
     """One remote end: its address and its own parser state (set by the endpoint)."""
 
-    def __init__(self, address) -> None:
+    def __init__(self, address: Any) -> None:
         self.address = address
-        self.parser = None
-        self.state = None
+        self.parser: Any = None   # the endpoint's pymavlink parser of this peer
+        self.state: Any = None    # the endpoint's stream schedule of this peer
 
 
 class UdpLink:
@@ -64,7 +65,7 @@ class UdpLink:
         return [self.peer] if self.peer.address is not None else []
 
     def receive(self) -> list[tuple[Peer, bytes, tuple]]:
-        out = []
+        out: list[tuple[Peer, bytes, tuple]] = []
         while True:
             try:
                 data, addr = self.sock.recvfrom(MAX_DATAGRAM)

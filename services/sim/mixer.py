@@ -19,7 +19,7 @@ from services.sim.vehicle import AirframeConfig
 def _room(base: list[float], part: list[float], t_max: float) -> float:
     """Largest s in [0, 1] with 0 <= base_i + s part_i <= t_max for every rotor."""
     s = 1.0
-    for b, p in zip(base, part):
+    for b, p in zip(base, part, strict=False):
         if p > 1e-12:
             s = min(s, (t_max - b) / p)
         elif p < -1e-12:
@@ -45,11 +45,11 @@ class Mixer:
         base = [c] * 6
         rp = [self._roll[i] * tau_nm[0] + self._pitch[i] * tau_nm[1] for i in range(6)]
         s_rp = _room(base, rp, t_max)
-        base = [b + s_rp * r for b, r in zip(base, rp)]
+        base = [b + s_rp * r for b, r in zip(base, rp, strict=False)]
         yaw = [k * tau_nm[2] for k in self._yaw]
         s_y = _room(base, yaw, t_max)
         cmds = []
-        for b, y in zip(base, yaw):
+        for b, y in zip(base, yaw, strict=False):
             t = min(max(b + s_y * y, 0.0), t_max)
             cmds.append(math.sqrt(t / t_max))
         return cmds, s_rp < 1.0 - 1e-9, s_y < 1.0 - 1e-9

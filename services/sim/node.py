@@ -22,11 +22,12 @@ import time
 
 import msgspec
 
-from schemas.messages import CameraInfo, ClockTick, Command, GroundTruth
+from schemas.messages import ClockTick, Command, GroundTruth
 from schemas.topics import topic_for
 from services.runtime.node import Node
 from services.sim.assembly import build_endpoint, build_simulator
 from services.sim.config import SimConfig
+from services.sim.mavlink_endpoint import MavlinkEndpoint
 from services.sim.realtime import RealTimeRunner
 from services.sim.sim_args import add_sim_arguments, apply_sim_arguments
 
@@ -42,7 +43,7 @@ class SimNode(Node):
     service = "sim"
     config_type = SimConfig
     # set before setup runs: teardown works whatever failed
-    endpoint = None
+    endpoint: MavlinkEndpoint | None = None
     _runner_thread: threading.Thread | None = None
 
     @classmethod
@@ -54,7 +55,7 @@ class SimNode(Node):
         self._event_ns: int | None = None     # the one chained lockstep event pending
         self.cfg = apply_sim_arguments(self.config, self.args)
         self.sim = build_simulator(self.cfg)
-        self.endpoint = build_endpoint(self.cfg, self.sim)
+        self.endpoint = self.ep = build_endpoint(self.cfg, self.sim)
         self.truth_pub = self.publisher(GroundTruth)
         self.cam_pub = self.publisher(topic_for("sim/camera"))
         self.info_pub = self.publisher(topic_for("sim/camera_info"))
@@ -79,7 +80,7 @@ class SimNode(Node):
 
     # -- lockstep stack ---------------------------------------------------------------------
     def _start_lockstep(self) -> None:
-        links = self.endpoint.links
+        links = self.ep.links
         if any(link.kind != "inproc" for link in links):
             raise ValueError("a lockstep stack needs in-process MAVLink links: --mavlink inproc:NAME")
         if not links:
@@ -92,7 +93,7 @@ class SimNode(Node):
     def _mavlink_handler(self, link):
         def on_mavlink(data: bytes) -> None:
             self._advance(self.clock.now_ns())
-            self.endpoint.handle_bytes(link, link.peer, data)
+            self.ep.handle_bytes(link, link.peer, data)
             self._schedule(self._next_event_ns())   # e.g. SET_MESSAGE_INTERVAL made a stream due sooner
         return on_mavlink
 
@@ -108,7 +109,7 @@ class SimNode(Node):
             return
         self._event_ns = None
         self._advance(now_ns)
-        self.endpoint.send_due()
+        self.ep.send_due()
         self._publish()
         self._schedule(self._next_event_ns())
 
@@ -118,7 +119,7 @@ class SimNode(Node):
         never splits a physics step; only a MAVLink message arriving off the grid does."""
         sim = self.sim
         t = self._next_truth
-        due = self.endpoint.next_due_ns()
+        due = self.ep.next_due_ns()
         if due is not None and due < t:
             t = due
         cam = sim.next_exposure_ns()
@@ -149,15 +150,14 @@ class SimNode(Node):
         for frame in sim.drain_frames():
             frame.stamp_ns += off
             self.cam_pub.put(frame)
-        if sim.camera is not None and now >= self._next_info:
+        if now >= self._next_info and (info := sim.camera_info()) is not None:
             self._next_info = now + CAMERA_INFO_PERIOD_NS
-            info: CameraInfo = msgspec.structs.replace(sim.camera_info(), stamp_ns=now + off)
-            self.info_pub.put(info)
+            self.info_pub.put(msgspec.structs.replace(info, stamp_ns=now + off))
         sim.drain_imu()
         h = self.health
         h.flag("offboard_lost", sim.autopilot.failsafe == "offboard_lost")
         h.flag("guided_timeout", sim.autopilot.failsafe == "guided_timeout")
-        h.flag("mavlink_handler_errors", self.endpoint.handler_errors > 0)
+        h.flag("mavlink_handler_errors", self.ep.handler_errors > 0)
 
     # -- clock master over Zenoh ------------------------------------------------------------------
     def on_command(self, cmd: Command):
@@ -170,9 +170,9 @@ class SimNode(Node):
         t0, wall0 = self.sim.now_ns, time.perf_counter()
         target = t0 + int(round(cmd.value * 1e9))
         while self.sim.now_ns < target:
-            self.endpoint.poll()
+            self.ep.poll()
             self.sim.step_to(min(target, self.sim.now_ns + STEP_CHUNK_NS))
-            self.endpoint.send_due()
+            self.ep.send_due()
             self._publish()
         wall = max(time.perf_counter() - wall0, 1e-9)
         self.clock_pub.put(ClockTick(stamp_ns=self.sim.now_ns, step_ns=self.sim.now_ns - t0,

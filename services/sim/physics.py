@@ -37,6 +37,11 @@ def rotor_positions(arm_length_m: float) -> list[tuple[float, float]]:
     return out
 
 
+def _quat(q) -> tuple[float, float, float, float]:
+    w, x, y, z = (float(c) for c in q)
+    return (w, x, y, z)
+
+
 class BodyState(msgspec.Struct, frozen=True, kw_only=True):
     """True state of the vehicle at ``t_ns`` (the input of every sensor model).
 
@@ -75,12 +80,14 @@ class HexrotorPhysics:
               velocity_ned_mps: V3 = (0.0, 0.0, 0.0), q_wxyz=None, rotor_cmd=None) -> None:
         """Place the vehicle (default: at rest on the ground at the origin). rotor_cmd:
         six commands the rotors already spin at (steady state), default stopped."""
-        self.p = tuple(float(x) for x in position_ned_m)
+        px, py, pz = (float(x) for x in position_ned_m)
+        self.p: V3 = (px, py, pz)
         if self.p[2] > self.ground_d_m:
             self.p = (self.p[0], self.p[1], self.ground_d_m)
-        self.v = tuple(float(x) for x in velocity_ned_mps)
-        self.q = qnormalize(tuple(q_wxyz)) if q_wxyz is not None else level_with_yaw(yaw_rad)
-        self.w = (0.0, 0.0, 0.0)
+        vx, vy, vz = (float(x) for x in velocity_ned_mps)
+        self.v: V3 = (vx, vy, vz)
+        self.q = qnormalize(_quat(q_wxyz)) if q_wxyz is not None else level_with_yaw(yaw_rad)
+        self.w: V3 = (0.0, 0.0, 0.0)
         self.omega = [0.0] * 6 if rotor_cmd is None else [float(u) * self.cfg.rotor_speed_max_radps for u in rotor_cmd]
         self.on_ground = self.p[2] >= self.ground_d_m
         self._sf_body: V3 = rotate_inverse(self.q, (0.0, 0.0, -GRAVITY_MPS2)) if self.on_ground \
@@ -144,11 +151,11 @@ class HexrotorPhysics:
         d = self._deriv
         h = dt_s
         k1 = d(s0, thrust, tau, wind_ned_mps)
-        k2 = d([a + 0.5 * h * b for a, b in zip(s0, k1)], thrust, tau, wind_ned_mps)
-        k3 = d([a + 0.5 * h * b for a, b in zip(s0, k2)], thrust, tau, wind_ned_mps)
-        k4 = d([a + h * b for a, b in zip(s0, k3)], thrust, tau, wind_ned_mps)
+        k2 = d([a + 0.5 * h * b for a, b in zip(s0, k1, strict=False)], thrust, tau, wind_ned_mps)
+        k3 = d([a + 0.5 * h * b for a, b in zip(s0, k2, strict=False)], thrust, tau, wind_ned_mps)
+        k4 = d([a + h * b for a, b in zip(s0, k3, strict=False)], thrust, tau, wind_ned_mps)
         h6 = h / 6.0
-        s = [a + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(s0, k1, k2, k3, k4)]
+        s = [a + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(s0, k1, k2, k3, k4, strict=False)]
         self.p = (s[0], s[1], s[2])
         self.v = (s[3], s[4], s[5])
         self.q = qnormalize((s[6], s[7], s[8], s[9]))

@@ -4,7 +4,8 @@ Each tick (default 4 ms of wall time): handle incoming MAVLink, step the simulat
 ``speed x`` elapsed wall time, send due telemetry, call ``on_tick`` (the node publishes
 there), then wait in select() on the link sockets until the next tick, so a setpoint is
 handled as soon as it arrives. Falling behind by more than ``max_lag_s`` (a loaded
-machine) slips the schedule instead of racing to catch up; slips are counted.
+machine) slips the schedule instead of racing to catch up; slips are counted. A tick that
+raises is counted in ``errors`` and logged; the thread goes on.
 """
 from __future__ import annotations
 
@@ -14,10 +15,12 @@ import threading
 from collections.abc import Callable
 
 from services.runtime.clock import WallClock
+from services.runtime.ratelog import RateLimitedLog
 from services.sim.mavlink_endpoint import MavlinkEndpoint
 from services.sim.simulator import Simulator
 
 log = logging.getLogger(__name__)
+_rlog = RateLimitedLog(log, 1.0)
 
 
 class RealTimeRunner:
@@ -35,14 +38,24 @@ class RealTimeRunner:
         self.clock = clock or WallClock()
         self.slips = 0
         self.ticks = 0
+        self.errors = 0
 
     def _fds(self) -> list[int]:
         if self.endpoint is None:
             return []
-        out = []
+        out: list[int] = []
         for link in self.endpoint.links:
             out.extend(link.filenos() if hasattr(link, "filenos") else [link.fileno()])
         return out
+
+    def _tick(self, target_ns: int) -> None:
+        if self.endpoint is not None:
+            self.endpoint.poll()
+        self.sim.step_to(target_ns)
+        if self.endpoint is not None:
+            self.endpoint.send_due()
+        if self.on_tick is not None:
+            self.on_tick()
 
     def run(self, stop: threading.Event) -> None:
         wall0, sim0 = self.clock.now_ns(), self.sim.now_ns
@@ -54,13 +67,11 @@ class RealTimeRunner:
                 self.slips += 1
                 wall0, sim0 = now, self.sim.now_ns
                 target = sim0
-            if self.endpoint is not None:
-                self.endpoint.poll()
-            self.sim.step_to(target)
-            if self.endpoint is not None:
-                self.endpoint.send_due()
-            if self.on_tick is not None:
-                self.on_tick()
+            try:
+                self._tick(target)
+            except Exception as e:  # the physics thread outlives any one failure; counted
+                self.errors += 1
+                _rlog.error("tick", "sim tick failed (%d so far): %r", self.errors, e)
             self.ticks += 1
             next_tick = max(next_tick + self.tick_ns, now)
             timeout = max(0.0, (next_tick - self.clock.now_ns()) / 1e9)

@@ -59,8 +59,9 @@ class ImuModel:
         self._last_ns = t_ns
         f, w = state.specific_force_body_mps2, state.rates_radps
         na, ng = c.accel_noise_mps2, c.gyro_noise_radps
-        accel = tuple(f[i] + self._ba[i] + na * float(n[i]) for i in range(3))
-        gyro = tuple(w[i] + self._bg[i] + ng * float(n[3 + i]) for i in range(3))
+        ba, bg = self._ba, self._bg
+        accel = (f[0] + ba[0] + na * float(n[0]), f[1] + ba[1] + na * float(n[1]), f[2] + ba[2] + na * float(n[2]))
+        gyro = (w[0] + bg[0] + ng * float(n[3]), w[1] + bg[1] + ng * float(n[4]), w[2] + bg[2] + ng * float(n[5]))
         self._seq += 1
         return ImuSample(seq=self._seq, stamp_ns=t_ns, accel_mps2=accel, gyro_radps=gyro)
 

@@ -31,21 +31,13 @@ from schemas.frames import from_euler
 from schemas.messages import CameraFrame, CameraInfo, GroundTruth, ImuSample, RangeSample
 from services.sim.attitude_control import AttitudeController
 from services.sim.autopilot import Autopilot, CommandResult
+from services.sim.camera_render import CameraRenderConfig, GroundCamera
 from services.sim.physics import BodyState, HexrotorPhysics
 from services.sim.sensors import ImuModel, RangeFinderModel
 from services.sim.vehicle import VehicleConfig
 from services.sim.wind import WindModel
 
 log = logging.getLogger(__name__)
-
-try:  # the renderer is its own module (services/sim/camera_render.py)
-    from services.sim.camera_render import CameraRenderConfig, GroundCamera
-except ImportError:  # pragma: no cover - only while the renderer is absent
-    CameraRenderConfig, GroundCamera = None, None
-
-
-def _default_camera():
-    return CameraRenderConfig() if CameraRenderConfig is not None else None
 
 
 class SimOptions(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
@@ -62,7 +54,7 @@ class SimOptions(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     seed: int = 0
     camera_enabled: bool = True
     camera_rate_hz: float = 20.0
-    camera: CameraRenderConfig | None = msgspec.field(default_factory=_default_camera)
+    camera: CameraRenderConfig | None = msgspec.field(default_factory=CameraRenderConfig)
     start_position_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     start_yaw_rad: float = 0.0
     imu_buffer: int = 2000
@@ -85,11 +77,7 @@ class Simulator:
         self.autopilot = Autopilot(o.personality, v.airframe.hover_thrust(), v.hold)
         self.imu_model = ImuModel(v.imu, self._rng_imu)
         self.range_model = RangeFinderModel(v.range_finder)
-        self.camera = None
-        if o.camera_enabled:
-            if GroundCamera is None:
-                raise RuntimeError("camera_enabled but services.sim.camera_render is not available")
-            self.camera = GroundCamera(o.camera)
+        self.camera: GroundCamera | None = GroundCamera(o.camera) if o.camera_enabled else None
         self.now_ns = 0
         self._phys_ns = int(round(1e9 / v.physics_rate_hz))
         self._ctrl_ns = int(round(1e9 / v.control_rate_hz))
@@ -153,6 +141,7 @@ class Simulator:
             self._render(t)
 
     def _render(self, t: int) -> None:
+        assert self.camera is not None
         t0 = time.perf_counter()
         img = self.camera.render(np.array(self.physics.p), np.array(self.physics.q), self._rng_cam)
         self.render_times_s.append(time.perf_counter() - t0)

@@ -23,7 +23,8 @@ class WindModel:
         self._next_ns: int | None = None
         self._period_ns = int(round(cfg.update_period_s * 1e9))
         self._a = math.exp(-cfg.update_period_s / cfg.gust_time_constant_s)
-        self._value = tuple(cfg.mean_ned_mps)
+        m = cfg.mean_ned_mps
+        self._value: tuple[float, float, float] = (float(m[0]), float(m[1]), float(m[2]))
 
     def wind_at(self, t_ns: int) -> tuple[float, float, float]:
         if self.cfg.gust_std_mps <= 0.0:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Iterator
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -31,7 +32,7 @@ class Companion:
         self.mav.robust_parsing = True
         if signing_key is not None:
             self.sign(signing_key)
-        self.received: list[tuple[int, object]] = []
+        self.received: list[tuple[int, Any]] = []
         self.end = mavlink_pipe.endpoint(PIPE, "companion")
         self.end.set_receiver(self._on_bytes)
 
@@ -58,7 +59,7 @@ class Companion:
     def send_bytes(self, data: bytes) -> None:
         self.end.send(data)
 
-    def of(self, kind: str, since_ns: int = 0) -> list[tuple[int, object]]:
+    def of(self, kind: str, since_ns: int = 0) -> list[tuple[int, Any]]:
         return [(t, m) for t, m in self.received if m.get_type() == kind and t >= since_ns]
 
     def latest(self, kind: str):

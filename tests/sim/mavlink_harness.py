@@ -10,6 +10,7 @@ import time
 
 from pymavlink import mavutil
 
+from schemas.mavlink_protocol import signing_key as key_bytes
 from services.sim.mavlink_endpoint import EndpointConfig, MavlinkEndpoint
 from services.sim.mavlink_links import TcpServerLink, UdpLink
 from services.sim.realtime import RealTimeRunner
@@ -30,6 +31,7 @@ def running_sim(personality: str = "px4", transport: str = "udp", signing_key: s
     """Yield (sim, endpoint, client). UDP: the sim sends to the client's udpin port like
     PX4 SITL; TCP: the client connects to the sim's server like ArduPilot SITL."""
     sim = Simulator(options=SimOptions(personality=personality, camera_enabled=False, seed=1))
+    link: UdpLink | TcpServerLink
     if transport == "udp":
         port = free_udp_port()
         client = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
@@ -48,7 +50,7 @@ def running_sim(personality: str = "px4", transport: str = "udp", signing_key: s
             client = mavutil.mavlink_connection(f"tcp:127.0.0.1:{link.local_address[1]}",
                                                 source_system=255, source_component=190)
         if client_key:
-            client.setup_signing(signing_key(client_key), sign_outgoing=True)
+            client.setup_signing(key_bytes(client_key), sign_outgoing=True)
         assert client.wait_heartbeat(timeout=20) is not None, "no HEARTBEAT from the sim"
         yield sim, ep, client
     finally:

@@ -14,6 +14,12 @@ def _sim(personality: str = "px4") -> Simulator:
     return Simulator(options=SimOptions(personality=personality, camera_enabled=False, seed=2))
 
 
+def _active(sim: Simulator):
+    sp = sim.autopilot.active
+    assert sp is not None, "no setpoint in force"
+    return sp
+
+
 def _hover_at(sim: Simulator, target_d: float, seconds: float) -> None:
     hover = sim.autopilot.hover_thrust
     for _ in range(int(seconds / 0.02)):
@@ -38,20 +44,20 @@ def test_a_setpoint_acts_from_the_instant_it_is_received_between_control_cycles(
     assert t_rx % 4_000_000 != 0
     rate_before = sim.controller.rate_sp[0]
     assert sim.set_attitude_target(0.3, 0.0, 0.0, 0.6)
-    assert sim.autopilot.active.received_ns == t_rx
+    assert _active(sim).received_ns == t_rx
     assert sim.controller.rate_sp[0] > rate_before + 0.5   # the roll demand jumps now, not at 36 ms
-    assert sim.autopilot.active.thrust == 0.6
+    assert _active(sim).thrust == 0.6
 
 
 def test_ignored_fields_keep_the_previous_setpoint():
     sim = _sim()
     sim.start_offboard()
     sim.set_attitude_target(0.1, 0.0, 0.0, 0.4)
-    q = sim.autopilot.active.q_wxyz
+    q = _active(sim).q_wxyz
     assert sim.set_attitude_target_q(None, 0.7)                  # attitude ignored (type_mask bit 7)
-    assert sim.autopilot.active.q_wxyz == q and sim.autopilot.active.thrust == 0.7
+    assert _active(sim).q_wxyz == q and _active(sim).thrust == 0.7
     assert sim.set_attitude_target_q(q, None)                    # thrust ignored (bit 6)
-    assert sim.autopilot.active.thrust == 0.7
+    assert _active(sim).thrust == 0.7
 
 
 def test_nan_and_zero_quaternion_setpoints_are_rejected_and_counted():
@@ -123,4 +129,5 @@ def test_camera_frames_are_rendered_at_the_exposure_instants():
     sim.step_to(1_000_000_000)
     frames = sim.drain_frames()
     assert [f.stamp_ns for f in frames] == [k * 50_000_000 for k in range(1, 21)]
-    assert sim.camera_info().width == frames[0].width == 640
+    info = sim.camera_info()
+    assert info is not None and info.width == frames[0].width == 640

@@ -85,9 +85,12 @@ def test_bad_pose_raises_value_error(camera, position, q):
 def test_in_bounds_warp_matches_the_wrapped_warp_across_tile_seams():
     """The margin is speed only: frames straddling a tile edge (and one whole tile away)
     equal the BORDER_WRAP rendering of the same pose, up to texel-coordinate rounding."""
-    small = dict(texture_size_px=512, noise_std=0.0, exposure_jitter=0.0)
-    fast = GroundCamera(CameraRenderConfig(**small, texture_margin_px=1536))
-    wrapped = GroundCamera(CameraRenderConfig(**small, texture_margin_px=0))
+    def small(margin_px: int) -> CameraRenderConfig:
+        return CameraRenderConfig(texture_size_px=512, noise_std=0.0, exposure_jitter=0.0,
+                                  texture_margin_px=margin_px)
+
+    fast = GroundCamera(small(1536))
+    wrapped = GroundCamera(small(0))
     tile_m = 512 * fast.config.texture_m_per_px
     for p, q in (([tile_m, tile_m, -1.0], LEVEL), ([-0.1, 2.5 * tile_m, -1.3], _q(yaw=0.7, pitch=0.2)),
                  ([5 * tile_m + 0.3, -3 * tile_m, -4.0], _q(roll=0.3))):

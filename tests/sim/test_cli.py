@@ -63,10 +63,12 @@ def test_node_publishes_truth_and_camera_and_steps_in_lockstep():
                  "--udp-local-ports", "0", "0", "--gcs-port", str(free_udp_port()),
                  "--offboard-port", str(free_udp_port())):
         with open_session(ZenohConfig(connect=[endpoint])) as s:
-            subs = [s.declare_subscriber(key_for(t, "t1"), (lambda name, typ: lambda smp: got[name].append(
-                codec_for(typ).decode(smp.payload.to_bytes())))(name, typ))
-                for name, t, typ in (("truth", GroundTruth, GroundTruth), ("frame", "sim/camera", CameraFrame),
-                                     ("tick", ClockTick, ClockTick))]
+            def collect(name: str, typ: type):
+                return lambda smp: got[name].append(codec_for(typ).decode(smp.payload.to_bytes()))
+
+            subs = [s.declare_subscriber(key_for(t, "t1"), collect(name, typ))
+                    for name, t, typ in (("truth", GroundTruth, GroundTruth), ("frame", "sim/camera", CameraFrame),
+                                         ("tick", ClockTick, ClockTick))]
             pub = s.declare_publisher(key_for("cmd/{service}", "t1", "sim"))
             end = time.monotonic() + 20
             while not got["tick"] and time.monotonic() < end:   # until the node is up and stepping

@@ -159,7 +159,7 @@ def test_set_attitude_target_with_thrust_body_bit_is_applied_and_the_sim_keeps_r
         c.attitude(0.0, 0.0, 0.4, type_mask=0b00100111)              # bit 5: thrust in thrust_body
         c.run_for(0.5)
         assert c.sim.autopilot.accepted_setpoints == 1 and c.sim.autopilot.active.thrust == pytest.approx(0.4)
-        assert c.node.endpoint.thrust_body_unreadable == 1 and c.node.endpoint.handler_errors == 0
+        assert c.node.ep.thrust_body_unreadable == 1 and c.node.ep.handler_errors == 0
         assert c.sim.now_ns == c.stack.now_ns() and len(c.of("HIGHRES_IMU", since_ns=101 * MS)) == 25
 
 
@@ -171,13 +171,13 @@ def test_command_long_with_nan_params_is_accepted_like_px4():
         assert ack.result == ACCEPTED and c.sim.autopilot.mode.name == "OFFBOARD"
         ack = c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, nan, nan, nan, nan, nan, nan)
         assert ack.result == ACCEPTED and c.sim.autopilot.armed
-        assert c.node.endpoint.handler_errors == 0
+        assert c.node.ep.handler_errors == 0
 
 
 def test_a_failing_handler_is_counted_raises_a_health_flag_and_the_physics_goes_on():
     with lockstep_sim("px4") as c:
         c.run_for(0.1)
-        ep = c.node.endpoint
+        ep = c.node.ep
 
         def broken(msg, lp):
             raise AttributeError("injected handler fault")
@@ -198,7 +198,7 @@ def test_junk_bytes_on_the_pipe_are_dropped_and_counted():
         for blob in (bytes(range(256)), b"\xfd" * 40, frame[:-2] + b"\x00\x00"):
             c.send_bytes(blob)
         c.run_for(0.1)
-        assert c.node.endpoint.bad_data > 0 and c.node.endpoint.handler_errors == 0
+        assert c.node.ep.bad_data > 0 and c.node.ep.handler_errors == 0
         assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
 
 

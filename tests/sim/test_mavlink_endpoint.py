@@ -49,6 +49,17 @@ def test_a_setpoint_over_udp_reaches_the_autopilot():
         assert sim.autopilot.active.q_wxyz[1] == pytest.approx(0.05, abs=1e-3)   # sin(0.1 / 2)
 
 
+def test_thrust_body_bit_over_udp_does_not_stop_the_physics_thread():
+    with running_sim("px4") as (sim, ep, client):
+        q = [1.0, 0.0, 0.0, 0.0]
+        client.mav.set_attitude_target_send(0, 1, 1, 0b00100111, q, 0.0, 0.0, 0.0, 0.4)   # bit 5
+        assert wait_until(lambda: sim.autopilot.active is not None)
+        t0 = sim.now_ns
+        assert wait_until(lambda: sim.now_ns > t0 + 200_000_000)       # the physics goes on
+        assert ep.thrust_body_unreadable == 1 and ep.handler_errors == 0
+        assert sim.autopilot.active.thrust == pytest.approx(0.4)
+
+
 def test_signed_link_rejects_unsigned_setpoints_and_accepts_signed_ones():
     key = "contractflight-test-key"
     with running_sim("px4", signing_key=key) as (sim, ep, signed):
@@ -84,7 +95,8 @@ def test_malformed_mavlink_bytes_are_ignored_without_a_crash():
 def test_param_list_and_timesync_are_answered():
     with running_sim("ardupilot", "tcp") as (sim, ep, client):
         client.mav.param_request_list_send(1, 1)
-        names, end = set(), time.monotonic() + DEADLINE_S
+        names: set[str] = set()
+        end = time.monotonic() + DEADLINE_S
         while time.monotonic() < end and len(names) < len(sim.autopilot.params.names()):
             m = client.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.2)
             if m is not None:

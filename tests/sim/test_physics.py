@@ -65,7 +65,7 @@ def test_roll_step_gives_g_tan_roll_lateral_acceleration():
     cmds = _fly(phys, ctrl, q_sp, hover / math.cos(roll), 0.5, v, cmds)  # settle the attitude
     v0 = phys.v
     _fly(phys, ctrl, q_sp, hover / math.cos(roll), 1.0, v, cmds)
-    a = [(b - a) / 1.0 for a, b in zip(v0, phys.v)]
+    a = [(b - a) / 1.0 for a, b in zip(v0, phys.v, strict=False)]
     assert a[1] == pytest.approx(GRAVITY_MPS2 * math.tan(roll), rel=0.02)  # +roll -> +east (FRD/NED)
     assert abs(a[0]) < 0.02 and abs(a[2]) < 0.02
 

@@ -62,6 +62,7 @@ def test_camera_image_shifts_by_the_pinhole_prediction_when_the_sim_moves_east()
     """Fly east at 1 m altitude: the image moves by fx * dx / h pixels (pinhole)."""
     sim = Simulator(options=SimOptions(camera_enabled=True, start_position_ned_m=(0.0, 0.0, 0.0)))
     cam = sim.camera
+    assert cam is not None
     q = (1.0, 0.0, 0.0, 0.0)
     a = cam.render_clean(np.array([0.0, 0.0, -1.0]), np.array(q)).astype(np.float32)
     b = cam.render_clean(np.array([0.0, 0.05, -1.0]), np.array(q)).astype(np.float32)
