@@ -9,11 +9,12 @@ logged at most once per second.
 from __future__ import annotations
 
 import logging
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import zenoh
 
-from schemas.codec import DecodeError, codec_for
+from schemas.codec import Codec, DecodeError, codec_for
 from schemas.messages import Message
 from schemas.topics import QoS, Topic, topic_for
 from services.runtime.liveliness import LivelinessWatcher, declare_alive
@@ -43,10 +44,10 @@ SHM_MIN_BYTES = 64 * 1024
 class Publisher:
     """Typed publisher of one topic. ``put`` sets ``msg.seq`` from its own counter."""
 
-    def __init__(self, bus: "Bus", topic: Topic, service: str = "") -> None:
+    def __init__(self, bus: Bus, topic: Topic, service: str = "") -> None:
         self.topic = topic
         self.key = topic.key(bus.vehicle, service)
-        self._codec = codec_for(topic.type)
+        self._codec: Codec[Any] = codec_for(topic.type)
         self._pub = bus.session.declare_publisher(self.key, **_PUBLISHER_QOS[topic.qos])
         self._counter = bus.stats.counter(self.key, "out")
         self._shm = bus.shm_provider if topic.qos is QoS.FRAME else None
@@ -61,7 +62,8 @@ class Publisher:
         self._pub.put(payload)
         self._counter.count += 1
 
-    def _to_shm(self, payload: bytes):
+    def _to_shm(self, payload: bytes) -> Any:
+        assert self._shm is not None
         try:
             buf = self._shm.alloc(len(payload))
         except Exception:  # pool exhausted: plain bytes still work
@@ -88,11 +90,11 @@ def decode_counted(codec, counter: TopicCounter, payload: bytes, key: str) -> Me
 class Subscription:
     """A typed subscription; ``sink(msg)`` is called on a Zenoh thread and must not block."""
 
-    def __init__(self, bus: "Bus", topic: Topic, sink: Callable[[Message], None], service: str = "",
+    def __init__(self, bus: Bus, topic: Topic, sink: Callable[[Any], object], service: str = "",
                  key: str | None = None) -> None:
         self.topic = topic
         self.key = key or topic.key(bus.vehicle, service)
-        self._codec = codec_for(topic.type)
+        self._codec: Codec[Any] = codec_for(topic.type)
         self._sink = sink
         self.counter: TopicCounter = bus.stats.counter(self.key, "in")
         self._sub = bus.session.declare_subscriber(self.key, self._on_sample)
@@ -127,7 +129,7 @@ class Bus:
         self._entities.append(p)
         return p
 
-    def subscribe(self, what: type | str | Topic, sink: Callable[[Message], None],
+    def subscribe(self, what: type | str | Topic, sink: Callable[[Any], object],
                   service: str = "", key: str | None = None) -> Subscription:
         s = Subscription(self, topic_for(what), sink, service, key)
         self._entities.append(s)

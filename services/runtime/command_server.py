@@ -7,7 +7,7 @@ once: a retry of an answered request gets the same reply again, a retry of a pen
 """
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import msgspec
 

@@ -14,9 +14,9 @@ import threading
 import msgspec
 
 from schemas.codec import DecodeError, codec_for
+from schemas.messages import Message
 from schemas.topics import TOPICS, match_key
-from services.runtime.node import (add_common_arguments, install_signal_handlers, session_or_exit,
-                                   stack_or_exit)
+from services.runtime.node import add_common_arguments, install_signal_handlers, session_or_exit, stack_or_exit
 
 log = logging.getLogger(__name__)
 
@@ -79,7 +79,7 @@ def main(argv: list[str]) -> int:
         if parsed is None:
             return
         try:
-            msg = codec_for(parsed[1].type).decode(sample.payload.to_bytes())
+            msg: Message = codec_for(parsed[1].type).decode(sample.payload.to_bytes())
         except DecodeError as e:
             print(f"{k} <undecodable: {e}>", flush=True)
             return

@@ -16,7 +16,8 @@ from __future__ import annotations
 import collections
 import heapq
 import itertools
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from services.runtime.clock import SteppedClock
 
@@ -36,7 +37,7 @@ class InputQueue:
 
     __slots__ = ("callback", "maxlen", "pending", "on_drop", "on_error", "_fifo")
 
-    def __init__(self, fifo: collections.deque, callback: Callable[[Any], None], maxlen: int,
+    def __init__(self, fifo: collections.deque, callback: Callable[[Any], object], maxlen: int,
                  on_drop: Callable[[], None] | None, on_error: ErrorHandler) -> None:
         if maxlen < 1:
             raise ValueError(f"queue length must be >= 1, got {maxlen}")
@@ -64,7 +65,7 @@ class Timer:
 
     __slots__ = ("period_ns", "fn", "order", "on_error", "cancelled")
 
-    def __init__(self, period_ns: int, fn: Callable[[int], None], order: int, on_error: ErrorHandler) -> None:
+    def __init__(self, period_ns: int, fn: Callable[[int], object], order: int, on_error: ErrorHandler) -> None:
         self.period_ns, self.fn, self.order, self.on_error = period_ns, fn, order, on_error
         self.cancelled = False
 
@@ -87,12 +88,12 @@ class LockstepExecutor:
         return self.clock.now_ns()
 
     # ---- registration -------------------------------------------------------------------
-    def queue(self, callback: Callable[[Any], None], maxlen: int = 64, on_drop: Callable[[], None] | None = None,
+    def queue(self, callback: Callable[[Any], object], maxlen: int = 64, on_drop: Callable[[], None] | None = None,
               on_error: ErrorHandler = _raise) -> InputQueue:
         """A bounded input queue; ``queue.push(item)`` delivers ``callback(item)`` in FIFO order."""
         return InputQueue(self._fifo, callback, maxlen, on_drop, on_error)
 
-    def every(self, period_ns: int, fn: Callable[[int], None], on_error: ErrorHandler = _raise) -> Timer:
+    def every(self, period_ns: int, fn: Callable[[int], object], on_error: ErrorHandler = _raise) -> Timer:
         """``fn(now_ns)`` at now + period, now + 2 period, ... (exactly: the executor never lags)."""
         if period_ns <= 0:
             raise ValueError(f"timer period must be > 0 ns, got {period_ns}")
@@ -100,7 +101,7 @@ class LockstepExecutor:
         heapq.heappush(self._timers, (self.clock.now_ns() + period_ns, timer.order, timer))
         return timer
 
-    def at(self, t_ns: int, fn: Callable[[int], None], on_error: ErrorHandler = _raise) -> Timer:
+    def at(self, t_ns: int, fn: Callable[[int], object], on_error: ErrorHandler = _raise) -> Timer:
         """``fn(now_ns)`` once at ``t_ns`` (at the current time, after the queued inputs, if past)."""
         timer = Timer(0, fn, next(self._order), on_error)
         heapq.heappush(self._timers, (max(int(t_ns), self.clock.now_ns()), timer.order, timer))

@@ -11,9 +11,12 @@ from __future__ import annotations
 import os
 import threading
 import time
+from typing import Literal
 
 from schemas.messages import Health
 from services.runtime.stats import Stats, TimeSource
+
+State = Literal["starting", "running", "degraded", "stopping"]
 
 
 class HealthState:
@@ -23,7 +26,7 @@ class HealthState:
                  lockstep: bool = False) -> None:
         self.service = service
         self.stats = stats
-        self.state = "starting"
+        self.state: State = "starting"
         self.last_error = ""
         self.lockstep = lockstep
         self._flags: set[str] = set()

@@ -11,7 +11,8 @@ from __future__ import annotations
 import collections
 import itertools
 import threading
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 
 class Slot:
@@ -19,7 +20,7 @@ class Slot:
 
     __slots__ = ("callback", "items", "on_drop")
 
-    def __init__(self, callback: Callable[[Any], None], maxlen: int, on_drop: Callable[[], None]):
+    def __init__(self, callback: Callable[[Any], object], maxlen: int, on_drop: Callable[[], None]):
         self.callback = callback
         self.items: collections.deque = collections.deque(maxlen=maxlen)
         self.on_drop = on_drop
@@ -31,7 +32,7 @@ class Inbox:
         self._order = itertools.count()
         self._cond = threading.Condition()
 
-    def slot(self, callback: Callable[[Any], None], maxlen: int, on_drop: Callable[[], None]) -> Slot:
+    def slot(self, callback: Callable[[Any], object], maxlen: int, on_drop: Callable[[], None]) -> Slot:
         s = Slot(callback, maxlen, on_drop)
         with self._cond:
             self._slots.append(s)

@@ -124,7 +124,7 @@ class Launcher:
 
     def shutdown(self) -> None:
         for child in reversed(self.children):
-            if child.alive():
+            if child.alive() and child.proc is not None:
                 child.proc.terminate()
         deadline = time.monotonic() + self.grace_s
         for child in reversed(self.children):

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import logging
 import threading
-from typing import Callable
+from collections.abc import Callable
 
 import zenoh
 
@@ -36,7 +36,7 @@ class LivelinessWatcher:
         self._on_change = on_change
         self._alive: set[str] = set()
         self._lock = threading.Condition()
-        self._sub = session.liveliness().declare_subscriber(
+        self._sub: zenoh.Subscriber | None = session.liveliness().declare_subscriber(
             alive_key(vehicle), self._on_sample, history=True)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:

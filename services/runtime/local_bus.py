@@ -12,15 +12,15 @@ declared token is seen by every watcher at once, an undeclared one at once too.
 """
 from __future__ import annotations
 
-import functools
-import itertools
 import logging
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
-from schemas.codec import codec_for
+from schemas.codec import Codec, codec_for
 from schemas.messages import Message
 from schemas.topics import Topic, topic_for
 from services.runtime.liveliness import alive_key
+from services.runtime.local_network import LocalNetwork, key_matches  # noqa: F401 (re-exported)
 from services.runtime.ratelog import RateLimitedLog
 from services.runtime.stats import Stats, TopicCounter
 
@@ -28,142 +28,15 @@ log = logging.getLogger(__name__)
 _ratelog = RateLimitedLog(log, 1.0)
 
 
-def key_matches(pattern: str, key: str) -> bool:
-    """Zenoh key-expression match of a plain ``key``: ``*`` is one chunk, ``**`` any chunks."""
-    return _chunks_match(pattern.split("/"), key.split("/"))
-
-
-def _chunks_match(pat: list[str], key: list[str]) -> bool:
-    if not pat:
-        return not key
-    if pat[0] == "**":
-        return any(_chunks_match(pat[1:], key[i:]) for i in range(len(key) + 1))
-    return bool(key) and pat[0] in ("*", key[0]) and _chunks_match(pat[1:], key[1:])
-
-
-class _Route:
-    """The subscribers of one plain key, as a tuple rebuilt on change (copy on write)."""
-
-    __slots__ = ("key", "sinks", "entries")
-
-    def __init__(self, key: str) -> None:
-        self.key = key
-        self.entries: list[tuple[int, TopicCounter, Callable[[Any], None]]] = []
-        self.sinks: tuple[tuple[TopicCounter, Callable[[Any], None]], ...] = ()
-
-    def add(self, order: int, counter: TopicCounter, sink: Callable[[Any], None]) -> None:
-        self.entries.append((order, counter, sink))
-        self.entries.sort(key=lambda e: e[0])
-        self.sinks = tuple((c, s) for _, c, s in self.entries)
-
-    def remove(self, order: int) -> None:
-        self.entries = [e for e in self.entries if e[0] != order]
-        self.sinks = tuple((c, s) for _, c, s in self.entries)
-
-
-class _Wild:
-    """A subscription whose key is a pattern; ``with_key`` taps get (key, msg)."""
-
-    __slots__ = ("order", "pattern", "counter", "sink", "with_key")
-
-    def __init__(self, order: int, pattern: str, counter: TopicCounter, sink: Callable, with_key: bool) -> None:
-        self.order, self.pattern, self.counter, self.sink, self.with_key = order, pattern, counter, sink, with_key
-
-    def sink_for(self, key: str) -> Callable[[Any], None]:
-        return functools.partial(self.sink, key) if self.with_key else self.sink
-
-
-class LocalNetwork:
-    """Routes and liveliness of one in-process stack (shared by its LocalBuses).
-
-    check_encoding: every put also encodes the message with its type's codec, so that a
-    message the Zenoh bus could not send fails here too (for tests; it costs the encode).
-    """
-
-    def __init__(self, check_encoding: bool = False) -> None:
-        self.check_encoding = check_encoding
-        self._routes: dict[str, _Route] = {}
-        self._wild: dict[int, _Wild] = {}
-        self._order = itertools.count()
-        self._tokens: dict[str, int] = {}                 # alive key -> declared tokens
-        self._watchers: dict[int, tuple[str, Callable[[str, bool], None]]] = {}
-
-    def route(self, key: str) -> _Route:
-        r = self._routes.get(key)
-        if r is None:
-            r = self._routes[key] = _Route(key)
-            for w in self._wild.values():
-                if key_matches(w.pattern, key):
-                    r.add(w.order, w.counter, w.sink_for(key))
-        return r
-
-    def attach(self, key: str, counter: TopicCounter, sink: Callable, with_key: bool = False) -> int:
-        """Add a sink for ``key`` (plain or pattern); returns its id for ``detach``."""
-        order = next(self._order)
-        if "*" not in key and not with_key:
-            self.route(key).add(order, counter, sink)
-            return order
-        w = self._wild[order] = _Wild(order, key, counter, sink, with_key)
-        for r in self._routes.values():
-            if key_matches(key, r.key):
-                r.add(order, counter, w.sink_for(r.key))
-        return order
-
-    def detach(self, order: int) -> None:
-        self._wild.pop(order, None)
-        for r in self._routes.values():
-            r.remove(order)
-
-    # ---- liveliness (synchronous) -------------------------------------------------------
-    def declare_token(self, key: str) -> None:
-        self._tokens[key] = self._tokens.get(key, 0) + 1
-        if self._tokens[key] == 1:
-            self._notify(key, True)
-
-    def undeclare_token(self, key: str) -> None:
-        left = self._tokens.get(key, 0) - 1
-        if left > 0:
-            self._tokens[key] = left
-        elif key in self._tokens:
-            del self._tokens[key]
-            self._notify(key, False)
-
-    def watch(self, pattern: str, on_change: Callable[[str, bool], None]) -> int:
-        order = next(self._order)
-        self._watchers[order] = (pattern, on_change)
-        for key in list(self._tokens):                    # history: tokens already there
-            if key_matches(pattern, key):
-                _call_watcher(on_change, key, True)
-        return order
-
-    def unwatch(self, order: int) -> None:
-        self._watchers.pop(order, None)
-
-    def alive(self, pattern: str) -> set[str]:
-        return {k.rsplit("/", 1)[-1] for k in self._tokens if key_matches(pattern, k)}
-
-    def _notify(self, key: str, alive: bool) -> None:
-        for pattern, on_change in list(self._watchers.values()):
-            if key_matches(pattern, key):
-                _call_watcher(on_change, key, alive)
-
-
-def _call_watcher(on_change: Callable[[str, bool], None], key: str, alive: bool) -> None:
-    try:
-        on_change(key.rsplit("/", 1)[-1], alive)
-    except Exception as e:
-        log.error("liveliness callback failed: %r", e)
-
-
 class Publisher:
     """Typed publisher of one topic on the LocalNetwork. ``put`` sets ``msg.seq``."""
 
-    def __init__(self, bus: "LocalBus", topic: Topic, service: str = "") -> None:
+    def __init__(self, bus: LocalBus, topic: Topic, service: str = "") -> None:
         self.topic = topic
         self.key = topic.key(bus.vehicle, service)
         self._route = bus.network.route(self.key)
         self._counter = bus.stats.counter(self.key, "out")
-        self._check = codec_for(topic.type) if bus.network.check_encoding else None
+        self._check: Codec[Any] | None = codec_for(topic.type) if bus.network.check_encoding else None
         self.seq = 0
 
     def put(self, msg: Message) -> None:
@@ -187,7 +60,7 @@ class Publisher:
 class Subscription:
     """A typed subscription on the LocalNetwork; ``sink(msg)`` runs inside ``put``."""
 
-    def __init__(self, bus: "LocalBus", topic: Topic, sink: Callable[[Message], None], service: str = "",
+    def __init__(self, bus: LocalBus, topic: Topic, sink: Callable[[Any], object], service: str = "",
                  key: str | None = None) -> None:
         self.topic = topic
         self.key = key or topic.key(bus.vehicle, service)
@@ -237,13 +110,13 @@ class LocalBus:
     def publisher(self, what: type | str | Topic, service: str = "") -> Publisher:
         return Publisher(self, topic_for(what), service)
 
-    def subscribe(self, what: type | str | Topic, sink: Callable[[Message], None],
+    def subscribe(self, what: type | str | Topic, sink: Callable[[Any], object],
                   service: str = "", key: str | None = None) -> Subscription:
         s = Subscription(self, topic_for(what), sink, service, key)
         self._entities.append(s)
         return s
 
-    def tap_all(self, sink: Callable[[str, Message], None], pattern: str = "") -> int:
+    def tap_all(self, sink: Callable[[str, Any], None], pattern: str = "") -> int:
         """``sink(key, msg)`` for every message of this vehicle (or ``pattern``); returns an id."""
         counter = self.stats.counter(pattern or f"cf/{self.vehicle}/**", "in")
         return self.network.attach(pattern or f"cf/{self.vehicle}/**", counter, sink, with_key=True)

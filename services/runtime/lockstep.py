@@ -17,12 +17,13 @@ run twice publishes the same messages in the same order.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import msgspec
 
-from schemas.messages import Command, CommandReply, Message
+from schemas.messages import Command, CommandReply
 from schemas.stack import StackConfig, load_stack
 from schemas.topics import Topic
 from services.runtime import mavlink_pipe
@@ -62,7 +63,7 @@ class LockstepStack:
 
     @classmethod
     def from_file(cls, path: str | Path, configs: dict[str, Any] | None = None,
-                  args: dict[str, list[str]] | None = None, check_encoding: bool = False) -> "LockstepStack":
+                  args: dict[str, list[str]] | None = None, check_encoding: bool = False) -> LockstepStack:
         """The stack of a stack file; ``check_encoding`` encodes every message (tests)."""
         return cls(load_stack(path), path, configs, args, check_encoding)
 
@@ -100,7 +101,7 @@ class LockstepStack:
         mavlink_pipe.reset()
         self.bus.close()
 
-    def __enter__(self) -> "LockstepStack":
+    def __enter__(self) -> LockstepStack:
         if not self._started:
             self.start()
         return self
@@ -109,12 +110,12 @@ class LockstepStack:
         self.close()
 
     # ---- observing and driving ----------------------------------------------------------
-    def tap(self, what: type | str | Topic, callback: Callable[[Message], None], service: str = "",
+    def tap(self, what: type | str | Topic, callback: Callable[[Any], object], service: str = "",
             key: str | None = None) -> Subscription:
         """``callback(msg)`` synchronously for every message of a topic (read-only use)."""
         return self.bus.subscribe(what, callback, service, key)
 
-    def tap_all(self, callback: Callable[[str, Message], None]) -> int:
+    def tap_all(self, callback: Callable[[str, Any], None]) -> int:
         """``callback(key, msg)`` for every message on this vehicle's keys."""
         return self.bus.tap_all(callback)
 

@@ -3,7 +3,8 @@ LockstepExecutor (services/runtime/executor.py), on the one thread, in the execu
 order; Health is an executor timer. ``close`` stops serving this node only."""
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from services.runtime.executor import ErrorHandler, InputQueue, LockstepExecutor, Timer
 
@@ -18,16 +19,16 @@ class LockstepDriver:
         self._timers: list[Timer] = []
         self.closed = False
 
-    def queue(self, callback: Callable[[Any], None], maxlen: int,
-              on_drop: Callable[[], None] | None) -> Callable[[Any], None]:
+    def queue(self, callback: Callable[[Any], object], maxlen: int,
+              on_drop: Callable[[], None] | None) -> Callable[[Any], object]:
         q = self.executor.queue(callback, maxlen, on_drop, self.on_error)
         self._queues.append(q)
         return q.push
 
-    def every(self, period_ns: int, fn: Callable[[int], None]) -> None:
+    def every(self, period_ns: int, fn: Callable[[int], object]) -> None:
         self._timers.append(self.executor.every(period_ns, fn, self.on_error))
 
-    def at(self, t_ns: int, fn: Callable[[int], None]) -> None:
+    def at(self, t_ns: int, fn: Callable[[int], object]) -> None:
         def once(now_ns: int) -> None:
             if not self.closed:
                 fn(now_ns)

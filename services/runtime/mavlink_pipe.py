@@ -12,13 +12,13 @@ No thread, no socket, no zenoh.
 from __future__ import annotations
 
 import collections
-from typing import Callable
+from collections.abc import Callable
 
 SIDES = ("autopilot", "companion")
 #: sends kept for an end that has no receiver yet
 BACKLOG = 4096
 
-Receiver = Callable[[bytes], None]
+Receiver = Callable[[bytes], object]
 
 
 class PipeError(ValueError):
@@ -28,7 +28,7 @@ class PipeError(ValueError):
 class PipeEnd:
     """One side of a pipe. ``sent`` / ``dropped`` count this side's sends."""
 
-    def __init__(self, pipe: "_Pipe", side: str) -> None:
+    def __init__(self, pipe: _Pipe, side: str) -> None:
         self.pipe, self.side = pipe, side
         self.receiver: Receiver | None = None
         self.backlog: collections.deque[bytes] = collections.deque()
@@ -36,7 +36,7 @@ class PipeEnd:
         self.sent = self.dropped = 0
 
     @property
-    def peer(self) -> "PipeEnd":
+    def peer(self) -> PipeEnd:
         return self.pipe.ends[SIDES[1 - SIDES.index(self.side)]]
 
     def set_receiver(self, push: Receiver) -> None:

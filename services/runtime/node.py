@@ -29,30 +29,36 @@ from __future__ import annotations
 import argparse
 import logging
 import threading
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import msgspec
 
-from schemas.messages import ClockTick, Command
+from schemas.messages import Command
 from schemas.stack import StackConfig
 from schemas.topics import Topic, topic_for
+from services.runtime import node_lifecycle
 from services.runtime.clock import Clock, SteppedClock, WallClock
 from services.runtime.command_server import COMMANDS_REMEMBERED, DEFERRED, CommandServer
 from services.runtime.health import HealthState
-from services.runtime.lockstep_driver import LockstepDriver
-from services.runtime.node_cli import (DEFAULT_ROUTER, add_common_arguments, build_parser,  # noqa: F401
-                                       install_signal_handlers, load_node_config, run_node,
-                                       session_or_exit, stack_from_args, stack_or_exit)
+from services.runtime.node_cli import (  # noqa: F401
+    DEFAULT_ROUTER,
+    add_common_arguments,
+    build_parser,
+    install_signal_handlers,
+    load_node_config,
+    run_node,
+    session_or_exit,
+    stack_from_args,
+    stack_or_exit,
+)
 from services.runtime.ratelog import RateLimitedLog
 from services.runtime.stats import Stats
-from services.runtime.thread_driver import ThreadDriver
 
 __all__ = ["Node", "NoConfig", "DEFERRED", "COMMANDS_REMEMBERED", "run_node", "build_parser"]
 
 #: default bound of a subscription queue [messages]
 DEFAULT_QUEUE = 64
-#: time spent serving already-queued messages after a stop request [s]
-DRAIN_ON_STOP_S = 0.3
 
 
 class NoConfig(msgspec.Struct):
@@ -84,6 +90,8 @@ class Node:
         self._driver: Any = None
         self._token: Any = None
         self._watchers: list[Any] = []
+        self._health_pub: Any = None
+        self._reply_pub: Any = None
         self._commands = CommandServer(self.service, self.on_command, lambda r: self._reply_pub.put(r),
                                        lambda: self.clock.now_ns(), self.stop)
 
@@ -106,7 +114,7 @@ class Node:
     def publisher(self, what: type | str | Topic, service: str = "") -> Any:
         return self.bus.publisher(what, service)
 
-    def subscribe(self, what: type | str | Topic, callback: Callable[[Any], None], *,
+    def subscribe(self, what: type | str | Topic, callback: Callable[[Any], object], *,
                   latest: bool = False, maxlen: int = DEFAULT_QUEUE, service: str = "",
                   key: str | None = None) -> Any:
         """Deliver messages to ``callback`` in the node's order (the worker, or the executor).
@@ -119,21 +127,21 @@ class Node:
         subs.append(self.bus.subscribe(topic_for(what), push, service, key))
         return subs[0]
 
-    def every(self, period_s: float, fn: Callable[[int], None]) -> None:
+    def every(self, period_s: float, fn: Callable[[int], object]) -> None:
         """Call ``fn(now_ns)`` every ``period_s`` seconds of stack time (no catch-up bursts)."""
         period_ns = int(round(period_s * 1e9))
         if period_ns <= 0:
             raise ValueError(f"timer period must be > 0 s, got {period_s}")
         self._driver.every(period_ns, fn)
 
-    def at(self, t_ns: int, fn: Callable[[int], None]) -> None:
+    def at(self, t_ns: int, fn: Callable[[int], object]) -> None:
         """Call ``fn(now_ns)`` once, in the node's order, when the stack clock reaches ``t_ns``
         (the worker sleeps until exactly then: for logical-execution-time work). Call it from
         the node's own callbacks, timers or setup."""
         self._driver.at(int(t_ns), fn)
 
-    def input_queue(self, callback: Callable[[Any], None], maxlen: int = DEFAULT_QUEUE,
-                    on_drop: Callable[[], None] | None = None) -> Callable[[Any], None]:
+    def input_queue(self, callback: Callable[[Any], object], maxlen: int = DEFAULT_QUEUE,
+                    on_drop: Callable[[], None] | None = None) -> Callable[[Any], object]:
         """A thread-safe, never-blocking push for inputs that are not bus messages (e.g. a
         receive thread); items reach ``callback`` in the node's order. A full queue drops its
         oldest item and calls ``on_drop``."""
@@ -166,79 +174,19 @@ class Node:
                 self._driver.close()
                 self._undeclare_token()
 
-    @property
-    def _inbox(self) -> Any:
-        """Deprecated: the process driver's inbox, until bridge/node.py uses input_queue."""
-        return self._driver.inbox
-
-    # ---- the two ways to run ------------------------------------------------------------------
+    # ---- how it runs (services/runtime/node_lifecycle.py) ----------------------------------
     def run(self) -> int:
         """As a process: open the session, set up, serve until stopped, tear down, close."""
-        from services.runtime.bus import Bus
-        from services.runtime.session import open_session
-
-        zcfg = self.stack.zenoh
-        with open_session(zcfg) as session:
-            bus = Bus(session, self.vehicle, self.stats, shm=zcfg.shm)
-            driver = ThreadDriver(self.clock, self._callback_failed, self.health, self.stop_event)
-            try:
-                self._start(bus, driver)
-                driver.serve()
-                driver.drain(DRAIN_ON_STOP_S)
-            finally:
-                self._finish()
-        return 0
+        return node_lifecycle.run_process(self)
 
     def start_lockstep(self, network: Any, executor: Any) -> None:
         """In lockstep: a LocalBus on ``network``, served by ``executor`` (LockstepStack calls it)."""
-        from services.runtime.local_bus import LocalBus
-
-        self.lockstep = True
-        self.clock = clock = executor.clock
-        self.stats = Stats(lambda: clock.now_ns() / 1e9)
-        self.health = HealthState(self.service, self.stats, lambda: clock.now_ns() / 1e9, lockstep=True)
-        self._start(LocalBus(network, self.vehicle, self.stats),
-                    LockstepDriver(executor, self._callback_failed))
+        node_lifecycle.start_lockstep(self, network, executor)
 
     def close_lockstep(self) -> None:
         """In lockstep: stop serving this node, tear it down, release its bus entities."""
         self.stop()
-        self._finish()
-
-    def _start(self, bus: Any, driver: Any) -> None:
-        self.bus, self._driver = bus, driver
-        self._declare_runtime_topics()
-        self.setup()
-        # alive only once every input is subscribed: whoever waits for the token may publish
-        # to us at once
-        self._token = bus.declare_alive(self.service)
-        self.health.state = "running"
-        driver.start_health(self.stack.health_period_s, self._publish_health)
-
-    def _finish(self) -> None:
-        if self.bus is None:  # never started
-            return
-        self.health.state = "stopping"
-        try:
-            self.teardown()
-        finally:
-            for w in self._watchers:
-                w.close()
-            self._undeclare_token()
-            self.bus.close()
-
-    def _undeclare_token(self) -> None:
-        token, self._token = self._token, None
-        if token is not None:
-            token.undeclare()
-
-    def _declare_runtime_topics(self) -> None:
-        if not self.lockstep and isinstance(self.clock, SteppedClock):
-            clock, driver = self.clock, self._driver
-            self.bus.subscribe(ClockTick, lambda t: (clock.advance_to(t.stamp_ns), driver.wake()))
-        self._health_pub = self.bus.publisher("health/{service}", self.service)
-        self._reply_pub = self.bus.publisher("cmd/{service}/reply", self.service)
-        self.subscribe("cmd/{service}", self._commands.on_message, service=self.service)
+        node_lifecycle.finish(self)
 
     def _publish_health(self) -> None:
         try:
@@ -251,6 +199,16 @@ class Node:
         self.callback_errors += 1
         self.health.error(f"{name}: {e!r}")
         self.ratelog.error(f"cb/{name}", "callback %s failed: %r", name, e)
+
+    def _undeclare_token(self) -> None:
+        token, self._token = self._token, None
+        if token is not None:
+            token.undeclare()
+
+    @property
+    def _inbox(self) -> Any:
+        """Deprecated: the process driver's inbox, until bridge/node.py uses input_queue."""
+        return self._driver.inbox
 
 
 def _count_drop(sub: Any) -> None:

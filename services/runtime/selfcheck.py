@@ -189,7 +189,7 @@ def _role_frames(connect: str, n: int, rate_hz: float) -> int:
         img = np.random.default_rng(0).integers(0, 255, (480, 640), dtype=np.uint8).tobytes()
         period = 1.0 / rate_hz
         t_next = time.monotonic()
-        for i in range(n):
+        for _ in range(n):
             pub.put(CameraFrame(stamp_ns=time.monotonic_ns(), width=640, height=480, step=640,
                                 data=img))
             t_next += period

@@ -37,7 +37,7 @@ def build_config(cfg: ZenohConfig) -> zenoh.Config:
         conf = zenoh.Config.from_file(str(resolve(cfg.config_file))) if cfg.config_file else zenoh.Config()
     except Exception as e:
         raise SessionConfigError(f"zenoh.config_file={cfg.config_file}: {e}") from None
-    settings = {
+    settings: dict[str, object] = {
         "mode": cfg.mode,
         "scouting/multicast/enabled": cfg.multicast_scouting,
         "transport/shared_memory/enabled": cfg.shm,

@@ -3,12 +3,14 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
+from typing import Literal
 
 from schemas.messages import TopicStats
 
 #: a time source in seconds (time.monotonic in a process, the stack clock in lockstep)
 TimeSource = Callable[[], float]
+Direction = Literal["in", "out"]
 
 
 class TopicCounter:
@@ -17,7 +19,7 @@ class TopicCounter:
 
     __slots__ = ("key", "direction", "count", "drops", "decode_errors", "_last_count", "_last_t", "_time_s")
 
-    def __init__(self, key: str, direction: str, time_s: TimeSource = time.monotonic) -> None:
+    def __init__(self, key: str, direction: Direction, time_s: TimeSource = time.monotonic) -> None:
         self.key = key
         self.direction = direction
         self.count = 0
@@ -44,7 +46,7 @@ class Stats:
         self._time_s = time_s
         self.counters: list[TopicCounter] = []
 
-    def counter(self, key: str, direction: str) -> TopicCounter:
+    def counter(self, key: str, direction: Direction) -> TopicCounter:
         with self._lock:
             for c in self.counters:
                 if c.key == key and c.direction == direction:

@@ -15,8 +15,7 @@ import time
 from schemas.codec import DecodeError, codec_for
 from schemas.messages import Health
 from services.runtime.liveliness import LivelinessWatcher
-from services.runtime.node import (add_common_arguments, install_signal_handlers, session_or_exit,
-                                   stack_or_exit)
+from services.runtime.node import add_common_arguments, install_signal_handlers, session_or_exit, stack_or_exit
 
 log = logging.getLogger(__name__)
 _codec = codec_for(Health)
@@ -29,7 +28,7 @@ def render_table(health: dict[str, tuple[float, Health]], alive: set[str], now: 
     rows = [head, "-" * len(head)]
     for name in sorted(set(health) | alive):
         t, h = health.get(name, (None, None))
-        if h is None:
+        if h is None or t is None:
             rows.append(f"{name:<12} {'yes':<5} {'(no health yet)'}")
             continue
         rin = sum(s.rate_hz for s in h.topics if s.direction == "in")

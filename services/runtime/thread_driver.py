@@ -11,7 +11,8 @@ from __future__ import annotations
 import functools
 import threading
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from services.runtime.clock import Clock, SteppedClock
 from services.runtime.executor import ErrorHandler
@@ -25,7 +26,7 @@ MAX_WAIT_S = 0.1
 class _Timer:
     __slots__ = ("period_ns", "next_ns", "fn", "overruns")
 
-    def __init__(self, period_ns: int, next_ns: int, fn: Callable[[int], None]) -> None:
+    def __init__(self, period_ns: int, next_ns: int, fn: Callable[[int], object]) -> None:
         self.period_ns, self.next_ns, self.fn, self.overruns = period_ns, next_ns, fn, 0
 
 
@@ -45,16 +46,16 @@ class ThreadDriver:
         self._timers: list[_Timer] = []
 
     # ---- registration (from setup and from the worker) ----------------------------------
-    def queue(self, callback: Callable[[Any], None], maxlen: int,
-              on_drop: Callable[[], None] | None) -> Callable[[Any], None]:
+    def queue(self, callback: Callable[[Any], object], maxlen: int,
+              on_drop: Callable[[], None] | None) -> Callable[[Any], object]:
         """A thread-safe, never-blocking push into a bounded queue served on the worker."""
         slot = self.inbox.slot(callback, maxlen, on_drop or _no_drop)
         return functools.partial(self.inbox.push, slot)
 
-    def every(self, period_ns: int, fn: Callable[[int], None]) -> None:
+    def every(self, period_ns: int, fn: Callable[[int], object]) -> None:
         self._timers.append(_Timer(period_ns, self.clock.now_ns() + period_ns, fn))
 
-    def at(self, t_ns: int, fn: Callable[[int], None]) -> None:
+    def at(self, t_ns: int, fn: Callable[[int], object]) -> None:
         self._timers.append(_Timer(0, int(t_ns), fn))
 
     def start_health(self, period_s: float, publish: Callable[[], None]) -> None:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import gc
 import time
-from typing import Callable
+from collections.abc import Callable
 
 from schemas.messages import ImuSample
 from schemas.stack import StackConfig
@@ -84,7 +84,7 @@ def _round_nodes(n_nodes: int) -> Callable[[list], float]:
             pub.put(m)
         stack.run_until(0)
         dt = time.perf_counter() - t0
-        assert all(node.n == len(msgs) for node in stack.nodes.values())
+        assert all(isinstance(node, Sink) and node.n == len(msgs) for node in stack.nodes.values())
         stack.close()
         return dt / len(msgs)
     return run

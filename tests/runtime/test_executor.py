@@ -27,7 +27,12 @@ def test_an_input_pushed_while_serving_queues_behind_the_others():
     ex = LockstepExecutor()
     log: list = []
     b = ex.queue(lambda x: log.append(("b", x)))
-    a = ex.queue(lambda x: (log.append(("a", x)), b.push(x * 10)))
+
+    def on_a(x: int) -> None:
+        log.append(("a", x))
+        b.push(x * 10)
+
+    a = ex.queue(on_a)
     a.push(1)
     a.push(2)
     ex.run_until(0)
@@ -52,7 +57,12 @@ def test_inputs_a_timer_produces_are_served_before_the_next_timer_at_the_same_ti
     ex = LockstepExecutor()
     log: list = []
     q = ex.queue(lambda x: log.append(("in", x, ex.now_ns())))
-    ex.at(5, lambda now: (log.append(("t1", now)), q.push("from t1")))
+
+    def t1(now: int) -> None:
+        log.append(("t1", now))
+        q.push("from t1")
+
+    ex.at(5, t1)
     ex.at(5, lambda now: log.append(("t2", now)))
     ex.run_until(10)
     assert log == [("t1", 5), ("in", "from t1", 5), ("t2", 5)]
@@ -72,7 +82,8 @@ def test_at_in_the_past_runs_now_and_run_until_is_inclusive():
 
 def test_a_full_queue_drops_its_oldest_item_and_counts_it():
     ex = LockstepExecutor()
-    got, drops = [], []
+    got: list[tuple[str, int]] = []
+    drops: list[int] = []
     latest = ex.queue(got.append, maxlen=1, on_drop=lambda: drops.append(1))
     fifo = ex.queue(got.append, maxlen=2, on_drop=lambda: drops.append(2))
     for i in range(4):
@@ -109,11 +120,16 @@ def test_cancelled_timers_and_closed_queues_do_nothing_more():
 
 def test_a_failing_callback_goes_to_its_error_handler_and_the_run_goes_on():
     ex = LockstepExecutor()
-    errors, log = [], []
-    bad = ex.queue(lambda x: 1 / 0, on_error=lambda fn, e: errors.append(type(e)))
-    ex.every(MS, lambda now: (_ for _ in ()).throw(RuntimeError("t")), on_error=lambda fn, e: errors.append(type(e)))
+    errors: list[type] = []
+    log: list[int] = []
+
+    def fail(arg: int) -> None:
+        raise RuntimeError("t") if arg else ZeroDivisionError()
+
+    bad = ex.queue(fail, on_error=lambda fn, e: errors.append(type(e)))
+    ex.every(MS, fail, on_error=lambda fn, e: errors.append(type(e)))
     ex.at(2 * MS, log.append)
-    bad.push(1)
+    bad.push(0)
     ex.run_until(2 * MS)
     assert errors == [ZeroDivisionError, RuntimeError, RuntimeError] and log == [2 * MS]
 

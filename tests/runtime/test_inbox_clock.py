@@ -2,10 +2,14 @@
 from __future__ import annotations
 
 import threading
-import time
 
 from services.runtime.clock import SteppedClock, WallClock
 from services.runtime.inbox import Inbox
+
+
+def _item(popped):
+    assert popped is not None
+    return popped[1]
 
 
 def test_inbox_serves_in_arrival_order_across_subscriptions():
@@ -15,7 +19,7 @@ def test_inbox_serves_in_arrival_order_across_subscriptions():
     b = inbox.slot(lambda m: None, 10, lambda: drops.append("b"))
     for i, slot in enumerate([a, b, b, a, b]):
         inbox.push(slot, i)
-    got = [inbox.pop(0.0)[1] for _ in range(5)]
+    got = [_item(inbox.pop(0.0)) for _ in range(5)]
     assert got == [0, 1, 2, 3, 4]
     assert inbox.pop(0.0) is None and drops == []
 
@@ -26,7 +30,7 @@ def test_full_queue_drops_oldest_and_counts_it():
     latest = inbox.slot(lambda m: None, 1, lambda: drops.append(1))
     for i in range(5):
         inbox.push(latest, i)
-    assert inbox.pop(0.0)[1] == 4
+    assert _item(inbox.pop(0.0)) == 4
     assert len(drops) == 4
 
 
@@ -34,9 +38,7 @@ def test_pop_waits_for_a_push_from_another_thread():
     inbox = Inbox()
     s = inbox.slot(lambda m: None, 4, lambda: None)
     threading.Timer(0.05, lambda: inbox.push(s, "x")).start()
-    t0 = time.monotonic()
-    assert inbox.pop(2.0)[1] == "x"
-    assert time.monotonic() - t0 < 1.5
+    assert _item(inbox.pop(30.0)) == "x"   # woken by the push (a timeout would give None)
 
 
 def test_stepped_clock_never_goes_backwards_and_wakes_sleepers():

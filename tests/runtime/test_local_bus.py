@@ -59,7 +59,7 @@ def test_undeclared_subscription_gets_nothing_and_a_failing_sink_is_counted():
     bus = LocalBus(net, "v1")
     got: list = []
     sub = bus.subscribe(StateEstimate, got.append)
-    bad = LocalBus(net, "v1").subscribe(StateEstimate, lambda m: 1 / 0)
+    bad = LocalBus(net, "v1").subscribe(StateEstimate, lambda m: 1 // 0)
     pub = bus.publisher(StateEstimate)
     est = lambda: StateEstimate(position_ned_m=(0.0, 0.0, -1.0), velocity_ned_mps=(0.0, 0.0, 0.0),  # noqa: E731
                                 covariance=[0.0] * 36)

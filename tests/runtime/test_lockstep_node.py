@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from schemas.messages import Command, Health, ImuSample, RangeSample
+from schemas.messages import Command, CommandReply, Health, ImuSample, RangeSample
 from schemas.stack import StackConfig
 from services.runtime.lockstep import LockstepStack
 from services.runtime.node import DEFERRED, Node
@@ -54,6 +54,12 @@ class Probe(Node):
         if cmd.verb == "boom":
             raise RuntimeError("boom")
         return None
+
+
+def _ask(stack: LockstepStack, service: str, verb: str, timeout_s: float = 5.0) -> CommandReply:
+    reply = stack.command(service, verb, timeout_s=timeout_s)
+    assert reply is not None, f"{service} did not answer {verb!r}"
+    return reply
 
 
 def _stack() -> tuple[LockstepStack, Probe]:
@@ -106,10 +112,10 @@ def test_latest_keeps_the_newest_and_a_full_input_queue_drops_the_oldest():
 def test_commands_are_answered_in_stack_time_deferred_ones_exactly_when_replied():
     stack, probe = _stack()
     stack.run_until(3 * MS)
-    assert stack.command("probe", "ping").message == "pong"
-    unknown = stack.command("probe", "fly")
+    assert _ask(stack, "probe", "ping").message == "pong"
+    unknown = _ask(stack, "probe", "fly")
     assert not unknown.ok and "unknown verb" in unknown.message
-    later = stack.command("probe", "later")
+    later = _ask(stack, "probe", "later")
     assert later.ok and later.message == f"done at {8 * MS}" and later.stamp_ns == 8 * MS
     assert stack.now_ns() == 8 * MS   # the command ran the stack only until its reply
     failed = stack.command("nobody", "ping", timeout_s=0.1)
@@ -163,7 +169,7 @@ def test_shutdown_stops_the_node_and_its_token_goes_at_once():
     seen: list = []
     stack.bus.watch_liveliness(lambda s, a: seen.append((s, a)))
     stack.run_until(10 * MS)
-    assert stack.command("probe", "shutdown").message == "shutting down"
+    assert _ask(stack, "probe", "shutdown").message == "shutting down"
     assert seen == [("probe", True), ("probe", False)]
     ticks = sum(e[0] == "tick" for e in probe.seen)
     stack.run_until(100 * MS)

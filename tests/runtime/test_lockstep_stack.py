@@ -11,8 +11,16 @@ import numpy as np
 import pytest
 
 from schemas.codec import codec_for
-from schemas.messages import (AttitudeSample, AttitudeSetpoint, Contract, ControllerStatus, ImuSample,
-                              RangeSample, StateEstimate, VoEstimate)
+from schemas.messages import (
+    AttitudeSample,
+    AttitudeSetpoint,
+    Contract,
+    ControllerStatus,
+    ImuSample,
+    RangeSample,
+    StateEstimate,
+    VoEstimate,
+)
 from schemas.profile import load_profile
 from schemas.stack import StackError
 from services.runtime.lockstep import LockstepStack
@@ -79,7 +87,7 @@ class HoverSensors(Node):
         self.frame += 1
         delta_ns = int(round(mode.delta_s * 1e9))
         p = [float(v) for v in self.rng.normal(0.0, 0.01, 3) + (0.0, 0.0, -1.0)]
-        est = VoEstimate(stamp_ns=now, frame_seq=k, position_ned_m=tuple(p), velocity_ned_mps=(0.0, 0.0, 0.0),
+        est = VoEstimate(stamp_ns=now, frame_seq=k, position_ned_m=(p[0], p[1], p[2]), velocity_ned_mps=(0.0, 0.0, 0.0),
                          covariance=np.diag([1e-4] * 3 + [1e-2] * 3).ravel().tolist(), mode_id=mode.id,
                          compute_time_s=mode.delta_s, deadline_s=mode.delta_s, deadline_met=True,
                          has_velocity=False, source="injected")
@@ -105,10 +113,13 @@ def test_the_real_fusion_and_mpc_nodes_fly_a_hover_in_lockstep(tmp_path):
     stack.tap(AttitudeSetpoint, setpoints.append)
     stack.tap(StateEstimate, frames.append)
     stack.run_for(2.0)
-    assert stack.command("fusion", "ping").message == "pong"
+    pong = stack.command("fusion", "ping")
+    assert pong is not None and pong.message == "pong"
     assert stack.callback_errors() == {"fusion": 0, "mpc": 0, "sensors": 0}
     assert len(setpoints) >= 30 and all(f.kind == "frame" for f in frames)
-    delta = {m.id: int(round(m.delta_s * 1e9)) for m in stack.nodes["sensors"].profile.modes}
+    sensors = stack.nodes["sensors"]
+    assert isinstance(sensors, HoverSensors)
+    delta = {m.id: int(round(m.delta_s * 1e9)) for m in sensors.profile.modes}
     for sp in setpoints:   # LET: u_k applies at t_s,k + delta_k of the mode it was computed for
         assert sp.apply_at_ns == sp.stamp_ns + delta[sp.mode_id]
     tilt = stack.nodes["mpc"].config.inputs.tilt_max_rad
@@ -161,9 +172,14 @@ def stack_config_mpc():
 
 
 def test_bad_entries_are_stack_errors_naming_file_service_and_field(tmp_path):
+    def entry(name: str, **fields: str) -> str:
+        return f'[[services]]\nname = "{name}"\n' + "".join(f"{k} = {v}\n" for k, v in fields.items())
+
     with pytest.raises(StackError, match=r"service 'x': command = 'fly'"):
-        LockstepStack.from_file(_stack_file(tmp_path, '[[services]]\nname = "x"\ncommand = "fly"\n'))
+        LockstepStack.from_file(_stack_file(tmp_path, entry("x", command='"fly"')))
     with pytest.raises(StackError, match=r"service 'f2': config = 'nope.toml': no such file"):
-        LockstepStack.from_file(_stack_file(tmp_path, '[[services]]\nname = "f2"\ncommand = "fusion"\nconfig = "nope.toml"\n'))
+        LockstepStack.from_file(_stack_file(tmp_path, entry("f2", command='"fusion"', config='"nope.toml"')))
     with pytest.raises(StackError, match=r"service 'f3': args = \['--bogus'\]: unrecognized arguments"):
-        LockstepStack.from_file(_stack_file(tmp_path, '[[services]]\nname = "f3"\ncommand = "fusion"\nargs = ["--bogus"]\n'))
+        LockstepStack.from_file(_stack_file(tmp_path, entry("f3", command='"fusion"', args='["--bogus"]')))
+    with pytest.raises(StackError, match=r"service 'fusion': name = 'fusion': duplicate service name"):
+        LockstepStack.from_file(_stack_file(tmp_path, entry("fusion", command='"fusion"')))

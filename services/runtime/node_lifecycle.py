@@ -1,0 +1,89 @@
+"""How a Node runs (the lifecycle half of services/runtime/node.py): as a process on a
+Zenoh session with the thread driver, or in lockstep on a LocalBus with the executor's
+driver. Both set up the runtime's own topics (health, commands, the stepped clock's
+ticks in a process), call ``setup``, declare the liveliness token, publish Health, and at
+the end tear down and release everything in reverse."""
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from schemas.messages import ClockTick
+from services.runtime.clock import SteppedClock
+from services.runtime.health import HealthState
+from services.runtime.lockstep_driver import LockstepDriver
+from services.runtime.stats import Stats
+from services.runtime.thread_driver import ThreadDriver
+
+if TYPE_CHECKING:
+    from services.runtime.node import Node
+
+#: time spent serving already-queued messages after a stop request [s]
+DRAIN_ON_STOP_S = 0.3
+
+
+def run_process(node: Node) -> int:
+    """As a process: open the session, set up, serve until stopped, tear down, close."""
+    from services.runtime.bus import Bus
+    from services.runtime.session import open_session
+
+    zcfg = node.stack.zenoh
+    with open_session(zcfg) as session:
+        bus = Bus(session, node.vehicle, node.stats, shm=zcfg.shm)
+        driver = ThreadDriver(node.clock, node._callback_failed, node.health, node.stop_event)
+        try:
+            _start(node, bus, driver)
+            driver.serve()
+            driver.drain(DRAIN_ON_STOP_S)
+        finally:
+            finish(node)
+    return 0
+
+
+def start_lockstep(node: Node, network: Any, executor: Any) -> None:
+    """In lockstep: a LocalBus on ``network``, served by ``executor``; stats and health on
+    the stack clock."""
+    from services.runtime.local_bus import LocalBus
+
+    node.lockstep = True
+    node.clock = clock = executor.clock
+    node.stats = Stats(lambda: clock.now_ns() / 1e9)
+    node.health = HealthState(node.service, node.stats, lambda: clock.now_ns() / 1e9, lockstep=True)
+    _start(node, LocalBus(network, node.vehicle, node.stats), LockstepDriver(executor, node._callback_failed))
+
+
+def _start(node: Node, bus: Any, driver: Any) -> None:
+    node.bus, node._driver = bus, driver
+    _declare_runtime_topics(node)
+    node.setup()
+    # alive only once every input is subscribed: whoever waits for the token may publish to us
+    node._token = bus.declare_alive(node.service)
+    node.health.state = "running"
+    driver.start_health(node.stack.health_period_s, node._publish_health)
+
+
+def finish(node: Node) -> None:
+    """Tear down, close the node's watchers, undeclare its token, close its bus."""
+    if node.bus is None:  # never started
+        return
+    node.health.state = "stopping"
+    try:
+        node.teardown()
+    finally:
+        for w in node._watchers:
+            w.close()
+        node._undeclare_token()
+        node.bus.close()
+
+
+def _declare_runtime_topics(node: Node) -> None:
+    if not node.lockstep and isinstance(node.clock, SteppedClock):
+        clock, driver = node.clock, node._driver
+
+        def on_tick(tick: ClockTick) -> None:
+            clock.advance_to(tick.stamp_ns)
+            driver.wake()
+
+        node.bus.subscribe(ClockTick, on_tick)
+    node._health_pub = node.bus.publisher("health/{service}", node.service)
+    node._reply_pub = node.bus.publisher("cmd/{service}/reply", node.service)
+    node.subscribe("cmd/{service}", node._commands.on_message, service=node.service)
