@@ -2,7 +2,10 @@
 
 Cores (no Zenoh): ``physics`` (6-DOF rigid body, RK4), ``wind``, ``attitude_control``
 and ``mixer`` (the autopilot's inner loops), ``sensors`` (IMU, range finder),
-``autopilot`` (PX4 / ArduPilot personalities), ``simulator`` (composes them, lockstep
-``step_to``), ``mavlink_endpoint`` (pymavlink over UDP/TCP). ``node`` is the Zenoh
-adapter and ``cli`` the ``contractflight sim`` command.
+``autopilot`` (the shared state machine and the ``Personality`` protocol) with
+``autopilot_px4`` / ``autopilot_ardupilot``, ``flight_modes`` (the behaviour of each
+mode), ``simulator`` (composes them, ``step_to`` in simulated time), ``mavlink_endpoint``
+(pymavlink over the ``mavlink_links``: UDP, TCP, the in-process pipe ``inproc:NAME``).
+``node`` is the bus adapter (real time, or driven by a lockstep stack's executor) and
+``cli`` the ``contractflight sim`` command.
 """

@@ -103,6 +103,7 @@ def test_vehicle_rests_on_ground_and_cannot_go_below_it():
     assert st.specific_force_body_mps2[2] == pytest.approx(-GRAVITY_MPS2)
 
 
+@pytest.mark.slow
 def test_ten_minutes_of_flight_keep_quaternion_unit_and_energy_bounded():
     wind = WindConfig(mean_ned_mps=(1.0, 0.5, 0.0), gust_std_mps=0.8, gust_time_constant_s=2.0)
     v = msgspec.structs.replace(VehicleConfig(), wind=wind)
