@@ -1,9 +1,14 @@
 """`contractflight up --stack FILE`: start a stack's services as processes and supervise them.
 
-Starts the services in file order (a ``router`` service first, waiting until its endpoint
+Checks the whole stack file first (services/runtime/service_spec.py: unique names, known
+commands, CPUs this machine has, each node's args and config file); a fault is an error
+naming the file, service, field and value, exit code 2, and nothing is started. Then
+starts the services in file order (a ``router`` service first, waiting until its endpoint
 accepts connections), watches their liveliness tokens and their processes, restarts the
 ones marked ``restart = true`` when they die (with back-off), and on SIGINT/SIGTERM stops
-them in reverse order: SIGTERM, then SIGKILL after ``--grace`` seconds.
+them in reverse order: SIGTERM, then SIGKILL after ``--grace`` seconds. A service that
+cannot be started (or a router that never opens its endpoint) stops the ones already
+started, exit code 1. A ``clock = "lockstep"`` stack runs in one process, not here.
 """
 from __future__ import annotations
 
@@ -20,13 +25,20 @@ from pathlib import Path
 from schemas.resources import resolve
 from schemas.stack import ServiceSpec, StackConfig, StackError, load_stack
 from services.runtime.liveliness import LivelinessWatcher
-from services.runtime.node import install_signal_handlers
+from services.runtime.node_cli import install_signal_handlers
+from services.runtime.service_spec import check_stack
 from services.runtime.session import SessionConfigError, open_session
 
 log = logging.getLogger(__name__)
 
 #: restart back-off bounds [s]
 BACKOFF_MIN_S, BACKOFF_MAX_S = 0.5, 10.0
+#: how long the router may take to open its endpoint [s]
+ROUTER_WAIT_S = 30.0
+
+
+class StartError(RuntimeError):
+    """A service of the stack could not be started."""
 
 
 class Child:
@@ -80,15 +92,25 @@ class Launcher:
         self.children = [Child(s, service_argv(s, stack_path)) for s in stack.services if s.enabled]
         self.stop = threading.Event()
 
-    def run(self) -> int:
+    def start_all(self) -> None:
+        """Start every child in file order (the router: until its endpoint accepts)."""
         for child in self.children:
-            child.start()
+            try:
+                child.start()
+            except (OSError, subprocess.SubprocessError) as e:
+                raise StartError(f"cannot start {child.spec.name} ({' '.join(child.argv[2:])}): {e}") from None
             if child.spec.command == "router":
                 endpoint = _router_endpoint(child.spec) or (self.stack.zenoh.connect or [""])[0]
-                if not wait_for_endpoint(endpoint, 10.0):
-                    log.error("router did not open %s within 10 s", endpoint)
-                    self.shutdown()
-                    return 1
+                if not wait_for_endpoint(endpoint, ROUTER_WAIT_S):
+                    raise StartError(f"router did not open {endpoint} within {ROUTER_WAIT_S:g} s")
+
+    def run(self) -> int:
+        try:
+            self.start_all()
+        except StartError as e:
+            log.error("%s; stopping what was started", e)
+            self.shutdown()
+            return 1
         try:
             with open_session(self.stack.zenoh) as session:
                 watcher = LivelinessWatcher(session, self.stack.vehicle)
@@ -155,8 +177,13 @@ def main(argv: list[str]) -> int:
     args = p.parse_args(argv)
     try:
         stack = load_stack(args.stack)
+        check_stack(stack, Path(args.stack))
     except StackError as e:
         log.error("%s", e)
+        return 2
+    if stack.clock == "lockstep":
+        log.error("%s: clock = \"lockstep\" runs every node in one process (LockstepStack, e.g. "
+                  "`contractflight experiment --stack %s`), not as processes", args.stack, args.stack)
         return 2
     if args.only:
         unknown = set(args.only) - {s.name for s in stack.services}

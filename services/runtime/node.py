@@ -205,11 +205,6 @@ class Node:
         if token is not None:
             token.undeclare()
 
-    @property
-    def _inbox(self) -> Any:
-        """Deprecated: the process driver's inbox, until bridge/node.py uses input_queue."""
-        return self._driver.inbox
-
 
 def _count_drop(sub: Any) -> None:
     sub.counter.drops += 1

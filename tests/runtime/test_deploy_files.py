@@ -1,4 +1,4 @@
-"""The shipped deploy files load: stack files validate and name real commands; the Zenoh
+"""The shipped deploy files load: stack files pass the full pre-start check; the Zenoh
 configs parse; the compose file names only existing commands."""
 from __future__ import annotations
 
@@ -9,16 +9,18 @@ import zenoh
 
 from schemas.stack import load_stack
 from services.runtime.cli import COMMANDS
+from services.runtime.service_spec import check_stack
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 
 
 @pytest.mark.parametrize("path", sorted((DEPLOY / "stacks").glob("*.toml")), ids=lambda p: p.name)
-def test_stack_files_validate_and_use_known_commands(path):
+def test_stack_files_validate_fully(path):
+    """What `contractflight up` (and LockstepStack) check before starting anything: names,
+    commands, CPUs, each node's args through its own parser and its config file."""
     stack = load_stack(path)
     assert stack.services
-    for spec in stack.services:
-        assert spec.command in COMMANDS, f"{path.name}: {spec.name} runs unknown command {spec.command}"
+    check_stack(stack, path)
 
 
 @pytest.mark.parametrize("path", sorted((DEPLOY / "zenoh").glob("*.json5")), ids=lambda p: p.name)
