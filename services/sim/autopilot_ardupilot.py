@@ -29,7 +29,7 @@ LAND_DISARM_DELAY_S = 1.0
 
 
 class ArduPilot:
-    name = ARDUPILOT
+    name: str = ARDUPILOT
     modes = ARDUPILOT_MODES
     initial_mode = "STABILIZE"
     land_mode = "LAND"

@@ -34,7 +34,7 @@ OFFBOARD_LOSS_ACTION = {0: "POSCTL", 1: "ALTCTL", 4: "AUTO.LAND", 5: "AUTO.LOITE
 
 
 class Px4:
-    name = PX4
+    name: str = PX4
     modes = PX4_MODES
     initial_mode = "AUTO.LOITER"
     land_mode = "AUTO.LAND"

@@ -127,10 +127,10 @@ class Companion:
         return out
 
 
-def sim_stack(personality: str = "px4", *extra: str) -> LockstepStack:
+def sim_stack(personality: str = "px4", *extra: str, camera: bool = False) -> LockstepStack:
     """A lockstep stack holding only the sim, its MAVLink on inproc:PIPE."""
     spec = ServiceSpec(name="sim", command="sim",
-                       args=["--personality", personality, "--no-camera", "--seed", "1",
+                       args=["--personality", personality, *([] if camera else ["--no-camera"]), "--seed", "1",
                              "--mavlink", f"inproc:{PIPE}", *extra])
     return LockstepStack(StackConfig(vehicle="t1", clock="lockstep", services=[spec]))
 

@@ -209,3 +209,20 @@ def test_setup_failing_early_tears_down_without_attribute_errors():
     with pytest.raises(ValueError, match="inproc:NAME"):
         stack.start()                                                 # fails in setup, torn down
     node.teardown()
+
+
+def test_camera_frames_are_published_at_their_exposure_instants_of_stack_time():
+    from schemas.messages import CameraFrame, CameraInfo
+    stack = sim_stack("px4", camera=True)
+    frames: list[tuple[int, CameraFrame]] = []
+    infos: list[CameraInfo] = []
+    stack.start()
+    try:
+        stack.tap("sim/camera", lambda f: frames.append((stack.now_ns(), f)))
+        stack.tap("sim/camera_info", infos.append)
+        stack.run_for(0.2)
+    finally:
+        stack.close()
+    assert [(t, f.stamp_ns) for t, f in frames] == [(k * 50 * MS, k * 50 * MS) for k in range(1, 5)]
+    assert [f.seq for _, f in frames] == [0, 1, 2, 3] and (frames[0][1].width, frames[0][1].height) == (640, 480)
+    assert len(infos) == 1 and infos[0].width == 640
