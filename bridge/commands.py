@@ -14,12 +14,13 @@ ArduPilot: DO_SET_MODE GUIDED_NOGPS), land (MAV_CMD_NAV_LAND), reset_failsafe.
 """
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import msgspec
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from bridge.modes import set_mode_params
+from bridge.config import FailsafeConfig, TelemetryConfig
+from schemas.mavlink_protocol import ARDUPILOT, PX4, set_mode_params
 
 FORCE_ARM_DISARM_MAGIC = 21196.0
 
@@ -33,8 +34,8 @@ class MavCommand(msgspec.Struct, kw_only=True):
 
 
 def _cmd(command: int, label: str, *params: float) -> MavCommand:
-    p = tuple(float(x) for x in params) + (0.0,) * (7 - len(params))
-    return MavCommand(command=command, params=p, label=label)
+    p = [float(x) for x in params] + [0.0] * (7 - len(params))
+    return MavCommand(command=command, params=(p[0], p[1], p[2], p[3], p[4], p[5], p[6]), label=label)
 
 
 def arm_command(arm: bool, force: bool = False) -> MavCommand:
@@ -43,7 +44,7 @@ def arm_command(arm: bool, force: bool = False) -> MavCommand:
 
 
 def set_mode_command(personality: str, mode: str) -> MavCommand:
-    """MAV_CMD_DO_SET_MODE for a named mode (bridge.modes); KeyError if unknown."""
+    """MAV_CMD_DO_SET_MODE for a named mode (schemas.mavlink_protocol); KeyError if unknown."""
     return _cmd(mav.MAV_CMD_DO_SET_MODE, f"mode {mode}", *set_mode_params(personality, mode))
 
 
@@ -54,6 +55,33 @@ def land_command() -> MavCommand:
 def message_interval_command(msg_id: int, rate_hz: float) -> MavCommand:
     """MAV_CMD_SET_MESSAGE_INTERVAL: param2 = interval [us]."""
     return _cmd(mav.MAV_CMD_SET_MESSAGE_INTERVAL, f"interval {msg_id}", msg_id, 1e6 / rate_hz)
+
+
+def stream_rate_commands(t: TelemetryConfig) -> list[MavCommand]:
+    """The SET_MESSAGE_INTERVAL commands asking for the telemetry the bridge publishes."""
+    rates = ((mav.MAVLINK_MSG_ID_HIGHRES_IMU, t.imu_hz), (mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, t.attitude_hz),
+             (mav.MAVLINK_MSG_ID_DISTANCE_SENSOR, t.range_hz), (mav.MAVLINK_MSG_ID_SYS_STATUS, t.sys_status_hz))
+    return [message_interval_command(msg_id, hz) for msg_id, hz in rates if hz > 0]
+
+
+def safe_mode_command(personality: str, fs: FailsafeConfig) -> MavCommand | None:
+    """DO_SET_MODE to the configured safe mode of this autopilot; None when it is unknown."""
+    if personality == PX4:
+        return set_mode_command(PX4, fs.px4_safe_mode)
+    if personality == ARDUPILOT:
+        return set_mode_command(ARDUPILOT, fs.ardupilot_safe_mode)
+    return None
+
+
+def refusal(verb: str, failsafe: str, armed: bool, producer_alive: bool, producer: str) -> str:
+    """Why the bridge refuses a verb now ("" = go ahead): no arming and no offboard entry
+    while a failsafe is latched; no offboard entry of an armed vehicle whose setpoint
+    producer is not alive (it would get thrust nobody controls)."""
+    if verb in ("arm", "offboard") and failsafe:
+        return f"{verb} refused: failsafe {failsafe} latched (reset_failsafe first)"
+    if verb == "offboard" and armed and not producer_alive:
+        return f"offboard refused: armed and the setpoint producer {producer!r} is not alive"
+    return ""
 
 
 def result_name(result: int) -> str:

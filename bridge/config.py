@@ -4,6 +4,7 @@ Units are in the field names. Loaded with ``schemas.stack.load_toml_struct``.
 """
 from __future__ import annotations
 
+import argparse
 import math
 from typing import Annotated, Literal
 
@@ -20,8 +21,9 @@ class LinkConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     url: pymavlink connection string: ``udpin:0.0.0.0:14540`` (PX4 SITL offboard port),
     ``udpout:HOST:PORT``, ``tcp:127.0.0.1:5760`` (ArduPilot SITL), ``/dev/ttyACM0:921600``.
     system_id / component_id: ours (MAV_COMP_ID_ONBOARD_COMPUTER = 191).
-    signing_key_file: file holding the MAVLink 2 signing key as 64 hex chars (32 bytes; any
-    other text is hashed with SHA-256, as MAVProxy's ``signing setup`` does); "" = unsigned.
+    signing_key_file: file holding the MAVLink 2 signing key as 64 hex chars (32 bytes; text
+    that is not all hex is a passphrase, hashed with SHA-256 as MAVProxy's ``signing setup``
+    does; schemas.mavlink_protocol.signing_key); "" = unsigned.
     signing_link_id: our link id in signatures.
     heartbeat_period_s: our HEARTBEAT period [s]. connection_timeout_s: no autopilot
     HEARTBEAT for this long -> disconnected [s].
@@ -74,6 +76,11 @@ class FailsafeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     safe_mode_after_s: time in level hover before asking for the autopilot's safe mode [s].
     px4_safe_mode: "AUTO.LAND", "POSCTL", "ALTCTL" or "AUTO.LOITER".
     ardupilot_safe_mode: "LAND", "ALT_HOLD" or "LOITER".
+    level_hover_max_s: level hover is streamed at most this long after the failsafe began;
+    then the stream stops and the autopilot's own offboard-loss failsafe acts [s].
+    producer_service: the service publishing control/setpoint; while its liveliness token
+    is absent an armed vehicle gets no hover thrust outside the failsafe, and ``offboard``
+    is refused to an armed vehicle.
     """
 
     stale_after_s: PosFloat = 0.25
@@ -81,6 +88,22 @@ class FailsafeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     safe_mode_after_s: Annotated[float, Meta(ge=0.0)] = 1.0
     px4_safe_mode: Literal["AUTO.LAND", "POSCTL", "ALTCTL", "AUTO.LOITER"] = "AUTO.LAND"
     ardupilot_safe_mode: Literal["LAND", "ALT_HOLD", "LOITER"] = "LAND"
+    level_hover_max_s: PosFloat = 5.0
+    producer_service: str = "mpc"
+
+
+class AdmissionConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """The setpoint admission window (bridge/admission.py).
+
+    late_budget_s: a setpoint whose apply_at_ns is older than this is dropped, a younger
+    late one is applied at once and counted late [s]. max_contract_delta_s: the largest
+    delta_k of the contract profiles in use [s]; margin_s: added to it for transport [s]:
+    an apply_at_ns further ahead than their sum is dropped.
+    """
+
+    late_budget_s: Annotated[float, Meta(ge=0.0)] = 0.05
+    max_contract_delta_s: Annotated[float, Meta(ge=0.0)] = 0.1
+    margin_s: Annotated[float, Meta(ge=0.0)] = 0.02
 
 
 class TelemetryConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
@@ -104,16 +127,38 @@ class BridgeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     stream_rate_hz: setpoint re-send rate between MPC outputs [Hz] (PX4 needs > 2 Hz).
     status_period_s: fcu/status period [s]. command_timeout_s: COMMAND_ACK wait per try [s];
     command_retries: re-sends after a timeout. offboard_prestream_s: setpoints streamed
-    before asking PX4 for OFFBOARD [s] (PX4 needs >= 1 s). queue_len: pending setpoints kept.
+    before asking PX4 for OFFBOARD [s] (PX4 needs >= 1 s). offboard_confirm_timeout_s: after
+    the ACK, the HEARTBEAT must report the offboard mode within this [s]. queue_len: pending
+    setpoints kept.
     """
 
     link: LinkConfig = msgspec.field(default_factory=LinkConfig)
     setpoint: SetpointConfig = msgspec.field(default_factory=SetpointConfig)
     failsafe: FailsafeConfig = msgspec.field(default_factory=FailsafeConfig)
     telemetry: TelemetryConfig = msgspec.field(default_factory=TelemetryConfig)
+    admission: AdmissionConfig = msgspec.field(default_factory=AdmissionConfig)
     stream_rate_hz: Annotated[float, Meta(ge=10.0, le=500.0)] = 50.0
     status_period_s: PosFloat = 0.2
     command_timeout_s: PosFloat = 1.0
     command_retries: Annotated[int, Meta(ge=0, le=10)] = 2
     offboard_prestream_s: Annotated[float, Meta(ge=0.0)] = 1.2
+    offboard_confirm_timeout_s: PosFloat = 3.0
     queue_len: Annotated[int, Meta(ge=1)] = 64
+
+
+def add_link_arguments(parser: argparse.ArgumentParser) -> None:
+    """The bridge's command-line options that override link fields."""
+    g = parser.add_argument_group("mavlink")
+    g.add_argument("--url", help="MAVLink URL, overrides link.url (udpin:0.0.0.0:14540, "
+                                 "tcp:127.0.0.1:5760, /dev/ttyACM0:921600, inproc:NAME)")
+    g.add_argument("--signing-key-file", help="MAVLink 2 signing key file (64 hex chars or a passphrase)")
+
+
+def with_overrides(cfg: BridgeConfig, args: argparse.Namespace) -> BridgeConfig:
+    """The config with the command line's --url / --signing-key-file applied."""
+    link = cfg.link
+    if getattr(args, "url", None):
+        link = msgspec.structs.replace(link, url=args.url)
+    if getattr(args, "signing_key_file", None):
+        link = msgspec.structs.replace(link, signing_key_file=args.signing_key_file)
+    return msgspec.structs.replace(cfg, link=link)

@@ -6,7 +6,8 @@ away ("dead:<service>"). Then: the bridge streams level attitude with hover thru
 once (``active``), and after ``safe_mode_after_s`` asks the autopilot for its own safe
 mode (``update`` returns REQUEST_SAFE_MODE exactly once). It stays latched: recovery only
 by an explicit ``reset`` (the ``reset_failsafe`` command), after which stale detection
-re-arms at the next setpoint.
+re-arms at the next setpoint. It also tracks which services are alive (``alive``), for
+``producer_alive``: the setpoint producer's token is present.
 """
 from __future__ import annotations
 
@@ -30,6 +31,7 @@ class Failsafe:
         self._last_sp_ns: int | None = None
         self._seen: set[str] = set()
         self._dead: list[str] = []
+        self.alive: set[str] = set()
 
     @property
     def active(self) -> bool:
@@ -42,7 +44,12 @@ class Failsafe:
     def setpoint_age_s(self, now_ns: int) -> float:
         return 0.0 if self._last_sp_ns is None else (now_ns - self._last_sp_ns) / 1e9
 
+    @property
+    def producer_alive(self) -> bool:
+        return self.cfg.producer_service in self.alive
+
     def on_liveliness(self, service: str, alive: bool) -> None:
+        (self.alive.add if alive else self.alive.discard)(service)
         if service not in self.critical:
             return
         if alive:
@@ -60,7 +67,8 @@ class Failsafe:
                 return NONE
             self.reason, self.since_ns, self.safe_mode_requested = reason, now_ns, False
             self.triggers += 1
-        if not self.safe_mode_requested and now_ns - self.since_ns >= self.cfg.safe_mode_after_s * 1e9:
+        since = now_ns if self.since_ns is None else self.since_ns
+        if not self.safe_mode_requested and now_ns - since >= self.cfg.safe_mode_after_s * 1e9:
             self.safe_mode_requested = True
             return REQUEST_SAFE_MODE
         return LEVEL_HOVER

@@ -90,3 +90,9 @@ class LetScheduler:
     def clear(self) -> None:
         """Drop every queued setpoint (the one in force stays)."""
         self._heap.clear()
+
+    def reset(self) -> None:
+        """Drop every queued setpoint and the one in force (recovery from a failsafe: an old
+        setpoint is never streamed again, and the next one may have any instant)."""
+        self._heap.clear()
+        self.current = None

@@ -3,8 +3,9 @@
 DESIGN.md §2 and §6 step 2: every setpoint is checked (NaN/inf rejected and counted) and
 clamped to U again (|roll|, |pitch| <= max_tilt, thrust_accel and thrust within limits).
 
-Attitude: q = Rotation.from_euler("ZYX", [yaw, pitch, roll]), the body FRD -> NED rotation
-that SET_ATTITUDE_TARGET carries (MAVLink: w, x, y, z).
+Attitude: q of the ZYX Euler angles (yaw, pitch, roll), the body FRD -> NED rotation that
+SET_ATTITUDE_TARGET carries (MAVLink: w, x, y, z): schemas.frames.from_euler, the stack's
+one quaternion convention.
 
 Thrust, tilt-compensated: the vertical specific force of a multirotor with collective
 thrust T (normalised, linear in force, T_hover balancing g) at roll r and pitch p is
@@ -18,20 +19,18 @@ as a climb rate (ArduCopter GCS_MAVLink: 0.5 = hold, 1 = +WPNAV_SPEED_UP, 0 =
 -WPNAV_SPEED_DN); there u maps to climb = ardupilot_climb_gain_s * thrust_accel [m/s], and
 the field is 0.5 + climb / (2 * speed_up) (climbing) or 0.5 + climb / (2 * speed_dn).
 
-type_mask: ATTITUDE_TARGET_TYPEMASK_BODY_{ROLL,PITCH,YAW}_RATE_IGNORE (bits 0-2) set:
-attitude and thrust are used, body rates ignored.
+type_mask: schemas.mavlink_protocol.TYPE_MASK_ATTITUDE_THRUST (body roll, pitch and yaw
+rate ignored, bits 0-2): attitude and thrust are used.
 """
 from __future__ import annotations
 
 import math
 
 import msgspec
-from scipy.spatial.transform import Rotation
 
 from bridge.config import SetpointConfig
-
-#: MAVLink ATTITUDE_TARGET_TYPEMASK: ignore body roll, pitch and yaw rate (bits 0, 1, 2)
-TYPE_MASK_ATTITUDE_THRUST = 0b0000_0111
+from schemas.frames import from_euler
+from schemas.mavlink_protocol import TYPE_MASK_ATTITUDE_THRUST
 
 
 class MavSetpoint(msgspec.Struct, frozen=True, kw_only=True):
@@ -49,12 +48,6 @@ class MavSetpoint(msgspec.Struct, frozen=True, kw_only=True):
 
 class RejectedSetpoint(ValueError):
     """A setpoint with a NaN or infinite field (DESIGN.md §6 step 2)."""
-
-
-def quaternion_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
-    """(w, x, y, z) of the ZYX Euler angles (yaw, pitch, roll): body FRD -> NED."""
-    x, y, z, w = Rotation.from_euler("ZYX", [yaw_rad, pitch_rad, roll_rad]).as_quat()
-    return (float(w), float(x), float(y), float(z))
 
 
 def _clamp(x: float, lo: float, hi: float) -> float:
@@ -77,7 +70,7 @@ class SetpointMapper:
         self.clamped = 0
 
     @classmethod
-    def for_autopilot(cls, cfg: SetpointConfig, personality: str) -> "SetpointMapper":
+    def for_autopilot(cls, cfg: SetpointConfig, personality: str) -> SetpointMapper:
         """PX4 (and unknown autopilots): normalised thrust; ArduPilot: ``cfg.ardupilot_thrust``."""
         return cls(cfg, cfg.ardupilot_thrust if personality == "ardupilot" else "thrust")
 
@@ -95,7 +88,7 @@ class SetpointMapper:
         thrust, limited = self._thrust(r, p, a)
         if limited or (r, p, a) != (roll_rad, pitch_rad, thrust_accel_mps2):
             self.clamped += 1
-        return MavSetpoint(q_wxyz=quaternion_from_euler(r, p, yaw_rad), thrust=thrust, roll_rad=r,
+        return MavSetpoint(q_wxyz=from_euler(r, p, yaw_rad), thrust=thrust, roll_rad=r,
                            pitch_rad=p, yaw_rad=float(yaw_rad), thrust_accel_mps2=a)
 
     def _thrust(self, r: float, p: float, a: float) -> tuple[float, bool]:
@@ -111,10 +104,10 @@ class SetpointMapper:
     def level_hover(self, yaw_rad: float = 0.0) -> MavSetpoint:
         """Level attitude (yaw kept) with hover thrust (climb-rate semantics: 0.5 = hold)."""
         thrust = 0.5 if self.semantics == "climb_rate" else self.cfg.hover_thrust
-        return MavSetpoint(q_wxyz=quaternion_from_euler(0.0, 0.0, yaw_rad), thrust=thrust, yaw_rad=yaw_rad)
+        return MavSetpoint(q_wxyz=from_euler(0.0, 0.0, yaw_rad), thrust=thrust, yaw_rad=yaw_rad)
 
     def idle(self, yaw_rad: float = 0.0) -> MavSetpoint:
         """Level, no lift: what is streamed on the ground before the MPC's first setpoint
         (PX4 needs a stream before OFFBOARD). Climb-rate semantics: 0.5 (no climb)."""
         thrust = 0.5 if self.semantics == "climb_rate" else 0.0
-        return MavSetpoint(q_wxyz=quaternion_from_euler(0.0, 0.0, yaw_rad), thrust=thrust, yaw_rad=yaw_rad)
+        return MavSetpoint(q_wxyz=from_euler(0.0, 0.0, yaw_rad), thrust=thrust, yaw_rad=yaw_rad)

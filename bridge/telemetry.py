@@ -4,28 +4,22 @@ HIGHRES_IMU -> ImuSample (body FRD specific force [m/s^2], rates [rad/s]);
 ATTITUDE_QUATERNION -> AttitudeSample (q body FRD -> NED, as MAVLink); DISTANCE_SENSOR
 (downward, MAV_SENSOR_ROTATION_PITCH_270) -> RangeSample (cm -> m; a reading outside
 [min, max] is "no return": NaN); HEARTBEAT + SYS_STATUS -> the autopilot's part of
-VehicleStatus. Stamps: the message's own time (time_usec / time_boot_ms) mapped onto the
+VehicleStatus (STATUSTEXT: its last text). Stamps: the message's own time (time_usec / time_boot_ms) mapped onto the
 stack clock by bridge.clock_offset.ClockOffset, fed here with every stamped message.
 """
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from bridge.clock_offset import ClockOffset
-from bridge.modes import ATTITUDE_MODES, mode_name
+from schemas.mavlink_protocol import ATTITUDE_MODES, Personality, mode_name, personality_of
 from schemas.messages import AttitudeSample, ImuSample, RangeSample
 
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-MAV_AUTOPILOT_PX4 = 12
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_SENSOR_ROTATION_PITCH_270 = 25
 #: HIGHRES_IMU fields_updated bits of accel (0-2) and gyro (3-5)
 HIGHRES_IMU_ACCEL_GYRO = 0b111111
-
-
-def personality_of(autopilot: int) -> str:
-    """MAV_AUTOPILOT -> "px4" / "ardupilot" / "unknown"."""
-    return {MAV_AUTOPILOT_PX4: "px4", MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot"}.get(int(autopilot), "unknown")
 
 
 class TelemetryDecoder:
@@ -38,6 +32,20 @@ class TelemetryDecoder:
     def _stamp(self, remote_ns: int, arrival_ns: int) -> int:
         self.offset.one_way(remote_ns, arrival_ns)
         return self.offset.to_stack(remote_ns, arrival_ns)
+
+    def decode(self, m: Any, arrival_ns: int) -> ImuSample | AttitudeSample | RangeSample | None:
+        """The bus message of a telemetry message (None for others; TIMESYNC answers feed
+        the clock offset)."""
+        kind = m.get_type()
+        if kind == "HIGHRES_IMU":
+            return self.imu(m, arrival_ns)
+        if kind == "ATTITUDE_QUATERNION":
+            return self.attitude(m, arrival_ns)
+        if kind == "DISTANCE_SENSOR":
+            return self.range(m, arrival_ns)
+        if kind == "TIMESYNC":
+            self.offset.timesync(int(m.tc1), int(m.ts1), arrival_ns)
+        return None
 
     def imu(self, m, arrival_ns: int) -> ImuSample | None:
         fields = int(getattr(m, "fields_updated", HIGHRES_IMU_ACCEL_GYRO))
@@ -56,9 +64,9 @@ class TelemetryDecoder:
         if not 0.5 < n < 1.5 or not all(map(math.isfinite, rates)):
             self.dropped += 1
             return None
+        w, x, y, z = (float(c) / n for c in q)
         return AttitudeSample(stamp_ns=self._stamp(int(m.time_boot_ms) * 1_000_000, arrival_ns),
-                              q_wxyz=tuple(float(c) / n for c in q),
-                              rates_radps=tuple(float(r) for r in rates))
+                              q_wxyz=(w, x, y, z), rates_radps=(float(rates[0]), float(rates[1]), float(rates[2])))
 
     def range(self, m, arrival_ns: int) -> RangeSample | None:
         if int(m.orientation) != MAV_SENSOR_ROTATION_PITCH_270:
@@ -76,13 +84,24 @@ class AutopilotState:
     """What HEARTBEAT and SYS_STATUS say about the autopilot."""
 
     def __init__(self) -> None:
-        self.personality = "unknown"
+        self.personality: Personality = "unknown"
         self.armed = False
         self.custom_mode = 0
         self.mode = ""
         self.system_status = 0
         self.battery_v = 0.0
+        self.text = ""
         self.last_heartbeat_ns: int | None = None
+
+    def on_message(self, m: Any, arrival_ns: int) -> None:
+        """HEARTBEAT, SYS_STATUS and STATUSTEXT of the autopilot component (others ignored)."""
+        kind = m.get_type()
+        if kind == "HEARTBEAT":
+            self.on_heartbeat(m, arrival_ns)
+        elif kind == "SYS_STATUS":
+            self.on_sys_status(m)
+        elif kind == "STATUSTEXT":
+            self.text = str(m.text)
 
     def on_heartbeat(self, m, arrival_ns: int) -> None:
         self.personality = personality_of(m.autopilot)

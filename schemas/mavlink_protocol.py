@@ -20,20 +20,24 @@ from __future__ import annotations
 import hashlib
 import os
 import re
+from typing import Literal
 
 os.environ.setdefault("MAVLINK20", "1")  # pymavlink speaks MAVLink 2 from the first byte
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 
-PX4 = "px4"
-ARDUPILOT = "ardupilot"
+PX4: Literal["px4"] = "px4"
+ARDUPILOT: Literal["ardupilot"] = "ardupilot"
+#: the autopilot kinds the stack knows (VehicleStatus.autopilot)
+Personality = Literal["px4", "ardupilot", "unknown"]
 
 # ---- autopilot identity ---------------------------------------------------------------
 #: MAV_AUTOPILOT of HEARTBEAT -> the personality name the stack uses
-PERSONALITY_OF_AUTOPILOT: dict[int, str] = {mav.MAV_AUTOPILOT_PX4: PX4, mav.MAV_AUTOPILOT_ARDUPILOTMEGA: ARDUPILOT}
+PERSONALITY_OF_AUTOPILOT: dict[int, Personality] = {mav.MAV_AUTOPILOT_PX4: PX4,
+                                                    mav.MAV_AUTOPILOT_ARDUPILOTMEGA: ARDUPILOT}
 
 
-def personality_of(autopilot: int) -> str:
+def personality_of(autopilot: int) -> Personality:
     """MAV_AUTOPILOT -> "px4" / "ardupilot" / "unknown"."""
     return PERSONALITY_OF_AUTOPILOT.get(int(autopilot), "unknown")
 

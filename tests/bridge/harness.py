@@ -13,6 +13,7 @@ import contextlib
 import socket
 import threading
 import time
+from typing import Any
 
 import msgspec
 
@@ -57,12 +58,12 @@ class PeerAutopilot:
                                                source_component=1)
         self.autopilot, self.ack_result, self.custom_mode = autopilot, ack_result, custom_mode
         self.armed = False
-        self.received: list[tuple[int, object]] = []
+        self.received: list[tuple[int, Any]] = []
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
-    def __enter__(self) -> "PeerAutopilot":
+    def __enter__(self) -> PeerAutopilot:
         self._thread.start()
         return self
 
@@ -95,7 +96,7 @@ class PeerAutopilot:
                     self.armed = m.param1 > 0.5
                 self.send(mavlink.MAVLink_command_ack_message(m.command, self.ack_result, 0, 0, 0, 0))
 
-    def messages(self, kind: str) -> list[tuple[int, object]]:
+    def messages(self, kind: str) -> list[tuple[int, Any]]:
         with self._lock:
             return [(t, m) for t, m in self.received if m.get_type() == kind]
 
@@ -119,8 +120,9 @@ class BridgeHarness:
         wait_until(lambda: any(r.request_id == rid for r in self.replies), timeout_s)
         return next((r for r in self.replies if r.request_id == rid), None)
 
-    def last_status(self) -> VehicleStatus | None:
-        return self.status[-1] if self.status else None
+    def last_status(self) -> VehicleStatus:
+        """The latest fcu/status; before the first, a disconnected one with no mode."""
+        return self.status[-1] if self.status else VehicleStatus(connected=False, armed=False, mode="")
 
 
 @contextlib.contextmanager
@@ -158,7 +160,8 @@ def running_sim(personality: str = "px4", signing_key: str = ""):
     sim = Simulator(options=SimOptions(personality=personality, camera_enabled=False, seed=3))
     if personality == "px4":
         port = free_udp_port()
-        link, url = UdpLink(0, ("127.0.0.1", port)), f"udpin:127.0.0.1:{port}"
+        link: Any = UdpLink(0, ("127.0.0.1", port))
+        url = f"udpin:127.0.0.1:{port}"
     else:
         link = TcpServerLink(0)
         url = f"tcp:127.0.0.1:{link.local_address[1]}"

@@ -12,8 +12,7 @@ from bridge.commands import CommandTracker, arm_command, set_mode_command
 from bridge.config import FailsafeConfig, SetpointConfig
 from bridge.failsafe import LEVEL_HOVER, NONE, REQUEST_SAFE_MODE, Failsafe
 from bridge.let_scheduler import LetScheduler
-from bridge.link import LinkError, load_signing_key, mavlink, parse_url
-from bridge.modes import mode_name, px4_custom_mode, set_mode_params
+from bridge.link import LinkConfig, LinkError, MavLink, mavlink, parse_url
 from bridge.setpoint_map import RejectedSetpoint, SetpointMapper
 
 MS = 1_000_000
@@ -67,19 +66,23 @@ def test_let_applies_at_the_instant_never_earlier_and_late_ones_at_once():
     assert s.next_due_ns() == 100 * MS
     assert s.pop_due(99 * MS) is None and s.current is None
     a = s.pop_due(100 * MS)
-    assert a.value == "a" and a.applied_ns == a.apply_at_ns and not a.late
+    assert a is not None and a.value == "a" and a.applied_ns == a.apply_at_ns and not a.late
     late = s.offer("c", 140 * MS, 145 * MS)              # its instant passed: at once, counted
-    assert late.value == "c" and late.late and s.late == 1
-    assert s.pop_due(150 * MS).value == "b"
+    assert late is not None and late.value == "c" and late.late and s.late == 1
+    b = s.pop_due(150 * MS)
+    assert b is not None and b.value == "b"
     assert s.offer("old", 120 * MS, 160 * MS) is None     # older than the one in force
-    assert s.out_of_order == 1 and s.current.value == "b"
+    assert s.out_of_order == 1 and s.current is not None and s.current.value == "b"
+    s.reset()                                            # failsafe recovery: nothing in force, any instant
+    assert s.current is None and s.offer("new", 10 * MS, 10 * MS) is not None
 
 
 def test_let_several_due_at_once_newest_wins_rest_counted():
     s = LetScheduler()
     for i in range(3):
         s.offer(i, (10 + i) * MS, 0)
-    assert s.pop_due(20 * MS).value == 2 and s.superseded == 2
+    newest = s.pop_due(20 * MS)
+    assert newest is not None and newest.value == 2 and s.superseded == 2
 
 
 def test_failsafe_stale_then_safe_mode_once_latched_until_reset():
@@ -143,13 +146,8 @@ def test_command_tracker_ack_retry_timeout_and_queue():
     assert got[-1] == (False, "disarm: MAV_RESULT_DENIED") and not t.pending
 
 
-def test_mode_numbers_of_both_autopilots():
-    assert set_mode_params("px4", "OFFBOARD") == (1.0, 6.0, 0.0)
-    assert set_mode_params("px4", "AUTO.LAND") == (1.0, 4.0, 6.0)
-    assert set_mode_params("ardupilot", "GUIDED_NOGPS") == (1.0, 20.0, 0.0)
-    assert mode_name("px4", px4_custom_mode(4, 6)) == "AUTO.LAND"
-    assert mode_name("px4", px4_custom_mode(6)) == "OFFBOARD"
-    assert mode_name("ardupilot", 9) == "LAND" and mode_name("ardupilot", 99) == "custom:99"
+def test_set_mode_commands_of_both_autopilots():
+    assert set_mode_command("px4", "AUTO.LAND").params[:3] == (1.0, 4.0, 6.0)
     assert set_mode_command("ardupilot", "LAND").params[:2] == (1.0, 9.0)
 
 
@@ -157,8 +155,6 @@ def test_urls_and_signing_key_files(tmp_path):
     assert parse_url("udpin:0.0.0.0:14540") == ("udpin:0.0.0.0:14540", None)
     assert parse_url("/dev/ttyACM0:921600") == ("/dev/ttyACM0", 921600)
     assert parse_url("/dev/ttyUSB0") == ("/dev/ttyUSB0", 57600)
-    hexkey = tmp_path / "k.hex"
-    hexkey.write_text("ab" * 32 + "\n")
-    assert load_signing_key(str(hexkey)) == bytes.fromhex("ab" * 32)
-    with pytest.raises(LinkError):
-        load_signing_key(str(tmp_path / "missing"))
+    assert parse_url("inproc:v1-fcu") == ("inproc:v1-fcu", None)
+    with pytest.raises(LinkError, match="missing"):          # the key's error names the file
+        MavLink(LinkConfig(url="udpout:127.0.0.1:9", signing_key_file=str(tmp_path / "missing")), print)
