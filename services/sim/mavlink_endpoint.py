@@ -29,6 +29,7 @@ from schemas.mavlink_protocol import (
     TYPEMASK_BODY_ROLL_RATE_IGNORE,
     TYPEMASK_BODY_YAW_RATE_IGNORE,
     TYPEMASK_THROTTLE_IGNORE,
+    TYPEMASK_THRUST_BODY_SET,
     signing_key,
 )
 from services.runtime.ratelog import RateLimitedLog
