@@ -3,8 +3,8 @@
 In a process the reporter runs on its own thread so that a stalled worker is still
 reported (as "degraded", flag ``worker_stalled``) rather than going silent. In lockstep
 (``lockstep=True``) the executor publishes it on a timer: time is the stack clock, a
-worker cannot stall against it, and the one process's CPU time is not any one node's,
-so ``cpu_s`` is 0 and the message is the same in every run.
+worker cannot stall against it, and the one process (its pid, its CPU time) is not any
+one node's, so ``pid`` and ``cpu_s`` are 0 and the message is the same in every run.
 """
 from __future__ import annotations
 
@@ -59,7 +59,7 @@ class HealthState:
             state = "degraded"
         cpu = 0.0 if self.lockstep else sum(os.times()[:2])
         return Health(
-            stamp_ns=now_ns, service=self.service, state=state, pid=os.getpid(),
+            stamp_ns=now_ns, service=self.service, state=state, pid=0 if self.lockstep else os.getpid(),
             uptime_s=round(self._time_s() - self._t0, 3), cpu_s=round(cpu, 3),
             topics=self.stats.snapshot(), decode_errors=self.stats.decode_errors,
             drops=self.stats.drops, last_error=self.last_error, flags=flags,

@@ -159,7 +159,8 @@ def test_health_is_an_executor_timer_and_the_same_in_every_run():
     assert [h.stamp_ns for h in runs[0]] == [500 * MS, 1000 * MS]
     assert runs[0] == runs[1]
     h = runs[0][-1]
-    assert h.state == "running" and h.uptime_s == 1.0 and h.cpu_s == 0.0 and "worker_stalled" not in h.flags
+    assert h.state == "running" and h.uptime_s == 1.0 and "worker_stalled" not in h.flags
+    assert h.pid == 0 and h.cpu_s == 0.0   # the one process is not any node's
     out = {t.key: t for t in h.topics if t.direction == "out"}
     assert out["cf/lt/fcu/range"].count == 100 and out["cf/lt/fcu/range"].rate_hz == 100.0
 

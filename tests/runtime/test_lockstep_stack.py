@@ -145,6 +145,31 @@ def _record(tmp_path: Path) -> list[tuple[str, bytes]]:
     return out
 
 
+def digest(tmp_dir: str) -> str:
+    """sha256 of every message (key and bytes) of a recorded run (for a fresh process)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for key, data in _record(Path(tmp_dir)):
+        h.update(key.encode() + b"\0" + data)
+    return h.hexdigest()
+
+
+def test_the_same_run_in_two_processes_with_different_hash_seeds_is_identical(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    digests = []
+    for seed in ("1", "2"):
+        out = subprocess.run([sys.executable, "-c", "import sys; from tests.runtime.test_lockstep_stack import "
+                              f"digest; print(digest({str(tmp_path)!r}))"], cwd=REPO, capture_output=True,
+                             text=True, timeout=600, env=dict(os.environ, PYTHONHASHSEED=seed, CF_LOG="WARNING"))
+        assert out.returncode == 0, out.stderr[-2000:]
+        digests.append(out.stdout.split()[-1])
+    assert digests[0] == digests[1] and len(digests[0]) == 64
+
+
 def test_the_same_stack_run_twice_publishes_the_same_messages_in_the_same_order(tmp_path):
     first, second = _record(tmp_path), _record(tmp_path)
     keys = {k for k, _ in first}
