@@ -34,6 +34,7 @@ from bridge.config import LinkConfig  # noqa: E402
 from bridge.param_sync import ParamOut, ParamWrite  # noqa: E402
 from bridge.setpoint_map import MavSetpoint  # noqa: E402
 from schemas.mavlink_protocol import SigningKeyError, personality_of, signing_key  # noqa: E402
+from services.runtime import mavlink_pipe  # noqa: E402
 from services.runtime.clock import Clock, WallClock  # noqa: E402
 from services.runtime.ratelog import RateLimitedLog  # noqa: E402
 
@@ -98,6 +99,7 @@ class MavLink:
         self.wanted = wanted
         self.autopilot: Autopilot | None = None
         self.received = self.bad_data = self.unknown = self.errors = self.sent = self.dropped = 0
+        self.handler_errors = 0
         self._tx = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -110,8 +112,7 @@ class MavLink:
         self.conn: Any = None
         self._pipe: Any = None
         if cfg.url.startswith(INPROC_PREFIX):
-            from services.runtime import mavlink_pipe
-            self._pipe = mavlink_pipe.endpoint(cfg.url[len(INPROC_PREFIX):], "companion")
+            self._pipe = _open_pipe(cfg.url)
             self.mav = mavlink.MAVLink(_PipeFile(self._pipe), srcSystem=cfg.system_id,
                                        srcComponent=cfg.component_id)
         else:
@@ -212,9 +213,14 @@ class MavLink:
         if self._pipe is not None:
             self._pipe.set_receiver(input_queue(self._feed, maxlen=RX_QUEUE, on_drop=self._count_drop))
             return
-        push = input_queue(lambda item: self.on_message(*item), maxlen=RX_QUEUE, on_drop=self._count_drop)
+        push = input_queue(self._dispatch, maxlen=RX_QUEUE, on_drop=self._count_drop)
         self._thread = threading.Thread(target=self._run, args=(push,), name="mavlink-rx", daemon=True)
         self._thread.start()
+
+    def _dispatch(self, item: tuple[Any, int]) -> None:
+        """A (message, arrival_ns) from the receive thread, on the worker (a handler failure
+        is the node's callback error)."""
+        self.on_message(*item)
 
     def _count_drop(self, *_: Any) -> None:
         self.dropped += 1
@@ -230,6 +236,15 @@ class MavLink:
         for m in msgs:
             if self._accept(m):
                 self._deliver(m, self.clock.now_ns())
+
+    def _deliver(self, m: Any, arrival_ns: int) -> None:
+        """One parsed pipe message to the node; a failure is counted in ``handler_errors``
+        and does not lose the rest of the chunk."""
+        try:
+            self.on_message(m, arrival_ns)
+        except Exception as e:
+            self.handler_errors += 1
+            _rlog.error("cb", "MAVLink message handler failed on %s: %r", m.get_type(), e)
 
     def _run(self, push: Callable[[Any], None]) -> None:
         while not self._stop.is_set():
@@ -260,13 +275,6 @@ class MavLink:
             return False
         return self.wanted is None or kind in self.wanted
 
-    def _deliver(self, m: Any, arrival_ns: int) -> None:
-        try:
-            self.on_message(m, arrival_ns)
-        except Exception as e:
-            self.errors += 1
-            _rlog.error("cb", "MAVLink message handler failed: %r", e)
-
     def _discover(self, m: Any) -> None:
         if self.autopilot is not None or m.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
             return
@@ -286,6 +294,14 @@ class MavLink:
             (self._pipe or self.conn).close()
         except Exception:
             pass
+
+
+def _open_pipe(url: str) -> Any:
+    """The companion end of the in-process pipe of an ``inproc:NAME`` URL."""
+    try:
+        return mavlink_pipe.endpoint(mavlink_pipe.parse_url(url) or "", "companion")
+    except mavlink_pipe.PipeError as e:
+        raise LinkError(f"cannot open MAVLink {url!r}: {e}") from None
 
 
 def _open(cfg: LinkConfig) -> Any:

@@ -167,7 +167,7 @@ def lockstep_bridge(cfg: BridgeConfig | None = None, start_s: float = 1.0, **pee
         h = LockstepBridge(stack, node, p)
         h.run_for(start_s)
         yield h
-    assert stack.callback_errors() == {"peer": 0, "bridge": 0}
+    assert stack.callback_errors() == {"peer": 0, "bridge": 0} and node.link.handler_errors == 0
 
 
 def replace_failsafe(cfg: BridgeConfig, **kw: Any) -> BridgeConfig:
@@ -189,5 +189,6 @@ def lockstep_sim_bridge(personality: str = "px4", cfg: BridgeConfig | None = Non
     with stack:
         stack.run_for(start_s)
         sim_node: Any = stack.nodes["sim"]
-        yield stack, sim_node.sim, stack.nodes["bridge"]
-    assert stack.callback_errors() == {"sim": 0, "bridge": 0}
+        bridge: Any = stack.nodes["bridge"]
+        yield stack, sim_node.sim, bridge
+    assert stack.callback_errors() == {"sim": 0, "bridge": 0} and bridge.link.handler_errors == 0

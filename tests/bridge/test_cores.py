@@ -9,10 +9,10 @@ from scipy.spatial.transform import Rotation
 
 from bridge.clock_offset import ClockOffset
 from bridge.commands import CommandTracker, arm_command, set_mode_command
-from bridge.config import FailsafeConfig, SetpointConfig
+from bridge.config import FailsafeConfig, LinkConfig, SetpointConfig
 from bridge.failsafe import LEVEL_HOVER, NONE, REQUEST_SAFE_MODE, Failsafe
 from bridge.let_scheduler import LetScheduler
-from bridge.link import LinkConfig, LinkError, MavLink, mavlink, parse_url
+from bridge.link import LinkError, MavLink, mavlink, parse_url
 from bridge.setpoint_map import RejectedSetpoint, SetpointMapper
 
 MS = 1_000_000
@@ -156,5 +156,7 @@ def test_urls_and_signing_key_files(tmp_path):
     assert parse_url("/dev/ttyACM0:921600") == ("/dev/ttyACM0", 921600)
     assert parse_url("/dev/ttyUSB0") == ("/dev/ttyUSB0", 57600)
     assert parse_url("inproc:v1-fcu") == ("inproc:v1-fcu", None)
+    with pytest.raises(LinkError, match="inproc needs a name"):
+        MavLink(LinkConfig(url="inproc:"), print)
     with pytest.raises(LinkError, match="missing"):          # the key's error names the file
         MavLink(LinkConfig(url="udpout:127.0.0.1:9", signing_key_file=str(tmp_path / "missing")), print)
