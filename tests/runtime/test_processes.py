@@ -153,3 +153,19 @@ def test_a_retried_command_is_acted_on_once_and_answered_again():
         assert len(mine) == 3 and all(not r.ok and "unknown verb" in r.message for r in mine)
         assert len({r.seq for r in mine}) == 3  # answered again each time...
         assert len({r.stamp_ns for r in mine}) == 1  # ...with the one reply computed the first time
+
+
+def test_the_zenoh_bus_has_the_same_liveliness_methods_as_the_local_one():
+    """Bus.declare_alive / watch_liveliness (what Node uses on either transport)."""
+    import queue
+
+    ep = free_endpoint()
+    seen: queue.Queue = queue.Queue()
+    with open_session(ZenohConfig(listen=[ep])) as a, open_session(ZenohConfig(connect=[ep])) as b:
+        watcher = Bus(a, "lv").watch_liveliness(lambda s, alive: seen.put((s, alive)))
+        token = Bus(b, "lv").declare_alive("fusion")
+        assert seen.get(timeout=20) == ("fusion", True) and watcher.alive() == {"fusion"}
+        token.undeclare()
+        assert seen.get(timeout=20) == ("fusion", False)
+        watcher.close()
+        watcher.close()   # a second close does nothing
