@@ -323,3 +323,19 @@ def test_signing_on_the_pipe_signed_bridge_accepted_unsigned_rejected(tmp_path):
         h.run_for(0.2)
         assert h.peer.received == [] and h.peer.bad_data > 0
 
+
+
+def test_the_same_conversation_twice_is_bit_identical_at_identical_instants():
+    def fly() -> list[tuple[int, bytes]]:
+        with lockstep_bridge(params={"MPC_THR_HOVER": 0.42}) as h:
+            h.stack.bus.declare_alive("mpc")
+            assert h.command("offboard").ok and h.command("arm").ok
+            for k in range(50):
+                h.put(0.002 * k, h.now_ns() + (k % 7) * MS, thrust_accel=0.01 * k)
+                h.run_for(0.02 + (k % 3) * 0.001)
+            h.run_for(2.0)                                               # stale -> level hover -> safe mode
+            assert h.node.failsafe.reason == "stale_setpoint"
+            return [(t, bytes(m.get_msgbuf())) for t, m in h.peer.received]
+
+    first = fly()
+    assert len(first) > 200 and fly() == first
