@@ -226,3 +226,14 @@ def test_camera_frames_are_published_at_their_exposure_instants_of_stack_time():
     assert [(t, f.stamp_ns) for t, f in frames] == [(k * 50 * MS, k * 50 * MS) for k in range(1, 5)]
     assert [f.seq for _, f in frames] == [0, 1, 2, 3] and (frames[0][1].width, frames[0][1].height) == (640, 480)
     assert len(infos) == 1 and infos[0].width == 640
+
+
+def test_the_same_lockstep_flight_twice_sends_bit_identical_telemetry():
+    def fly() -> list[tuple[int, bytes]]:
+        with lockstep_sim("px4") as c:
+            hover = _px4_offboard(c)
+            c.hold(hover, -1.0, 1.5)
+            return [(t, m.get_msgbuf()) for t, m in c.received]
+
+    first, second = fly(), fly()
+    assert len(first) > 500 and first == second
