@@ -58,7 +58,7 @@ def _drive(pub_put, n: int, lead_ns: int) -> list[tuple[int, int]]:
         t = time.monotonic_ns()
         at = t + lead_ns
         pub_put(AttitudeSetpoint(stamp_ns=t, roll_rad=_roll(k), pitch_rad=0.0, thrust_accel_mps2=0.0,
-                                 apply_at_ns=at))
+                                 apply_at_ns=at, frame_seq=k + 1))   # the bridge admits increasing frames
         sent.append((t, at))
         time.sleep(PERIOD_S)
     time.sleep(0.1)
