@@ -49,6 +49,7 @@ class BridgeNode(Node):
 
     def teardown(self) -> None:
         self.link.close()
+
     def on_setpoint(self, sp: AttitudeSetpoint) -> None:
         now = self.clock.now_ns()
         why = self.admission.admit(sp.apply_at_ns, sp.frame_seq, now)
@@ -57,7 +58,8 @@ class BridgeNode(Node):
         except RejectedSetpoint as e:
             ms, why = None, str(e)
         if ms is None:
-            return self.health.error(f"setpoint {sp.seq} dropped: {why}")
+            self.health.error(f"setpoint {sp.seq} dropped: {why}")
+            return
         applied = self.sched.offer(ms, sp.apply_at_ns, now)
         if applied is not None:
             self._apply(applied)
