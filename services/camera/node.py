@@ -17,7 +17,7 @@ from schemas.image import frame_to_image
 from schemas.messages import CameraFrame, CameraInfo
 from services.camera.calibration import load_calibration
 from services.camera.ingest import FrameIngest, IngestConfig, exposure_stamp_ns
-from services.camera.video_source import VideoSource
+from services.camera.video_source import VideoSource, next_file_frame_s
 from services.runtime.node import Node, run_node
 
 
@@ -63,7 +63,7 @@ class CameraNode(Node):
                 self.stop_event.wait(0.05)
                 continue
             if period_s:  # a file: deliver at its frame rate
-                next_t = max(next_t + period_s, time.monotonic() - period_s)
+                next_t = next_file_frame_s(next_t, time.monotonic(), period_s)
                 self.stop_event.wait(max(0.0, next_t - time.monotonic()))
             with self._lock:
                 self.frames.count += 1

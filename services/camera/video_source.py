@@ -15,6 +15,12 @@ def open_capture(source: str) -> cv2.VideoCapture:
     return cap
 
 
+def next_file_frame_s(next_s: float, now_s: float, period_s: float) -> float:
+    """When a video file's next frame is due [s]: one period after the last one, but never
+    more than one period before now (after a stall the file does not race to catch up)."""
+    return max(next_s + period_s, now_s - period_s)
+
+
 class VideoSource:
     """``read() -> (image, device_stamp_ns | None)`` or None at end of stream / error."""
 

@@ -2,20 +2,20 @@
 VII-A: play back the recording at each knob setting; error = estimate - truth)."""
 from __future__ import annotations
 
-import time
-
 import msgspec
 import numpy as np
 
 from schemas.messages import QUALITY_LOST
-from services.vo.contract_vo import ContractVo, VoFrame
 from services.profiler.flight_replay import Flight
+from services.vo.contract_vo import ContractVo, VoFrame
+from services.vo.deadline import CostModel, ModelComputeClock, WallComputeClock
 from services.vo.vo_config import VoConfig, VoMode
 
 
 class FlightResult(msgspec.Struct, kw_only=True):
     """Per-frame arrays of one run. pos_err (N, 3) [m], vel_err (N, 3) [m/s] (NaN where the
-    estimate had no velocity or was LOST), compute_s (N,) wall [s], cpu_s (N,) thread CPU [s],
+    estimate had no velocity or was LOST), compute_s (N,) [s] and cpu_s (N,) [s] on the VO's
+    compute clock (wall + thread CPU time, or both the cost model's figure),
     quality (N,), deadline_met (N,) bool, n_features (N,)."""
 
     pos_err: np.ndarray
@@ -31,16 +31,18 @@ class FlightResult(msgspec.Struct, kw_only=True):
 class _Run:
     """One VO over one flight, frame by frame, collecting per-frame rows."""
 
-    def __init__(self, flight: Flight, modes: dict[int, VoMode], mode_id: int, config: VoConfig | None) -> None:
+    def __init__(self, flight: Flight, modes: dict[int, VoMode], mode_id: int, config: VoConfig | None,
+                 cost_model: CostModel | None) -> None:
+        clock = ModelComputeClock(cost_model) if cost_model is not None else WallComputeClock()
         self.vo = ContractVo(flight.camera, modes, config, initial_mode=mode_id,
-                             initial_position_ned_m=flight.frames[0].truth_position_ned_m)
+                             initial_position_ned_m=flight.frames[0].truth_position_ned_m, clock=clock)
         self.rows: list[tuple] = []
 
     def step(self, f) -> None:
-        c0 = time.thread_time()
+        c0 = self.vo.clock.cpu_s()
         est = self.vo.process(VoFrame(image=f.image, stamp_ns=f.stamp_ns, frame_seq=f.frame_seq,
                                       q_wxyz=f.q_wxyz, range_m=f.range_m))
-        cpu = time.thread_time() - c0
+        cpu = self.vo.clock.cpu_s() - c0
         pe = np.asarray(est.position_ned_m) - f.truth_position_ned_m
         ve = np.asarray(est.velocity_ned_mps) - f.truth_velocity_ned_mps
         if not est.has_velocity or est.quality == QUALITY_LOST:
@@ -55,12 +57,14 @@ class _Run:
 
 
 def run_vo_on_flight(flight: Flight, modes: dict[int, VoMode], mode_id: int,
-                     config: VoConfig | None = None, mode_schedule: dict[int, int] | None = None) -> FlightResult:
+                     config: VoConfig | None = None, mode_schedule: dict[int, int] | None = None,
+                     cost_model: CostModel | None = None) -> FlightResult:
     """VO over every frame of a flight, started at the true initial position.
 
     mode_schedule: {frame index: mode id} contracts issued before that frame is processed.
+    cost_model: None measures the wall clock; a CostModel gives deterministic compute times.
     """
-    run = _Run(flight, modes, mode_id, config)
+    run = _Run(flight, modes, mode_id, config, cost_model)
     for i, f in enumerate(flight.frames):
         if mode_schedule and i in mode_schedule:
             run.vo.request_mode(mode_schedule[i], f.frame_seq)
@@ -68,11 +72,13 @@ def run_vo_on_flight(flight: Flight, modes: dict[int, VoMode], mode_id: int,
     return run.result()
 
 
-def run_modes_interleaved(flight: Flight, modes: list[VoMode], config: VoConfig | None = None) -> list[FlightResult]:
+def run_modes_interleaved(flight: Flight, modes: list[VoMode], config: VoConfig | None = None,
+                          cost_model: CostModel | None = None) -> list[FlightResult]:
     """One independent VO per mode, all fed each frame in turn, so that every mode's
     compute time is measured under the same machine load (a shared machine's load
-    drifts over seconds; interleaving keeps the modes' timings comparable)."""
-    runs = [_Run(flight, {m.mode_id: m}, m.mode_id, config) for m in modes]
+    drifts over seconds; interleaving keeps the modes' timings comparable).
+    cost_model: as in run_vo_on_flight."""
+    runs = [_Run(flight, {m.mode_id: m}, m.mode_id, config, cost_model) for m in modes]
     for f in flight.frames:
         for run in runs:
             run.step(f)

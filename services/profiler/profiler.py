@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import datetime
 import platform
-from typing import Callable
+from typing import Callable, Literal
 
 import msgspec
 import numpy as np
@@ -36,12 +36,15 @@ def default_knob_grid() -> list[Knobs]:
 class ProfilerConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """knobs: settings to profile. watts_per_core_w: CPU power while computing [W].
     run_deadline_s: deadline while profiling (just below the frame period: never binds).
-    skip_frames: initial frames of each flight left out of the statistics."""
+    skip_frames: initial frames of each flight left out of the statistics.
+    compute_clock: "wall" measures compute time (perf_counter, thread CPU time: a real
+    profile); "model" takes it from vo.cost_model (deterministic: tests, reproducible runs)."""
 
     knobs: list[Knobs] = msgspec.field(default_factory=default_knob_grid)
     watts_per_core_w: float = 2.5
     run_deadline_s: float = 0.045
     skip_frames: int = 3
+    compute_clock: Literal["wall", "model"] = "wall"
     vo: VoConfig = msgspec.field(default_factory=VoConfig)
 
 
@@ -84,14 +87,21 @@ def mark_dominated(modes: list[Mode]) -> list[Mode]:
         o.delta_s < m.delta_s and o.epsilon_m < m.epsilon_m for o in modes if o is not m)) for m in modes]
 
 
+_CLOCK_NOTE = {
+    "wall": "delta = p90 compute time (wall, perf_counter, frame arrival to estimate)",
+    "model": "delta = p90 compute time of the VO's stage cost model (modelled, not measured)",
+}
+
+
 def profile_flights(flights: list[Flight], config: ProfilerConfig, name: str, dataset: str,
                     progress: Callable[[str], None] = lambda s: None) -> tuple[ContractProfile, list[ModeRun]]:
     """Run every knob setting over every flight; the profile (modes by delta) and raw runs."""
+    cost_model = config.vo.cost_model if config.compute_clock == "model" else None
     vo_modes = [VoMode(mode_id=i, knobs=k, deadline_s=config.run_deadline_s) for i, k in enumerate(config.knobs)]
     per_flight = []
     for j, flight in enumerate(flights):
         progress(f"[{j + 1}/{len(flights)}] {flight.name}: {len(flight.frames)} frames x {len(vo_modes)} knob settings")
-        per_flight.append(run_modes_interleaved(flight, vo_modes, config.vo))
+        per_flight.append(run_modes_interleaved(flight, vo_modes, config.vo, cost_model))
     runs = [_concat(k, [res[i] for res in per_flight], config.skip_frames) for i, k in enumerate(config.knobs)]
     modes = [summarise(r, 0, config.watts_per_core_w) for r in runs]
     order = np.argsort([m.delta_s for m in modes], kind="stable")
@@ -105,7 +115,7 @@ def profile_flights(flights: list[Flight], config: ProfilerConfig, name: str, da
             dataset=dataset, date=datetime.date.today().isoformat(), power_source="cpu_time_x_watts",
             watts_per_core_w=config.watts_per_core_w, n_frames=int(sum(len(r.compute_s) for r in runs))),
         modes=modes,
-        assumptions=("delta = p90 compute time (wall, perf_counter, frame arrival to estimate); "
+        assumptions=(_CLOCK_NOTE[config.compute_clock] + "; "
                      "epsilon = max over x,y,z of the p90 |error|; velocity error from the VO's "
                      "quadratic fit over its last positions; energy = thread CPU time x watts_per_core_w."))
     return validate_profile(profile), runs

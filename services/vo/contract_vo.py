@@ -17,13 +17,13 @@ Anytime contract: the frame's budget is delta_m from its arrival. Stage costs ar
 (EMA); KLT tracks only as many points as fit, RANSAC is skipped when it would not fit,
 refinement stops when the next iteration would not fit and detection stops between
 cells. The estimate reports the compute time used, deadline_met and the mode.
-Time is passed in (stamp_ns); only the compute time is measured (time.perf_counter).
+Time is passed in (stamp_ns); compute time comes from the ComputeClock the VO is given
+(services/vo/deadline.py: the wall clock, or a cost model for deterministic runs).
 """
 from __future__ import annotations
 
 import logging
 import math
-import time
 
 import cv2
 import msgspec
@@ -33,7 +33,7 @@ from schemas.frames import quat_to_matrix
 from schemas.messages import QUALITY_DEGRADED, QUALITY_LOST, QUALITY_OK, CameraInfo, VoEstimate
 from services.vo.contract_switch import ContractSwitch
 from services.vo.corner_detect import detect_corners
-from services.vo.deadline import FrameBudget, StageCost
+from services.vo.deadline import ComputeClock, FrameBudget, StageCost, WallComputeClock
 from services.vo.frame_quality import FrameVerdict, check_frame
 from services.vo.ground_geometry import GroundCameraModel
 from services.vo.pose_solve import PosePrior, linear_position, refine_pose
@@ -46,7 +46,7 @@ log = logging.getLogger(__name__)
 class VoFrame(msgspec.Struct, kw_only=True):
     """One VO input. image: (H, W) uint8 rectified. stamp_ns: exposure time [ns].
     q_wxyz: autopilot attitude at the frame (body FRD -> NED). range_m: downward range [m]
-    (NaN when none). arrival_s: time.perf_counter() at frame arrival (None: now).
+    (NaN when none). arrival_s: the VO's compute clock at frame arrival (None: now).
     """
 
     image: np.ndarray
@@ -87,10 +87,12 @@ class _Track:
 
 class ContractVo:
     """The VO core. ``process(VoFrame) -> VoEstimate``; ``request_mode`` switches the mode
-    from a given frame on (a Contract's from_frame_seq)."""
+    from a given frame on (a Contract's from_frame_seq). ``clock``: where compute time is
+    read and work charged (default: the wall clock)."""
 
     def __init__(self, camera: CameraInfo, modes: dict[int, VoMode], config: VoConfig | None = None,
-                 initial_mode: int | None = None, initial_position_ned_m=(0.0, 0.0, 0.0)) -> None:
+                 initial_mode: int | None = None, initial_position_ned_m=(0.0, 0.0, 0.0),
+                 clock: ComputeClock | None = None) -> None:
         if not modes:
             raise ValueError("ContractVo needs at least one mode")
         self.config = config or VoConfig()
@@ -106,10 +108,12 @@ class ContractVo:
         self._prev_image: np.ndarray | None = None
         self._last_stamp_ns: int | None = None
         self._last_altitude_m = max(-self.position[2], self.config.min_range_m)
-        self._klt_cost = StageCost(2e-6, fixed_s=2e-4)
-        self._detect_cost = StageCost(4e-4)
-        self._ransac_cost = StageCost(2e-6, fixed_s=1e-4)
-        self._refine_cost = StageCost(6e-5)
+        self.clock: ComputeClock = clock or WallComputeClock()
+        prior = self.config.cost_model
+        self._klt_cost = StageCost.from_model(prior.klt)
+        self._detect_cost = StageCost.from_model(prior.detect)
+        self._ransac_cost = StageCost.from_model(prior.ransac)
+        self._refine_cost = StageCost.from_model(prior.refine)
 
     # -- contract -----------------------------------------------------------------------
     def request_mode(self, mode_id: int, from_frame_seq: int = 0) -> None:
@@ -124,7 +128,8 @@ class ContractVo:
     def process(self, frame: VoFrame) -> VoEstimate:
         """Estimate position/velocity at frame.stamp_ns within the mode's deadline."""
         self._apply_pending(frame.frame_seq)
-        budget = FrameBudget(self.mode.deadline_s, frame.arrival_s, self.config.deadline_margin_s)
+        budget = FrameBudget(self.mode.deadline_s, frame.arrival_s, self.config.deadline_margin_s, self.clock)
+        self.clock.charge("frame", 1)
         self.stats.frames += 1
         verdict = check_frame(frame.image, self._prev_image, self.config.frame_check)
         frozen = verdict is FrameVerdict.FROZEN
@@ -184,11 +189,12 @@ class ContractVo:
         guess, _ = self.model.project(tr.ground, R_wb, p_pred)
         guess = guess.astype(np.float32)
         criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, self.mode.knobs.klt_iterations, 0.01)
-        t0 = time.perf_counter()
+        t0 = self.clock.now_s()
         nxt, status, err = cv2.calcOpticalFlowPyrLK(
             tr.pyramid, pyramid, tr.pixels.reshape(-1, 1, 2), guess.reshape(-1, 1, 2).copy(),
             winSize=win, maxLevel=levels, criteria=criteria, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
-        self._klt_cost.update(time.perf_counter() - t0, len(tr))
+        self.clock.charge("klt", len(tr))
+        self._klt_cost.update(self.clock.now_s() - t0, len(tr))
         nxt = nxt.reshape(-1, 2)
         b = self.config.border_px
         inside = ((nxt[:, 0] >= b) & (nxt[:, 0] < self.model.width - b)
@@ -203,10 +209,11 @@ class ContractVo:
         if not budget.fits(self._ransac_cost.predict(len(tr)) + self._refine_cost.predict(1)):
             self.stats.skipped_ransac += 1
             return
-        t0 = time.perf_counter()
+        t0 = self.clock.now_s()
         H, mask = cv2.findHomography(tr.ground, tr.pixels, cv2.RANSAC, self.config.ransac_reproj_px,
                                      maxIters=200, confidence=0.99)
-        self._ransac_cost.update(time.perf_counter() - t0, len(tr))
+        self.clock.charge("ransac", len(tr))
+        self._ransac_cost.update(self.clock.now_s() - t0, len(tr))
         if H is not None and mask is not None and int(mask.sum()) >= self.config.min_inliers:
             tr.keep(mask.ravel().astype(bool))
 
@@ -220,16 +227,19 @@ class ContractVo:
             return None, 0, 0, math.nan
         tr.keep(finite)
         p0 = np.array([*np.median(per_point[finite], axis=0), -altitude_m])
-        t0 = time.perf_counter()
+        t0 = self.clock.now_s()
 
-        def keep_going() -> bool:
-            return budget.fits(self._refine_cost.predict(1))
+        def keep_going() -> bool:  # asked before each iteration: charge the one it allows
+            if not budget.fits(self._refine_cost.predict(1)):
+                return False
+            self.clock.charge("refine", 1)
+            return True
 
         prior = PosePrior(-altitude_m, c.range_sigma_m, c.attitude_sigma_rad)
         p, R_wb, iterations, rms = refine_pose(
             self.model, tr.pixels.astype(float), tr.ground, R_wb, p0, prior,
             c.pixel_sigma_px, c.huber_px, self.mode.knobs.refine_iterations, keep_going)
-        self._refine_cost.update(time.perf_counter() - t0, iterations)
+        self._refine_cost.update(self.clock.now_s() - t0, iterations)
         self._R_wb = R_wb
         uv, _ = self.model.project(tr.ground, R_wb, p)
         tr.keep(np.linalg.norm(uv - tr.pixels, axis=1) <= c.gate_px)
@@ -272,14 +282,21 @@ class ContractVo:
         first = len(tr) == 0
         new = detect_corners(
             image, tr.pixels, n_c - len(tr), c.detect_cells_x, c.detect_cells_y, c.quality_level,
-            c.min_distance_px, lambda: first or budget.fits(self._detect_cost.predict(1)),
-            lambda s: self._detect_cost.update(s, 1))
+            c.min_distance_px, lambda: self._may_detect_cell(first, budget),
+            lambda s: self._detect_cost.update(s, 1), self.clock.now_s)
         if len(new) == 0:
             return
         ground = self.model.back_project(new.astype(float), R_wb, self.position)
         ok = np.all(np.isfinite(ground), axis=1)
         tr.ground = np.concatenate((tr.ground, ground[ok]))
         tr.pixels = np.concatenate((tr.pixels, new[ok])).astype(np.float32)
+
+    def _may_detect_cell(self, first: bool, budget: FrameBudget) -> bool:
+        """The anytime check before a detection cell (a first map is always detected)."""
+        if not (first or budget.fits(self._detect_cost.predict(1))):
+            return False
+        self.clock.charge("detect", 1)
+        return True
 
     def _restart(self, frame, pyramid, R_wb, altitude_m, budget) -> VoEstimate:
         """Tracking lost (or first frame): new map at the last position; LOST estimate."""

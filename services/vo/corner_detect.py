@@ -21,11 +21,12 @@ def _cell_counts(points: np.ndarray, width: int, height: int, nx: int, ny: int) 
 def detect_corners(image: np.ndarray, existing: np.ndarray, n_wanted: int, nx: int, ny: int,
                    quality_level: float, min_distance_px: float,
                    may_detect_cell: Callable[[], bool],
-                   on_cell_done: Callable[[float], None]) -> np.ndarray:
+                   on_cell_done: Callable[[float], None],
+                   now_s: Callable[[], float] = time.perf_counter) -> np.ndarray:
     """New corners (M, 2) float32 away from ``existing`` (N, 2), at most n_wanted.
 
     ``may_detect_cell()`` is asked before each cell; ``on_cell_done(seconds)`` reports
-    each cell's cost (for the stage-cost model).
+    each cell's cost on the clock ``now_s`` from that question on (for the stage-cost model).
     """
     height, width = image.shape
     if n_wanted <= 0:
@@ -43,14 +44,14 @@ def detect_corners(image: np.ndarray, existing: np.ndarray, n_wanted: int, nx: i
         want = min(per_cell - counts[iy, ix], n_wanted - total)
         if want <= 0:
             continue
+        t0 = now_s()
         if not may_detect_cell():
             break
-        t0 = time.perf_counter()
         x0, x1 = ix * width // nx, (ix + 1) * width // nx
         y0, y1 = iy * height // ny, (iy + 1) * height // ny
         pts = cv2.goodFeaturesToTrack(image[y0:y1, x0:x1], want, quality_level, min_distance_px,
                                       mask=mask[y0:y1, x0:x1], blockSize=5)
-        on_cell_done(time.perf_counter() - t0)
+        on_cell_done(now_s() - t0)
         if pts is not None:
             pts = pts.reshape(-1, 2) + np.array([x0, y0], np.float32)
             found.append(pts)

@@ -1,26 +1,124 @@
 """The anytime contract's clock: how much of the deadline delta is left for a frame.
 
-Compute time is measured with ``time.perf_counter`` from the frame's arrival (the
-quantity the profiler records, report Sec. VII-A); stage costs are learnt as
-exponential moving averages so a stage is skipped or shrunk when it would not fit.
+The VO reads compute time from a ComputeClock it is given:
+
+- WallComputeClock: ``time.perf_counter`` from the frame's arrival (the quantity the
+  profiler records, report Sec. VII-A); charging work is a no-op, the work takes the time;
+- ModelComputeClock: deterministic compute time that advances only when the VO charges
+  work, by a CostModel (per stage: fixed_s + per_unit_s * units). Tests assert the
+  anytime mechanism exactly with it, and a lockstep run stays bit-identical.
+
+Stage costs are learnt as exponential moving averages (StageCost, its prior the CostModel)
+so a stage is skipped or shrunk when it would not fit.
 """
 from __future__ import annotations
 
 import time
+from typing import Literal, NamedTuple, Protocol
+
+import msgspec
+
+Stage = Literal["frame", "klt", "ransac", "refine", "detect"]
+
+
+class StageCostModel(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """Cost of one stage run: fixed_s + per_unit_s * units [s]."""
+
+    fixed_s: float = 0.0
+    per_unit_s: float = 0.0
+
+    def cost_s(self, units: float) -> float:
+        return self.fixed_s + self.per_unit_s * units
+
+
+class CostModel(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """Compute cost of the VO's stages [s]; the prior of the learnt StageCosts, and what a
+    ModelComputeClock charges. frame: per frame (frame check, geometry, message; 1 unit);
+    klt: per tracked point; ransac: per point; refine: per Gauss-Newton iteration;
+    detect: per detection grid cell."""
+
+    frame: StageCostModel = StageCostModel(fixed_s=3e-4)
+    klt: StageCostModel = StageCostModel(fixed_s=2e-4, per_unit_s=2e-6)
+    ransac: StageCostModel = StageCostModel(fixed_s=1e-4, per_unit_s=2e-6)
+    refine: StageCostModel = StageCostModel(per_unit_s=6e-5)
+    detect: StageCostModel = StageCostModel(per_unit_s=4e-4)
+
+    def stage(self, stage: Stage) -> StageCostModel:
+        return {"frame": self.frame, "klt": self.klt, "ransac": self.ransac,
+                "refine": self.refine, "detect": self.detect}[stage]
+
+
+class ComputeClock(Protocol):
+    """now_s(): compute clock [s]; cpu_s(): CPU time spent [s]; charge(stage, units): the
+    VO ran (or is about to run) ``units`` of a stage's work."""
+
+    def now_s(self) -> float: ...
+
+    def cpu_s(self) -> float: ...
+
+    def charge(self, stage: Stage, units: float) -> None: ...
+
+
+class WallComputeClock:
+    """Measured compute time: time.perf_counter, thread CPU time; charge is a no-op."""
+
+    def now_s(self) -> float:
+        return time.perf_counter()
+
+    def cpu_s(self) -> float:
+        return time.thread_time()
+
+    def charge(self, stage: Stage, units: float) -> None:
+        return None
+
+
+class Charge(NamedTuple):
+    """One charge of a ModelComputeClock: stage, units, clock before it [s]."""
+
+    stage: Stage
+    units: float
+    t_s: float
+
+
+class ModelComputeClock:
+    """Modelled compute time: starts at 0, advances by model.stage(s).cost_s(units) per
+    charge and at no other time; the CPU time is the same figure (one core, no waiting).
+    trace: a list that gets every Charge (None: not kept)."""
+
+    def __init__(self, model: CostModel, trace: list[Charge] | None = None) -> None:
+        self.model = model
+        self.t_s = 0.0
+        self.charged: dict[str, float] = {}
+        self.trace = trace
+
+    def now_s(self) -> float:
+        return self.t_s
+
+    def cpu_s(self) -> float:
+        return self.t_s
+
+    def charge(self, stage: Stage, units: float) -> None:
+        if self.trace is not None:
+            self.trace.append(Charge(stage, units, self.t_s))
+        self.t_s += self.model.stage(stage).cost_s(units)
+        self.charged[stage] = self.charged.get(stage, 0.0) + units
 
 
 class FrameBudget:
-    """Deadline of one frame. ``start_s``: perf_counter at frame arrival; deadline_s [s]."""
+    """Deadline of one frame. start_s: clock time at frame arrival (None: now); deadline_s,
+    margin_s [s]; clock: the ComputeClock (default: the wall clock)."""
 
-    __slots__ = ("start_s", "deadline_s", "margin_s")
+    __slots__ = ("start_s", "deadline_s", "margin_s", "clock")
 
-    def __init__(self, deadline_s: float, start_s: float | None = None, margin_s: float = 0.0) -> None:
-        self.start_s = time.perf_counter() if start_s is None else start_s
+    def __init__(self, deadline_s: float, start_s: float | None = None, margin_s: float = 0.0,
+                 clock: ComputeClock | None = None) -> None:
+        self.clock = clock or WallComputeClock()
+        self.start_s = self.clock.now_s() if start_s is None else start_s
         self.deadline_s = deadline_s
         self.margin_s = margin_s
 
     def elapsed_s(self) -> float:
-        return time.perf_counter() - self.start_s
+        return self.clock.now_s() - self.start_s
 
     def remaining_s(self) -> float:
         """Time left before the deadline minus the safety margin [s] (may be negative)."""
@@ -39,6 +137,10 @@ class StageCost:
         self.per_unit_s = initial_per_unit_s
         self.fixed_s = fixed_s
         self.alpha = alpha
+
+    @classmethod
+    def from_model(cls, model: StageCostModel, alpha: float = 0.1) -> StageCost:
+        return cls(model.per_unit_s, model.fixed_s, alpha)
 
     def predict(self, units: float) -> float:
         return self.fixed_s + self.per_unit_s * units

@@ -4,7 +4,6 @@ exactly stamp + delta on the stack clock)."""
 from __future__ import annotations
 
 import math
-import time
 from typing import Annotated, Literal
 
 import msgspec
@@ -16,6 +15,7 @@ from schemas.messages import AttitudeSample, CameraFrame, CameraInfo, Contract, 
 from schemas.profile import load_profile
 from services.runtime.node import Node, run_node
 from services.vo.contract_vo import ContractVo, VoFrame
+from services.vo.deadline import ModelComputeClock, WallComputeClock
 from services.vo.injected import InjectedConfig, InjectedEstimator
 from services.vo.vo_config import VoConfig, modes_from_profile
 
@@ -28,7 +28,9 @@ class VoNodeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     downstream_budget_s: time kept after an injected estimate's release for fusion, the
     MPC and the bus, so that the setpoint reaches the actuator by apply_at = t_s,k + delta_k
     (the contract's delta spans frame -> actuation, DESIGN.md §1): release at
-    stamp + delta - budget [s]."""
+    stamp + delta - budget [s].
+    compute_clock: the VO's compute time: "wall" (measured) or "model" (vo.cost_model:
+    deterministic, for a lockstep run that must repeat bit for bit)."""
 
     estimator: Literal["vo", "injected"] = "vo"
     profile: str = "deploy/profiles/sim-vo.toml"
@@ -38,6 +40,7 @@ class VoNodeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     seed: int = 0
     initial_position_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     downstream_budget_s: Annotated[float, Meta(ge=0.0, lt=0.02)] = 0.006
+    compute_clock: Literal["wall", "model"] = "wall"
     vo: VoConfig = msgspec.field(default_factory=VoConfig)
     injected: InjectedConfig = msgspec.field(default_factory=InjectedConfig)
 
@@ -61,6 +64,9 @@ class VoNode(Node):
             self.injected = InjectedEstimator(self.profile, np.random.default_rng(c.seed), c.injected, c.initial_mode)
             self.subscribe(GroundTruth, self.on_truth)
             return
+        if self.lockstep and c.compute_clock == "wall":
+            self.log.warning("wall compute clock in lockstep: the VO's deadlines depend on the machine's "
+                             "load and a run does not repeat (compute_clock = \"model\" repeats)")
         self.attitude: AttitudeSample | None = None
         self.range_m = math.nan
         self.subscribe(c.info_topic, self.on_info, latest=True)
@@ -80,8 +86,10 @@ class VoNode(Node):
 
     def on_info(self, info: CameraInfo) -> None:
         if self.vo is None:
-            self.vo = ContractVo(info, modes_from_profile(self.profile), self.config.vo,
-                                 self.config.initial_mode, self.config.initial_position_ned_m)
+            c = self.config
+            clock = ModelComputeClock(c.vo.cost_model) if c.compute_clock == "model" else WallComputeClock()
+            self.vo = ContractVo(info, modes_from_profile(self.profile), c.vo, c.initial_mode,
+                                 c.initial_position_ned_m, clock)
             if self._early_contract is not None:
                 self.on_contract(self._early_contract)
 
@@ -92,10 +100,10 @@ class VoNode(Node):
         self.range_m = msg.distance_m
 
     def on_frame(self, frame: CameraFrame) -> None:
-        arrival = time.perf_counter()
         if self.vo is None or self.attitude is None:
             self.ratelog.warning("wait", "frame dropped: no CameraInfo or attitude yet")
             return
+        arrival = self.vo.clock.now_s()
         image = frame_to_image(frame)
         est = self.vo.process(VoFrame(image=image, stamp_ns=frame.stamp_ns, frame_seq=frame.seq,
                                       q_wxyz=self.attitude.q_wxyz, range_m=self.range_m, arrival_s=arrival))

@@ -4,6 +4,7 @@ from __future__ import annotations
 import msgspec
 
 from schemas.profile import ContractProfile, Knobs
+from services.vo.deadline import CostModel
 from services.vo.frame_quality import FrameCheckConfig
 
 
@@ -29,6 +30,8 @@ class VoConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     deadline_margin_s: safety margin kept before the deadline [s].
     sigma_floor_m / sigma_vel_floor_mps: lower bounds of the reported std [m], [m/s].
     lost_sigma_m: std reported with a LOST estimate [m].
+    cost_model: stage costs [s] (services/vo/deadline.py): the prior of the learnt stage
+    costs, and what a modelled compute clock charges.
     """
 
     quality_level: float = 0.01
@@ -56,6 +59,7 @@ class VoConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     sigma_vel_floor_mps: float = 0.02
     lost_sigma_m: float = 10.0
     frame_check: FrameCheckConfig = msgspec.field(default_factory=FrameCheckConfig)
+    cost_model: CostModel = msgspec.field(default_factory=CostModel)
 
 
 class VoMode(msgspec.Struct, frozen=True, kw_only=True):

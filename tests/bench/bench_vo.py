@@ -10,11 +10,12 @@ import cv2
 import numpy as np
 
 from schemas.messages import CameraInfo
-from schemas.profile import load_profile
+from schemas.profile import Knobs, load_profile
 from services.camera.ingest import FrameIngest
-from services.profiler.flight_eval import run_modes_interleaved
+from services.profiler.flight_eval import run_modes_interleaved, run_vo_on_flight
 from services.profiler.flight_replay import load_flight
 from services.profiler.synth_flight import SynthFlightConfig, record_synthetic_flight
+from services.vo.deadline import CostModel
 from services.vo.vo_config import VoMode
 
 PROFILE = "deploy/profiles/sim-vo.toml"
@@ -74,6 +75,24 @@ def _ingest_section(flight) -> list[str]:
     return rows
 
 
+def _deadline_section(flight) -> list[str]:
+    """The wall-clock figures the tests do not assert: a mode's deadline set to the p90 it was
+    just measured at, and how often the anytime cut-off then meets it (target >= 99 %), next
+    to the same run on the VO's cost model (the tests' deterministic clock)."""
+    rows = ["| #C | measured p90 ms | met (wall) | model p90 ms | met (model) |", "|---|---|---|---|---|"]
+    for n_c in (100, 300):
+        relaxed = {0: VoMode(mode_id=0, knobs=Knobs(n_corners=n_c), deadline_s=0.045)}
+        wall = run_vo_on_flight(flight, relaxed, 0)
+        model = run_vo_on_flight(flight, relaxed, 0, cost_model=CostModel())
+        p90, p90_model = (float(np.percentile(r.compute_s, 90)) for r in (wall, model))
+        tight = run_vo_on_flight(flight, {0: VoMode(mode_id=0, knobs=Knobs(n_corners=n_c), deadline_s=p90)}, 0)
+        tight_model = run_vo_on_flight(flight, {0: VoMode(mode_id=0, knobs=Knobs(n_corners=n_c),
+                                                          deadline_s=p90_model)}, 0, cost_model=CostModel())
+        rows.append(f"| {n_c} | {p90 * 1e3:.2f} | {tight.deadline_met.mean() * 100:.1f} % | "
+                    f"{p90_model * 1e3:.2f} | {tight_model.deadline_met.mean() * 100:.1f} % |")
+    return rows
+
+
 def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.cfrec"
@@ -87,6 +106,9 @@ def main() -> None:
              "(The renderer that makes these frames is measured in the Sim section, against a bare",
              "cv2.warpPerspective of the same size.)", ""]
     lines += _vo_section(flight) + [""] + _ingest_section(flight)
+    lines += ["", "Deadline = the p90 compute time just measured (wall clock, then the cost model);",
+              "share of frames that meet it with the anytime cut-off on. Target (wall): >= 99 %.", ""]
+    lines += _deadline_section(flight)
     print("\n".join(lines))
 
 

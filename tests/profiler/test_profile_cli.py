@@ -1,19 +1,26 @@
 """`contractflight profile` writes a valid profile and the two figures from synthetic and
 closed-loop SITL flights; the committed sim profile meets the issue's shape (>= 4
-non-dominated modes, delta spanning >= 2x)."""
+non-dominated modes, delta spanning >= 2x). The CLI run here takes compute time from the
+VO's cost model (compute_clock = "model"), so its deltas are exact figures, not a
+measurement of this machine's load; the measured profile is `make profile`'s job."""
 from __future__ import annotations
 
-from schemas.profile import load_profile
-from schemas.profile import Knobs
+import numpy as np
+
+from schemas.profile import Knobs, load_profile
+from services.profiler.flight_eval import run_modes_interleaved
+from services.profiler.flight_replay import load_flight
 from services.profiler.profile_cli import main
 from services.profiler.profiler import ProfilerConfig
+from services.vo.vo_config import VoMode
 
 
 def test_profile_cli_on_a_sim_data_set_writes_a_loadable_profile_and_plots(tmp_path):
     import tomli_w
     import msgspec
 
-    cfg = ProfilerConfig(knobs=[Knobs(n_corners=20), Knobs(n_corners=80), Knobs(n_corners=200)])
+    cfg = ProfilerConfig(knobs=[Knobs(n_corners=20), Knobs(n_corners=80), Knobs(n_corners=200)],
+                         compute_clock="model")
     (tmp_path / "p.toml").write_text(tomli_w.dumps(msgspec.to_builtins(cfg)))
     out = tmp_path / "prof" / "test.toml"
     rc = main(["--synthetic", "1", "--duration", "3", "--sitl", "1", "--sitl-duration", "2",
@@ -26,6 +33,16 @@ def test_profile_cli_on_a_sim_data_set_writes_a_loadable_profile_and_plots(tmp_p
     assert "synth-100.cfrec, sitl-100.cfrec" in profile.measurement.dataset
     assert all(0 < m.delta_s < profile.frame_period_s and m.epsilon_m > 0 and m.energy_per_frame_j > 0
                for m in profile.modes)
+    assert "cost model" in profile.assumptions
+    # delta = p90 of the modelled compute times of the recorded flights (first frames skipped)
+    flights = [load_flight(tmp_path / "ds" / name) for name in ("synth-100.cfrec", "sitl-100.cfrec")]
+    modes = [VoMode(mode_id=i, knobs=k, deadline_s=cfg.run_deadline_s) for i, k in enumerate(cfg.knobs)]
+    runs = [run_modes_interleaved(f, modes, cfg.vo, cfg.vo.cost_model) for f in flights]
+    for i, knobs in enumerate(cfg.knobs):
+        compute = np.concatenate([r[i].compute_s[cfg.skip_frames:] for r in runs])
+        mode = next(m for m in profile.modes if m.knobs == knobs)
+        assert mode.delta_s == float(np.percentile(compute, 90))
+        assert mode.energy_per_frame_j == float(np.mean(compute)) * cfg.watts_per_core_w
     for fig in ("test-error-delay.png", "test-compute-cdf.png"):
         assert (out.parent / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

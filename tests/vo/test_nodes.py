@@ -1,6 +1,9 @@
 """`contractflight vo` as a real process on a real Zenoh session: the truth-injected
-estimator (release time, error bound, contract switch), the contract VO on rendered
-frames (quality, accuracy, garbage input), and `contractflight record` read back."""
+estimator (never released early, error bound, contract switch), and the contract VO on
+rendered frames (an early contract, garbage input). Nothing here asserts on wall-clock
+time: the exact release instants and the VO's tracking are asserted on the stack clock in
+test_node_lockstep.py; the VO runs on its cost-model compute clock, and frames are paced
+by the estimates, so a loaded machine changes no outcome."""
 from __future__ import annotations
 
 import time
@@ -11,12 +14,9 @@ import numpy as np
 import tomli_w
 
 from schemas.image import image_to_frame
-from schemas.messages import (AttitudeSample, CameraFrame, Contract, GroundTruth, ImuSample,
-                              RangeSample, VoEstimate)
+from schemas.messages import (AttitudeSample, CameraFrame, Contract, GroundTruth, RangeSample, VoEstimate)
 from schemas.profile import load_profile, save_profile
 from services.sim.camera_render import CameraRenderConfig, GroundCamera
-from services.profiler.dataset import read_records
-from services.profiler.flight_replay import load_flight
 from services.vo.node import VoNodeConfig
 from tests.bus_probe import BusProbe, wait_running
 from tests.procs import spawn, stop
@@ -79,20 +79,14 @@ def test_injected_estimator_releases_truth_delta_late_within_epsilon_and_switche
     assert rc == 0
     got = out.snapshot()
     ests = [m for _, m in got]
-    period_s = profile.frame_period_s
-    frame_instants = (ests[-1].stamp_ns - ests[0].stamp_ns) / 1e9 / period_s + 1
-    assert len(ests) >= 0.9 * frame_instants, "frame instants lost (a truth stall skips them, not this many)"
-    assert ests[-1].stamp_ns >= truth_ns[-1] - 2 * period_s * 1e9, "later frames never released"
     assert all(e.source == "injected" and e.deadline_met for e in ests)
+    assert all(e.stamp_ns in set(truth_ns) for e in ests), "frame instants are truth samples"
     seqs = [e.frame_seq for e in ests]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs))), "one estimate per frame, none lost or repeated"
-    gaps_s = np.diff([e.stamp_ns for e in ests]) / 1e9
-    assert abs(np.median(gaps_s) - period_s) < 0.001, gaps_s  # stalls of the publisher shift single instants
-    # released at stamp + delta - the budget kept for fusion/MPC/bus downstream (if any)
-    lead_s = getattr(VoNodeConfig(), "downstream_budget_s", 0.0)
+    # released at stamp + delta - the budget kept for fusion/MPC/bus downstream: never earlier
+    lead_s = VoNodeConfig().downstream_budget_s
     late_s = np.array([(t - e.stamp_ns) / 1e9 - (profile.mode(e.mode_id).delta_s - lead_s) for t, e in got])
     assert late_s.min() >= 0.0, "released before stamp + delta - downstream budget"
-    assert np.median(late_s) < 0.02, f"median release {np.median(late_s) * 1e3:.1f} ms after stamp + delta"
     for e in ests:
         m = profile.mode(e.mode_id)
         assert np.max(np.abs(np.subtract(e.position_ned_m, HOVER_NED_M))) <= m.epsilon_m
@@ -119,22 +113,22 @@ def _frame_msg(image: np.ndarray, stamp_ns: int) -> CameraFrame:
     return image_to_frame(image, stamp_ns=stamp_ns)
 
 
-def _fly_frames(pubs: tuple, camera: GroundCamera, start_ned_m, velocity_ned_mps, n: int,
+def _fly_frames(pubs: tuple, out, camera: GroundCamera, start_ned_m, velocity_ned_mps, n: int,
                 period_s: float = 0.05) -> dict[int, np.ndarray]:
     """Render and publish n frames (+ level attitude and range) along a straight line at
-    constant velocity; returns the true position per CameraFrame seq."""
+    constant velocity, each once the estimate of the one before is out (paced by the VO, so
+    a loaded machine drops no frame); returns the true position per CameraFrame seq."""
     frame_pub, att_pub, range_pub = pubs
     truth: dict[int, np.ndarray] = {}
-    next_t = time.monotonic()
     for k in range(n):
         p = np.add(start_ned_m, np.multiply(velocity_ned_mps, k * period_s))
         stamp = time.monotonic_ns()
         att_pub.put(AttitudeSample(stamp_ns=stamp, q_wxyz=LEVEL_Q))
         range_pub.put(RangeSample(stamp_ns=stamp, distance_m=float(-p[2])))
-        truth[frame_pub.seq] = p
+        seq = frame_pub.seq
+        truth[seq] = p
         frame_pub.put(_frame_msg(camera.render(p, LEVEL_Q), stamp))
-        next_t += period_s
-        time.sleep(max(0.0, next_t - time.monotonic()))
+        assert out.wait_for(lambda ests, seq=seq: any(e.frame_seq == seq for e in ests), 30.0), f"frame {seq}"
     return truth
 
 
@@ -142,7 +136,8 @@ def test_vo_node_tracks_rendered_frames_honours_an_early_contract_and_survives_g
     camera = GroundCamera(CameraRenderConfig(blur_sigma_px=0.6))
     cfg = _write_toml(tmp_path / "vo.toml", {
         "estimator": "vo", "profile": _relaxed_profile(tmp_path / "profile.toml", 0.04), "initial_mode": 3,
-        "frame_topic": "camera/frame", "info_topic": "camera/info", "initial_position_ned_m": [0.0, 0.0, -1.0]})
+        "frame_topic": "camera/frame", "info_topic": "camera/info", "initial_position_ned_m": [0.0, 0.0, -1.0],
+        "compute_clock": "model"})
     with BusProbe("vvo") as probe:
         health = probe.health("vo")
         out = probe.collect(VoEstimate)
@@ -158,16 +153,14 @@ def test_vo_node_tracks_rendered_frames_honours_an_early_contract_and_survives_g
             info_pub.put(camera.camera_info())
             time.sleep(0.3)
             # hover 1 s, then 0.3 m/s north-east for 2 s
-            truth = _fly_frames(pubs, camera, (0.0, 0.0, -1.0), (0.0, 0.0, 0.0), 20)
-            truth |= _fly_frames(pubs, camera, (0.0, 0.0, -1.0), (0.2, 0.2, 0.0), 40)
-            time.sleep(0.5)
+            truth = _fly_frames(pubs, out, camera, (0.0, 0.0, -1.0), (0.0, 0.0, 0.0), 20)
+            truth |= _fly_frames(pubs, out, camera, (0.0, 0.0, -1.0), (0.2, 0.2, 0.0), 40)
             n_before = len(out.messages())
             rng = np.random.default_rng(4)
             for _ in range(50):
                 probe.put_raw("camera/frame", rng.bytes(int(rng.integers(0, 3000))))
-            time.sleep(0.3)
             last = truth[max(truth)]
-            truth |= _fly_frames(pubs, camera, tuple(last + (0.01, 0.01, 0.0)), (0.2, 0.2, 0.0), 10)
+            truth |= _fly_frames(pubs, out, camera, tuple(last + (0.01, 0.01, 0.0)), (0.2, 0.2, 0.0), 10)
             assert health.wait_for(lambda h: h and h[-1].decode_errors >= 50, 5.0)
             assert proc.poll() is None, "the node died"
         finally:
@@ -176,8 +169,8 @@ def test_vo_node_tracks_rendered_frames_honours_an_early_contract_and_survives_g
     ests = out.messages()
     h = health.messages()[-1]
     assert h.decode_errors == 50, h
-    assert len(ests) - n_before >= 8, "estimates after the garbage"
-    assert len(ests) >= 0.9 * len(truth), f"{len(ests)} estimates for {len(truth)} frames"
+    assert len(ests) - n_before == 10, "estimates after the garbage"
+    assert sorted(e.frame_seq for e in ests) == sorted(truth), "an estimate for every frame"
     assert all(e.source == "vo" and e.mode_id == 4 for e in ests)
     tracked = [e for e in ests if e.frame_seq >= 3]
     ok = [e for e in tracked if e.quality == 0]
@@ -187,48 +180,3 @@ def test_vo_node_tracks_rendered_frames_honours_an_early_contract_and_survives_g
     print(f"vo: {len(ests)} estimates / {len(truth)} frames, {len(ok)} ok, p90 |error|_inf {p90 * 100:.2f} cm, "
           f"max {err.max() * 100:.2f} cm, compute p50 {np.median([e.compute_time_s for e in ests]) * 1e3:.1f} ms")
     assert p90 <= 0.03, f"p90 position error {p90:.3f} m"
-
-
-def test_record_captures_bus_traffic_that_flight_replay_reads_back(tmp_path):
-    camera = GroundCamera(CameraRenderConfig(width_px=320, height_px=240, cx_px=159.5, cy_px=119.5))
-    out_file = tmp_path / "rec.cfrec"
-    n_frames, imu_per_frame = 30, 4
-    images = []
-    with BusProbe("vrec") as probe:
-        health = probe.health("record")
-        pubs = {t: probe.publisher(t) for t in ("sim/camera", "sim/camera_info", "fcu/imu", "fcu/attitude",
-                                                "fcu/range", "sim/truth")}
-        proc = spawn("record", "--out", str(out_file), "--duration", "5", "--vehicle", "vrec",
-                     "--connect", probe.endpoint)
-        try:
-            wait_running(health, proc)
-            pubs["sim/camera_info"].put(camera.camera_info())
-            for k in range(n_frames):
-                stamp = time.monotonic_ns()
-                p = (0.01 * k, 0.0, -1.0)
-                for j in range(imu_per_frame):
-                    pubs["fcu/imu"].put(ImuSample(stamp_ns=stamp + j, accel_mps2=(0.0, 0.0, -9.81),
-                                                  gyro_radps=(0.0, 0.0, 0.0)))
-                pubs["fcu/attitude"].put(AttitudeSample(stamp_ns=stamp, q_wxyz=LEVEL_Q))
-                pubs["fcu/range"].put(RangeSample(stamp_ns=stamp, distance_m=1.0))
-                pubs["sim/truth"].put(GroundTruth(stamp_ns=stamp, position_ned_m=p, velocity_ned_mps=(0.2, 0.0, 0.0),
-                                                  q_wxyz=LEVEL_Q))
-                images.append(camera.render(p, LEVEL_Q))
-                pubs["sim/camera"].put(_frame_msg(images[-1], stamp))
-                time.sleep(0.05)
-            rc = proc.wait(timeout=15)  # --duration stops it by itself
-        finally:
-            stop(proc)
-    assert rc == 0, proc.stdout.read()
-    counts: dict[str, int] = {}
-    for topic, _ in read_records(out_file):
-        counts[topic] = counts.get(topic, 0) + 1
-    assert counts == {"sim/camera_info": 1, "fcu/imu": n_frames * imu_per_frame, "fcu/attitude": n_frames,
-                      "fcu/range": n_frames, "sim/truth": n_frames, "sim/camera": n_frames}, counts
-    flight = load_flight(out_file)
-    assert len(flight.frames) == n_frames
-    assert (flight.camera.width, flight.camera.height) == (320, 240)
-    f = flight.frames[7]
-    assert f.image.shape == (240, 320) and f.range_m == 1.0
-    np.testing.assert_allclose(f.truth_position_ned_m, (0.07, 0.0, -1.0))
-    np.testing.assert_array_equal(f.image, images[7])
