@@ -5,7 +5,7 @@ VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 
-.PHONY: demo test lint bench install clean
+.PHONY: demo test lint bench install clean wheel image test-containers
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -28,6 +28,32 @@ lint: $(STAMP)
 # test: lint first (a lint failure stops here), then the suite (README, "What make test runs").
 test: lint
 	$(BIN)/python -m pytest -q
+
+# Containers (README, "Containers"; docs/containers.md). wheel: the project's wheel and every
+# dependency's in build/wheelhouse (from pip's index or cache; the dependencies again only
+# when pyproject.toml changes). image: deploy/Containerfile built from that wheelhouse on a
+# local Debian base when no registry answers (deploy/image.sh). CONTAINERS_CONF: podman
+# settings this kind of host needs (runc; no default ulimits), unless you set your own.
+WHEELHOUSE := build/wheelhouse
+export CONTAINERS_CONF ?= $(CURDIR)/deploy/containers.conf
+
+$(WHEELHOUSE)/.deps: pyproject.toml | $(BIN)/python
+	rm -rf $(WHEELHOUSE) build/lib
+	$(BIN)/python -m pip wheel --quiet -w $(WHEELHOUSE) .
+	touch $@
+
+wheel: $(WHEELHOUSE)/.deps
+	rm -rf build/lib $(WHEELHOUSE)/contractflight-*.whl
+	$(BIN)/python -m pip wheel --quiet --no-deps -w $(WHEELHOUSE) .
+
+image: wheel
+	WHEELHOUSE=$(WHEELHOUSE) deploy/image.sh
+
+# test-containers: the stack as containers (tests/containers, which build the image with
+# `make image` first); `make test` runs the same tests when podman is installed and skips
+# them, saying why, when not.
+test-containers: $(STAMP)
+	$(BIN)/python -m pytest -q -m containers tests/containers
 
 bench: $(STAMP)
 	$(BIN)/python -m tests.bench.run --out BENCHMARKS.md
