@@ -7,8 +7,9 @@ REQUEST_AUTOPILOT_CAPABILITIES; every command gets a COMMAND_ACK, unknown ones
 UNSUPPORTED), SET_MODE, SET_ATTITUDE_TARGET (type_mask: bits 0-2 ignore body rates,
 bit 5 thrust_body given, bit 6 ignore thrust, bit 7 ignore attitude), PARAM_REQUEST_LIST /
 PARAM_REQUEST_READ / PARAM_SET, TIMESYNC (tc1 = 0 requests get tc1 = our time in ns),
-REQUEST_DATA_STREAM (ArduPilot only). Telemetry streams are per peer, rates from
-mavlink_telemetry.DEFAULT_RATES_HZ until SET_MESSAGE_INTERVAL changes them.
+REQUEST_DATA_STREAM (ArduPilot only). Telemetry streams are per peer
+(mavlink_streams.StreamSchedule), rates from mavlink_telemetry.DEFAULT_RATES_HZ until
+SET_MESSAGE_INTERVAL changes them.
 Signing (MAVLink 2): with a key every outgoing message is signed and incoming unsigned
 or badly signed messages are dropped (only RADIO_STATUS may come unsigned), counted in
 ``rejected_unsigned``. Undecodable bytes are dropped and counted in ``bad_data``.
@@ -34,6 +35,7 @@ from schemas.mavlink_protocol import (
 )
 from services.runtime.ratelog import RateLimitedLog
 from services.sim import mavlink_telemetry as tel
+from services.sim.mavlink_streams import StreamSchedule
 from services.sim.simulator import Simulator
 
 log = logging.getLogger(__name__)
@@ -55,13 +57,6 @@ class EndpointConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     component_id: int = 1
     signing_key: str = ""
     signing_link_id: int = 0
-
-
-class _PeerStreams(msgspec.Struct):
-    """Per-peer telemetry schedule: msg id -> interval [ns] and next due time [ns]."""
-
-    interval_ns: dict[int, int]
-    due_ns: dict[int, int]
 
 
 class MavlinkEndpoint:
@@ -99,9 +94,7 @@ class MavlinkEndpoint:
                 p.signing.timestamp = int((time.time() - SIGNING_EPOCH_S) * 1e5)
                 p.signing.allow_unsigned_callback = lambda _m, msg_id: msg_id == mav.MAVLINK_MSG_ID_RADIO_STATUS
             peer.parser = p
-            now = self.sim.now_ns
-            iv = {k: int(1e9 / hz) for k, hz in tel.DEFAULT_RATES_HZ.items()}
-            peer.state = _PeerStreams(interval_ns=iv, due_ns={k: now for k in iv})
+            peer.state = StreamSchedule(tel.DEFAULT_RATES_HZ, self.sim.now_ns)
         return peer.parser
 
     def _reply(self, lp: tuple, msg) -> None:
@@ -226,8 +219,7 @@ class MavlinkEndpoint:
         elif cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
             return self._set_interval(lp[1], int(p[0]), p[1]), ""
         elif cmd == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
-            iv = lp[1].state.interval_ns.get(int(p[0]), -1) if lp[1].state else -1
-            us = -1 if iv < 0 else iv // 1000
+            us = lp[1].state.interval_us(int(p[0])) if lp[1].state else -1
             self._reply(lp, mav.MAVLink_message_interval_message(int(p[0]), us))
             return mav.MAV_RESULT_ACCEPTED, ""
         elif cmd == mav.MAV_CMD_REQUEST_MESSAGE:
@@ -252,16 +244,9 @@ class MavlinkEndpoint:
     # -- streams --------------------------------------------------------------------------------
     def _set_interval(self, peer, msg_id: int, interval_us: float) -> int:
         """MAV_CMD_SET_MESSAGE_INTERVAL: -1 stop, 0 default, > 0 the interval [us]."""
-        st = peer.state
-        if msg_id not in tel.BUILDERS or st is None:
+        if msg_id not in tel.BUILDERS or peer.state is None:
             return mav.MAV_RESULT_UNSUPPORTED
-        if interval_us < 0:
-            st.interval_ns.pop(msg_id, None)
-        elif interval_us == 0:
-            st.interval_ns[msg_id] = int(1e9 / tel.DEFAULT_RATES_HZ[msg_id])
-        else:
-            st.interval_ns[msg_id] = max(int(interval_us * 1000), 1_000_000)  # at most 1 kHz
-        st.due_ns[msg_id] = self.sim.now_ns
+        peer.state.set_interval(msg_id, interval_us, self.sim.now_ns)
         return mav.MAV_RESULT_ACCEPTED
 
     def _request_message(self, lp, msg_id: int) -> int:
@@ -299,11 +284,7 @@ class MavlinkEndpoint:
         for link in self.links:
             for peer in link.peers():
                 self._parser(peer)
-                st = peer.state
-                for msg_id, iv in st.interval_ns.items():
-                    if now < st.due_ns.get(msg_id, now):
-                        continue
-                    st.due_ns[msg_id] = max(st.due_ns.get(msg_id, now) + iv, now - iv)
+                for msg_id in peer.state.take_due(now):
                     if msg_id not in cache:
                         cache[msg_id] = tel.BUILDERS[msg_id](self.sim)
                     self._send(link, peer, cache[msg_id])
@@ -328,10 +309,9 @@ class MavlinkEndpoint:
         for link in self.links:
             for peer in link.peers():
                 self._parser(peer)
-                st = peer.state
-                for msg_id in st.interval_ns:
-                    t = st.due_ns.get(msg_id, self.sim.now_ns)
-                    due = t if due is None or t < due else due
+                t = peer.state.next_due_ns()
+                if t is not None and (due is None or t < due):
+                    due = t
         return due
 
     def _statustext(self, lp, text: str, severity: int) -> None:
