@@ -71,6 +71,11 @@ class Publisher:
         buf[:] = payload
         return buf
 
+    @property
+    def matched(self) -> bool:
+        """True when Zenoh knows of at least one subscriber matching this key."""
+        return bool(self._pub.matching_status.matching)
+
     def undeclare(self) -> None:
         self._pub.undeclare()
 

@@ -53,6 +53,12 @@ class Publisher:
                 counter.drops += 1
                 _ratelog.error(self.key + "/sink", "sink for %s failed: %r", self.key, e)
 
+    @property
+    def matched(self) -> bool:
+        """True when at least one subscription receives this key (a node may skip computing
+        an output nobody reads)."""
+        return bool(self._route.sinks)
+
     def undeclare(self) -> None:
         """Nothing to release in-process."""
 

@@ -42,8 +42,10 @@ def test_a_subscription_made_after_the_publisher_and_wildcards_both_get_messages
     net = LocalNetwork()
     bus = LocalBus(net, "v1")
     pub = bus.publisher(ImuSample)
+    assert not pub.matched
     got: list = []
     bus.subscribe(ImuSample, got.append)
+    assert pub.matched
     everything: list = []
     tap = bus.tap_all(lambda key, m: everything.append(key))
     bus.publisher(RangeSample).put(RangeSample(distance_m=1.0))

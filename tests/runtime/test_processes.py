@@ -167,5 +167,12 @@ def test_the_zenoh_bus_has_the_same_liveliness_methods_as_the_local_one():
         assert seen.get(timeout=20) == ("fusion", True) and watcher.alive() == {"fusion"}
         token.undeclare()
         assert seen.get(timeout=20) == ("fusion", False)
+        pub = Bus(b, "lv").publisher(StateEstimate)
+        assert not pub.matched
+        Bus(a, "lv").subscribe(StateEstimate, lambda m: None)
+        deadline = time.monotonic() + 20
+        while not pub.matched and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert pub.matched
         watcher.close()
         watcher.close()   # a second close does nothing
