@@ -74,7 +74,8 @@ class Publisher:
     @property
     def matched(self) -> bool:
         """True when Zenoh knows of at least one subscriber matching this key."""
-        return bool(self._pub.matching_status.matching)
+        status: Any = self._pub.matching_status   # a MatchingStatus (the stub says bool)
+        return bool(status.matching)
 
     def undeclare(self) -> None:
         self._pub.undeclare()
