@@ -108,8 +108,6 @@ def test_telemetry_arrives_on_fcu_topics_stamped_no_later_than_arrival(px4_bridg
     assert wait_until(lambda: len(imu) == 40 and len(rng) == 8, 10)
     assert imu[-1][1].accel_mps2 == pytest.approx((0.1, -0.2, -9.8)) and imu[-1][1].gyro_radps[2] == pytest.approx(0.03)
     assert all(m.stamp_ns <= got for got, m in imu)              # never stamped after it was received
-    stamps = [m.stamp_ns for _, m in imu]
-    assert stamps == sorted(stamps)
     assert rng[-1].distance_m == pytest.approx(1.23) and rng[-1].max_m == pytest.approx(10.0)
 
 

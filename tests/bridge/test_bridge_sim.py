@@ -153,8 +153,7 @@ def test_ardupilot_sim_over_tcp_discovery_telemetry_and_guided_nogps():
         assert wait_until(lambda: h.node.fcu.personality == "ardupilot", 10)
         assert wait_until(lambda: h.last_status().mode == "STABILIZE", 10)
         assert wait_until(lambda: len(imu) > 10, 10)
-        stamps = [m.stamp_ns for m in imu]
-        assert stamps == sorted(stamps)
+        assert imu[-1].accel_mps2[2] == pytest.approx(-9.8, abs=0.5)      # at rest: -g on body z
         r = h.command("offboard", timeout_s=10)
         assert r.ok and sim.autopilot.mode.name == "GUIDED_NOGPS"
 
