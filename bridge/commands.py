@@ -9,8 +9,11 @@ a time: a second one waits in a queue until the first is resolved.
 
 Verbs (the bridge node's command verbs, sent on ``cmd/bridge``):
 arm, disarm (argument "force": MAV_CMD_COMPONENT_ARM_DISARM param2 = 21196), offboard
-(PX4: stream setpoints >= offboard_prestream_s first, then MAV_CMD_DO_SET_MODE OFFBOARD;
-ArduPilot: DO_SET_MODE GUIDED_NOGPS), land (MAV_CMD_NAV_LAND), reset_failsafe.
+(bridge/offboard.py: PX4 streams setpoints >= offboard_prestream_s first, then
+MAV_CMD_DO_SET_MODE OFFBOARD; ArduPilot: DO_SET_MODE GUIDED_NOGPS; answered when the
+HEARTBEAT reports the mode), land (MAV_CMD_NAV_LAND), reset_failsafe. ``refusal`` says
+which the bridge refuses in the present state. Also here: the SET_MESSAGE_INTERVAL and
+safe-mode commands.
 """
 from __future__ import annotations
 
