@@ -82,7 +82,7 @@ def test_lockstep_ardupilot_telemetry_rates_and_stamps_on_the_stack_clock():
         imu, att, rng = (list(got[k]) for k in (ImuSample, AttitudeSample, RangeSample))
         r = _command(stack, "offboard")
         assert r.ok and sim.autopilot.mode.name == "GUIDED_NOGPS"
-    assert abs(len(imu) - 400) <= 1 and abs(len(att) - 200) <= 1 and abs(len(rng) - 40) <= 1   # 200/100/20 Hz
+    assert (len(imu), len(att), len(rng)) == (400, 200, 40)            # 200 / 100 / 20 Hz for 2 s
     for series in (imu, att, rng):
         stamps = [m.stamp_ns for _, m in series]
         assert stamps == sorted(stamps)
