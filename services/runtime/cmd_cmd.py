@@ -12,7 +12,7 @@ import time
 
 from schemas.messages import Command, CommandReply
 from services.runtime.bus import Bus
-from services.runtime.node import add_common_arguments, session_or_exit, stack_or_exit
+from services.runtime.node_cli import add_common_arguments, session_or_exit, stack_or_exit
 
 
 def send_command(bus: Bus, service: str, verb: str, argument: str = "", value: float = 0.0,

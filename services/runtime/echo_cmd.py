@@ -16,7 +16,7 @@ import msgspec
 from schemas.codec import DecodeError, codec_for
 from schemas.messages import Message
 from schemas.topics import TOPICS, match_key
-from services.runtime.node import add_common_arguments, install_signal_handlers, session_or_exit, stack_or_exit
+from services.runtime.node_cli import add_common_arguments, install_signal_handlers, session_or_exit, stack_or_exit
 
 log = logging.getLogger(__name__)
 

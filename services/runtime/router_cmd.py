@@ -12,7 +12,7 @@ import threading
 
 from schemas.stack import StackError, ZenohConfig, load_stack
 from services.runtime.liveliness import LivelinessWatcher
-from services.runtime.node import install_signal_handlers, session_or_exit
+from services.runtime.node_cli import install_signal_handlers, session_or_exit
 
 log = logging.getLogger(__name__)
 

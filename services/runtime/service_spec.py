@@ -14,6 +14,7 @@ import os
 from pathlib import Path
 from typing import Any, NoReturn
 
+from schemas.resources import resolve
 from schemas.stack import ServiceSpec, StackConfig, StackError, load_toml_struct
 from services.runtime.node_cli import build_parser
 from services.runtime.registry import is_node_command, node_argv, node_class
@@ -60,7 +61,8 @@ def resolve_service(spec: ServiceSpec, stack_path: Path | None, extra_args: list
 
 
 def _relative(stack_path: Path | None, path: str) -> Path:
-    return (stack_path.parent if stack_path else Path(".")) / path
+    """``path`` relative to the stack file (schemas.resources: else the shipped copy)."""
+    return resolve((stack_path.parent if stack_path else Path(".")) / path)
 
 
 def check_entries(stack: StackConfig, stack_path: Path | None, known_commands: set[str] | None = None) -> None:

@@ -15,7 +15,7 @@ import time
 from schemas.codec import DecodeError, codec_for
 from schemas.messages import Health
 from services.runtime.liveliness import LivelinessWatcher
-from services.runtime.node import add_common_arguments, install_signal_handlers, session_or_exit, stack_or_exit
+from services.runtime.node_cli import add_common_arguments, install_signal_handlers, session_or_exit, stack_or_exit
 
 log = logging.getLogger(__name__)
 _codec = codec_for(Health)
