@@ -24,7 +24,7 @@ from typing import Any
 import msgspec
 
 from schemas.messages import Command, CommandReply
-from schemas.stack import StackConfig, load_stack
+from schemas.stack import StackConfig, StackError, load_stack
 from schemas.topics import Topic
 from services.runtime import mavlink_pipe
 from services.runtime.clock import SteppedClock
@@ -52,6 +52,11 @@ class LockstepStack:
         self.nodes: dict[str, Node] = {}
         configs, args = configs or {}, args or {}
         check_entries(self.stack, self.path)
+        names = {spec.name for spec in self.stack.services}
+        unknown = sorted((set(configs) | set(args)) - names)
+        if unknown:
+            raise StackError(f"{self.path or 'stack'}: overrides for {unknown}: no such service; "
+                             f"services: {sorted(names)}")
         for spec in self.stack.services:
             if not spec.enabled or not is_node_command(spec.command):
                 continue

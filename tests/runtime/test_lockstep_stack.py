@@ -206,5 +206,7 @@ def test_bad_entries_are_stack_errors_naming_file_service_and_field(tmp_path):
         LockstepStack.from_file(_stack_file(tmp_path, entry("f2", command='"fusion"', config='"nope.toml"')))
     with pytest.raises(StackError, match=r"service 'f3': args = \['--bogus'\]: unrecognized arguments"):
         LockstepStack.from_file(_stack_file(tmp_path, entry("f3", command='"fusion"', args='["--bogus"]')))
+    with pytest.raises(StackError, match=r"overrides for \['mcp'\]: no such service"):
+        LockstepStack.from_file(_stack_file(tmp_path), args={"mcp": ["--profile", "x.toml"]})
     with pytest.raises(StackError, match=r"service 'fusion': name = 'fusion': duplicate service name"):
         LockstepStack.from_file(_stack_file(tmp_path, entry("fusion", command='"fusion"')))
