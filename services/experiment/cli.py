@@ -18,11 +18,11 @@ from pathlib import Path
 
 import msgspec
 
+from services.experiment import sensitivity_report
 from services.experiment.config import STACK_FOR_ESTIMATOR, FlightConfig, Setting, default_grid
 from services.experiment.flight import fly, stack_profile
 from services.experiment.report import aggregate, markdown_table, plot_flight, plot_performance
 from services.experiment.sensitivity import SensitivityRun, run_study, study_settings
-from services.experiment import sensitivity_report
 
 
 def run_grid(settings: list[Setting], trajectories: list[str], seeds: list[int], out: Path,

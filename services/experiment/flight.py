@@ -8,7 +8,9 @@ Operator sequence: once fcu/status says the autopilot is connected, ``offboard``
 (its take-off law climbs to the reference's start in takeoff_s); settle_s of hover;
 ``start`` to the MPC node (the reference clock t0 = the first frame stamped at or after
 it); then the scored frames: the first (reference duration + extra_s) / T frames flown
-on the reference. The timing per frame is the stack's own: frame at t_s,k, estimate
+on the reference, or those flown until the bridge fails safe (e.g. a VO that lost track
+for longer than the bridge's stale-setpoint time: the score then names the failsafe).
+The timing per frame is the stack's own: frame at t_s,k, estimate
 released by the estimator service, fusion, MPC, and the bridge's LET scheduler sending
 SET_ATTITUDE_TARGET at apply_at = t_s,k + delta_k to the sim's autopilot over MAVLink.
 """
@@ -16,8 +18,9 @@ from __future__ import annotations
 
 import logging
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import msgspec
 import numpy as np
@@ -58,7 +61,7 @@ def trajectory_file(trajectory: MinJerkTrajectory, directory: Path) -> str:
     waypoints with their velocities, so the node rebuilds exactly these quintics."""
     path = directory / f"{trajectory.name or 'reference'}.toml"
     wps = [{"t_s": float(t), "position_ned_m": [float(v) for v in p], "velocity_ned_mps": [float(v) for v in vel]}
-           for t, p, vel in zip(trajectory.times, trajectory.positions, trajectory.velocities)]
+           for t, p, vel in zip(trajectory.times, trajectory.positions, trajectory.velocities, strict=True)]
     path.write_text(tomli_w.dumps({"name": trajectory.name or "reference", "waypoints": wps}))
     return str(path)
 
@@ -67,8 +70,8 @@ class Flight:
     """Build once per (setting, flight config); ``run()`` flies and scores it. ``taps``:
     extra (topic, callback) observers of the bus (e.g. the profiler's recorder)."""
 
-    def __init__(self, setting: Setting, cfg: FlightConfig, taps: list[Tap] = ()) -> None:
-        self.setting, self.cfg, self.taps = setting, cfg, list(taps)
+    def __init__(self, setting: Setting, cfg: FlightConfig, taps: list[Tap] | None = None) -> None:
+        self.setting, self.cfg, self.taps = setting, cfg, list(taps or [])
         self._dir = tempfile.TemporaryDirectory(prefix="cf-flight-")
         self.trajectory = time_scaled(load_trajectory(cfg.trajectory), cfg.time_scale)
         base, mpc_args = service_setup(cfg.stack, "mpc")
@@ -113,7 +116,12 @@ class Flight:
         self._command(stack, "mpc", "start")
         n = self.n_scored
         delta_max_s = max(m.delta_s for m in self.profile.modes)
-        stack.run_for((n + 1) * period_s + delta_max_s + period_s, stop=lambda: self.recorder.reference_frames >= n)
+        rec = self.recorder
+        stack.run_for((n + 1) * period_s + delta_max_s + period_s,
+                      stop=lambda: rec.reference_frames >= n or bool(rec.failsafe()))
+        if rec.failsafe():
+            log.warning("%s: the bridge failed safe (%s) after %d of %d scored frames", self.setting.label,
+                        rec.failsafe(), rec.reference_frames, n)
         # the last scored frame's setpoint still acts until apply_at: run to it
         stack.run_for(delta_max_s)
 
@@ -133,12 +141,12 @@ class Flight:
         c, rec = self.mpc_cfg, self.recorder
         q = np.r_[c.cost.q_pos, c.cost.q_vel]
         self.log = lg = rec.scored(self.n_scored, self.trajectory, q)
-        self.t0_ns = rec.reference_start_ns()
+        self.t0_ns = t0 = rec.reference_start_ns() or 0
         a = lg.arrays()
         modes, period_s = self.profile.modes, self.profile.frame_period_s
         pos_err = np.linalg.norm(a["x_true"][:, :3] - a["x_ref"][:, :3], axis=1)
-        late, late_scored = rec.late_since(self.t0_ns)
-        vo = rec.vo_since(self.t0_ns)
+        late, late_scored = rec.late_since(t0)
+        vo = rec.vo_since(t0)
         return FlightScore(
             label=self.setting.label, trajectory=self.trajectory.name or self.cfg.trajectory,
             seed=self.cfg.seed, steps=len(a["t_s"]), duration_s=len(a["t_s"]) * period_s,
@@ -150,7 +158,8 @@ class Flight:
             fallbacks=int(sum(f != "" for f in a["fallback"])),
             infeasible=int(sum(f in ("shifted", "feedback") for f in a["fallback"])),
             late=late, mean_solve_ms=float(np.mean(a["solve_ms"])),
-            estimator=vo[0].source if vo else "", late_scored=late_scored, **vo_figures(vo))
+            estimator=vo[0].source if vo else "", late_scored=late_scored, failsafe=rec.failsafe(),
+            **vo_figures(vo))
 
 
 def _seeded(stack_path: str, seed: int) -> dict[str, Any]:

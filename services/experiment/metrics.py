@@ -19,7 +19,9 @@ class FlightScore(msgspec.Struct, kw_only=True):
     vo_degraded / vo_lost: estimates flagged DEGRADED / LOST (LOST ones are not fused);
     deadline_missed: frames whose compute time exceeded delta_k (each one a setpoint
     applied late: a contract violation); vo_compute_p50_ms / vo_compute_max_ms: the VO's
-    measured compute time [ms]; late_scored: setpoints applied late in the scored frames."""
+    measured compute time [ms]; late_scored: setpoints applied late in the scored frames.
+    failsafe: the bridge's failsafe reason when it ended the flight early ("" = none;
+    steps then counts the frames flown on the reference before it)."""
 
     label: str
     trajectory: str
@@ -43,6 +45,7 @@ class FlightScore(msgspec.Struct, kw_only=True):
     late_scored: int = 0
     vo_compute_p50_ms: float = 0.0
     vo_compute_max_ms: float = 0.0
+    failsafe: str = ""
 
 
 #: FlightScore fields measured on the wall clock (MPC solve time, VO compute time): they

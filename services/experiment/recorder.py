@@ -8,8 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from schemas.messages import (AttitudeSetpoint, ControllerStatus, GroundTruth, StateEstimate, VehicleStatus,
-                              VoEstimate)
+from schemas.messages import AttitudeSetpoint, ControllerStatus, GroundTruth, StateEstimate, VehicleStatus, VoEstimate
 from services.mpc.phases import TAKEOFF_FLAG
 from services.mpc.reference import MinJerkTrajectory
 
@@ -64,12 +63,17 @@ class FlightRecorder:
         ks = [k for k, s in self.status.items() if TAKEOFF_FLAG not in s.flags]
         return self.status[min(ks)].stamp_ns if ks else None
 
+    def failsafe(self) -> str:
+        """The bridge's failsafe reason ("" while none is active)."""
+        return self.fcu[-1].failsafe if self.fcu else ""
+
     def scored(self, n: int, trajectory: MinJerkTrajectory, q_diag: np.ndarray) -> FlightLog:
-        """The first n frames flown on the reference; u_k is the previous input for a frame
+        """The first n frames flown on the reference (fewer when the bridge failed safe
+        before: then the MPC's setpoints no longer fly the vehicle); u_k is the previous input for a frame
         the MPC sent none for (a NaN estimate: the bridge kept the last one)."""
         ks = sorted(k for k, s in self.status.items() if TAKEOFF_FLAG not in s.flags)[:n]
-        if len(ks) < n:
-            raise RuntimeError(f"only {len(ks)} of {n} frames were flown on the reference")
+        if not ks:
+            raise RuntimeError("no frame was flown on the reference")
         t0 = self.status[ks[0]].stamp_ns
         lg, u_prev = FlightLog(), np.zeros(3)
         for k in ks:

@@ -52,7 +52,7 @@ def markdown_table(agg: dict[tuple[str, str], dict], trajectory: str) -> str:
         return ""
     vo = [c for c in VO_COLUMNS if any(v.get("vo") for _, v in rows)]
     modes = sorted(rows[0][1]["modes"])
-    best_base = min((v["j_true"] for l, v in rows if l.startswith(("fixed_rmpc", "classical"))), default=None)
+    best_base = min((v["j_true"] for label, v in rows if label.startswith(("fixed_rmpc", "classical"))), default=None)
     head = ("| setting | J_true | ± | vs best baseline | energy (J) | rms err (m) | max err (m) | "
             + " | ".join(f"mode {m}" for m in modes) + " | X/U viol. | fallbacks |"
             + "".join(f" {h} |" for h, _, _ in vo))

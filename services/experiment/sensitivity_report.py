@@ -57,7 +57,7 @@ def per_seed(settings: dict[str, list[SensitivityRun]], label: str, base_label: 
 def main_mode(rs: list[SensitivityRun]) -> str:
     """The mode a setting spent most time in, with that fraction (mean over seeds): 'm3 1.00'."""
     frac = {m: float(np.mean([r.score.mode_fraction[m] for r in rs])) for m in rs[0].score.mode_fraction}
-    m = max(frac, key=frac.get)
+    m = max(frac, key=lambda mode: frac[mode])
     return f"m{m} {frac[m]:.2f}"
 
 

@@ -37,7 +37,8 @@ class MpcNode(Node):
         self.u_prev = np.zeros(3)
         self.mode_k = self.config.initial_mode
         self.last_frame = -1
-        self._blind_timer = False
+        self._gap_timer = False
+        self._fresh = False   # a frame estimate came since the last gap_tick
         self.pub_sp = self.publisher(AttitudeSetpoint)
         self.pub_contract = self.publisher(Contract)
         self.pub_status = self.publisher(ControllerStatus)
@@ -46,9 +47,9 @@ class MpcNode(Node):
     def on_command(self, cmd: Command) -> tuple[bool, str] | None:
         if cmd.verb == "takeoff":
             ok, text = self.phases.command_takeoff(cmd.value)
-            if ok and not self._blind_timer:
-                self._blind_timer = True
-                self.every(self.profile.frame_period_s, self.blind_tick)
+            if ok and not self._gap_timer:
+                self._gap_timer = True
+                self.every(self.profile.frame_period_s, self.gap_tick)
             return ok, text
         if cmd.verb == "start":
             return self.phases.command_start(self.clock.now_ns())
@@ -60,6 +61,7 @@ class MpcNode(Node):
                                  msg.kind, msg.frame_seq, self.last_frame)
             return
         self.last_frame = msg.frame_seq
+        self._fresh = True
         x_hat = np.array(msg.position_ned_m + msg.velocity_ned_mps, float)
         mode_k = msg.mode_id if msg.mode_id in {m.id for m in self.core.modes} else self.mode_k
         phase = self.phases.on_frame(msg.stamp_ns, x_hat)
@@ -85,14 +87,16 @@ class MpcNode(Node):
         self.pub_contract.put(contract)
         self.pub_status.put(status)
 
-    def blind_tick(self, now_ns: int) -> None:
-        """Every frame period while taking off with no estimate yet: the take-off law's blind
-        climb (level, above hover thrust), applied one delta later like every setpoint."""
-        if not self.phases.blind:
+    def gap_tick(self, now_ns: int) -> None:
+        """Every frame period of a take-off in which no estimate came: the take-off law without
+        an estimate (level; a blind climb before the first fix, hover thrust after a loss),
+        applied one delta later like every setpoint."""
+        fresh, self._fresh = self._fresh, False
+        if fresh or self.phases.phase != TAKEOFF:
             return
+        self.last_frame += 1   # this frame's estimate did not come: its setpoint is this one
         u = self.phases.takeoff_u(now_ns, np.full(6, np.nan))
-        sp, _, _ = takeoff_messages(self.profile, self.config.controller, u, now_ns, self.last_frame + 1,
-                                    self.mode_k)
+        sp, _, _ = takeoff_messages(self.profile, self.config.controller, u, now_ns, self.last_frame, self.mode_k)
         self.pub_sp.put(sp)
         self.u_prev = u
 

@@ -13,7 +13,9 @@ then on.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import msgspec
 import numpy as np
@@ -32,9 +34,10 @@ class SitlFlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True)
     """duration_s: reference length [s]; segment_s: (min, max) time between waypoints [s];
     mean_speed_mps: (min, max) mean speed of a segment [m/s] (a min-jerk peak is 1.875x:
     the hourglass's diagonals peak at 1.4 m/s); half_side_m: waypoints within
-    +-half_side_m north/east [m]; altitude_m: (min, max) waypoint height [m]; min_altitude_m: record once the vehicle is this high [m] (a
-    camera on the ground sees a blank mat). setting: the controller. stack: the lockstep
-    stack flown (RECORD_STACK: the truth-injected estimator, the paper's Table I profile)."""
+    +-half_side_m north/east [m]; altitude_m: (min, max) waypoint height [m];
+    min_altitude_m: record once the vehicle is this high [m] (a camera on the ground sees
+    a blank mat). setting: the controller. stack: the lockstep stack flown (RECORD_STACK:
+    the truth-injected estimator, the paper's Table I profile)."""
 
     duration_s: float = 16.0
     segment_s: tuple[float, float] = (1.6, 3.0)
@@ -59,7 +62,7 @@ def random_reference(config: SitlFlightConfig, rng: np.random.Generator, name: s
         step *= rng.uniform(*config.mean_speed_mps) * dt / np.linalg.norm(step)
         pts.append(np.clip(pts[-1] + step, [-h, -h, -a_hi], [h, h, -a_lo]))
         times.append(t)
-    wps = [{"t_s": float(ti), "position_ned_m": [float(v) for v in p]} for ti, p in zip(times, pts)]
+    wps = [{"t_s": float(ti), "position_ned_m": [float(v) for v in p]} for ti, p in zip(times, pts, strict=True)]
     for i in (0, -1):
         wps[i]["velocity_ned_mps"] = [0.0, 0.0, 0.0]
     return {"name": name, "waypoints": wps}
@@ -77,7 +80,7 @@ class DatasetRecorder:
         self._range: RangeSample | None = None
         self._last_range_ns = -1
 
-    def taps(self) -> list[tuple[type | str, object]]:
+    def taps(self) -> list[tuple[Any, Callable[[Any], None]]]:
         """(topic, callback) pairs for Flight(taps=...)."""
         return [("sim/camera_info", self.on_info), (GroundTruth, self.on_truth), (RangeSample, self.on_range),
                 (ImuSample, self.on_imu), ("sim/camera", self.on_frame)]

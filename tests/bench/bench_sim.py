@@ -1,16 +1,26 @@
-"""Sim benchmarks (issue 3): lockstep real-time factor of the whole simulated vehicle
-(physics 500 Hz RK4, attitude loop 250 Hz, IMU 250 Hz, range 20 Hz, a 20 Hz setpoint
-client) with the downward camera on and off; render time per frame; and the cost of one
-physics step on plain floats against the same RK4 written on numpy arrays (reference)."""
+"""Sim benchmarks: lockstep real-time factor of the whole stack's real nodes (the
+experiment's flight: deploy/stacks/lockstep-injected.toml and lockstep-vo.toml, sim +
+bridge over in-process MAVLink + estimator + fusion + MPC on the in-process bus), with
+where its time goes (cProfile, own time by package); the bare simulated vehicle (physics
+500 Hz RK4, attitude loop 250 Hz, IMU 250 Hz, range 20 Hz, a 20 Hz setpoint client) with
+the downward camera on and off; render time per frame; and the cost of one physics step on
+plain floats against the same RK4 written on numpy arrays (reference). Every real-time
+factor is simulated seconds per wall second of the same run (real time = 1x)."""
 from __future__ import annotations
 
+import cProfile
+import logging
+import pstats
 import time
+from collections import defaultdict
 
 import cv2
 import numpy as np
 
+from services.experiment.config import STACK_FOR_ESTIMATOR, FlightConfig, Setting
+from services.experiment.flight import Flight
 from services.sim.physics import HexrotorPhysics
-from services.sim.simulator import Simulator, SimOptions
+from services.sim.simulator import SimOptions, Simulator
 from services.sim.vehicle import GRAVITY_MPS2, VehicleConfig
 from tests.bench.machine import describe
 from tests.sim.hover_client import hold_command
@@ -18,6 +28,44 @@ from tests.sim.hover_client import hold_command
 SIM_SECONDS = 20.0
 TARGET_RTF_CAMERA = 20.0
 TARGET_RTF_NO_CAMERA = 50.0
+#: issue 9's targets for the lockstep stack (the experiment's flight)
+TARGET_RTF_STACK = {"injected": 50.0, "vo": 25.0}
+#: the flight each stack flies for the figure: RAMPC on the hourglass, take-off included
+STACK_SETTING = Setting(controller="rampc", alpha=0.0)
+
+
+def stack_rtf(stack: str) -> tuple[float, float, float]:
+    """(real-time factor, simulated s, wall s) of one experiment flight of ``stack``."""
+    flight = Flight(STACK_SETTING, FlightConfig(stack=stack))
+    t0 = time.perf_counter()
+    flight.run()
+    wall = time.perf_counter() - t0
+    return flight.sim_seconds / wall, flight.sim_seconds, wall
+
+
+#: source path fragment -> who owns that time (first match wins)
+PACKAGES = (("pymavlink", "pymavlink (MAVLink pack/parse)"), ("services/sim", "sim"), ("bridge/", "bridge"),
+            ("services/fusion", "fusion"), ("filterpy", "fusion"), ("services/mpc", "mpc"), ("osqp", "mpc"),
+            ("services/vo", "vo"), ("services/camera", "camera"), ("services/runtime", "runtime"),
+            ("services/experiment", "experiment"), ("numpy", "numpy (callers above)"))
+
+
+def time_by_package(stack: str) -> list[tuple[str, float]]:
+    """Own (tottime) seconds per package of one profiled flight of ``stack``, largest first;
+    C builtins (cv2, osqp's solve, numpy ufuncs) count under "builtins / C"."""
+    prof = cProfile.Profile()
+    flight = Flight(STACK_SETTING, FlightConfig(stack=stack))
+    prof.enable()
+    flight.run()
+    prof.disable()
+    out: dict[str, float] = defaultdict(float)
+    for (path, _, name), row in pstats.Stats(prof).stats.items():  # type: ignore[attr-defined]
+        where = path if path != "~" else name
+        owner = next((who for frag, who in PACKAGES if frag in where), "builtins / C (cv2, osqp, numpy)"
+                     if path == "~" else "other Python")
+        out[owner] += row[2]
+    return sorted(out.items(), key=lambda kv: -kv[1])
+
 TARGET_RENDER_P50_MS, TARGET_RENDER_P99_MS = 1.0, 5.0
 
 
@@ -31,7 +79,7 @@ def lockstep_rtf(camera: bool) -> tuple[float, Simulator]:
     while sim.now_ns - start < SIM_SECONDS * 1e9:
         t = sim.truth()
         r, p, thr = hold_command(t.position_ned_m, t.velocity_ned_mps, (0.0, 0.0, -1.0), hover)
-        sim.set_attitude_target(r, p, 0.0, thr, apply_at_ns=sim.now_ns + 30_000_000)
+        sim.set_attitude_target(r, p, 0.0, thr)
         sim.step_to(sim.now_ns + 50_000_000)
         sim.drain_imu()
         sim.drain_frames()
@@ -87,7 +135,33 @@ def bare_warp_ms(n: int = 200) -> float:
     return float(np.median(out) * 1e3)
 
 
+def stack_section() -> None:
+    print("Lockstep real-time factor of the stack's real nodes, one experiment flight each (connect, offboard, "
+          "arm, 3 s take-off, 1.5 s hover, the 14 s hourglass + 0.5 s, RAMPC alpha = 0): "
+          f"{', '.join(STACK_FOR_ESTIMATOR.values())}.\n")
+    print("| stack | simulated | wall | real-time factor | target |")
+    print("|---|---|---|---|---|")
+    for kind, stack in STACK_FOR_ESTIMATOR.items():
+        rtf, sim_s, wall_s = stack_rtf(stack)
+        target = TARGET_RTF_STACK[kind]
+        print(f"| {stack} | {sim_s:.1f} s | {wall_s:.1f} s | {rtf:.1f}x | >= {target:.0f}x: "
+              f"{'met' if rtf >= target else 'NOT met'} |")
+    for stack in STACK_FOR_ESTIMATOR.values():
+        rows = time_by_package(stack)
+        total = sum(t for _, t in rows)
+        print(f"\nWhere the time of {stack} goes (cProfile own time, {total:.1f} s profiled):\n")
+        print("| package | share |")
+        print("|---|---|")
+        for who, t in rows[:9]:
+            print(f"| {who} | {100 * t / total:.0f} % |")
+    print()
+
+
 def main() -> None:
+    logging.disable(logging.WARNING)   # the VO flight's late-setpoint warnings are not figures
+    print("## Sim\n")
+    print(f"Machine: {describe()}.\n")
+    stack_section()
     rtf_off, _ = lockstep_rtf(camera=False)
     rtf_on, sim_cam = lockstep_rtf(camera=True)
     render = np.array(sim_cam.render_times_s) * 1e3
@@ -95,10 +169,9 @@ def main() -> None:
     plain_us, numpy_us = physics_step_us()
     warp_ms = bare_warp_ms()
     ok = lambda c: "met" if c else "NOT met"  # noqa: E731
-    print("## Sim\n")
-    print(f"Machine: {describe()}.\n")
-    print(f"Lockstep hover at 1 m for {SIM_SECONDS:.0f} s of simulated time: physics RK4 500 Hz, attitude "
-          "loop 250 Hz, IMU 250 Hz, range 20 Hz, a 20 Hz setpoint client with LET apply_at; camera "
+    print(f"The bare simulated vehicle in lockstep: hover at 1 m for {SIM_SECONDS:.0f} s of simulated time: "
+          "physics RK4 500 Hz, attitude "
+          "loop 250 Hz, IMU 250 Hz, range 20 Hz, a 20 Hz setpoint client; camera "
           f"640x480 at 20 Hz ({len(render)} frames).\n")
     print("| figure | value | reference (same run) | ratio | target |")
     print("|---|---|---|---|---|")

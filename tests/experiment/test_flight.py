@@ -4,10 +4,9 @@ UKF fusion, contract MPC): they track, respect X and U, score correctly, and the
 flight flown twice gives the same score bit for bit."""
 from __future__ import annotations
 
+import msgspec
 import numpy as np
 import pytest
-
-import msgspec
 
 from services.experiment.config import FlightConfig, Setting, default_grid
 from services.experiment.flight import Flight, fly
@@ -36,7 +35,7 @@ def test_j_true_is_equation_eight_on_the_true_state(rampc_flight):
     q = np.array([4, 4, 4, 1, 1, 1.0])  # deploy/mpc.toml [cost]
     r = np.array([4, 4, 0.05])
     manual = sum((x - xr) @ np.diag(q) @ (x - xr) + u @ np.diag(r) @ u
-                 for x, xr, u in zip(a["x_true"], a["x_ref"], a["u"])) / (len(a["t_s"]) * 0.05)
+                 for x, xr, u in zip(a["x_true"], a["x_ref"], a["u"], strict=True)) / (len(a["t_s"]) * 0.05)
     assert score.j_true == pytest.approx(manual, rel=1e-9)
     assert j_true(a["x_true"], a["x_true"], np.zeros_like(a["u"]), q, r, 0.05) == 0.0
 

@@ -1,9 +1,9 @@
 """The whole stack as separate processes in real time, launched by `contractflight up`:
 router, sim (PX4 personality, real MAVLink over UDP), bridge, truth-injected contract
-estimator, UKF fusion and contract MPC over Zenoh. Commands go through `cmd/bridge`.
-It takes off, flies the hourglass near its reference, and when the MPC process is killed
-the bridge fails safe (DESIGN.md §6: level hover, then the autopilot's safe mode, a
-controlled descent) and says so on fcu/status."""
+estimator, UKF fusion and contract MPC over Zenoh. Commands go through `cmd/bridge`
+(offboard, arm) and `cmd/mpc` (takeoff, start). It takes off, flies the hourglass near its
+reference, and when the MPC process is killed the bridge fails safe (DESIGN.md §6: level
+hover, then the autopilot's safe mode, a controlled descent) and says so on fcu/status."""
 from __future__ import annotations
 
 import os
@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from schemas.codec import codec_for
 from schemas.messages import GroundTruth, Health, VehicleStatus
 from schemas.stack import ZenohConfig
 from services.runtime.bus import Bus
@@ -58,10 +57,13 @@ def test_stack_takes_off_tracks_and_fails_safe_when_the_mpc_dies(tmp_path):
             for s in SERVICES:
                 assert watcher.wait_for(s, True, 60), f"{s} did not come up: {watcher.alive()}"
             time.sleep(2.0)
-            for verb in ("offboard", "arm"):
-                reply = send_command(bus, "bridge", verb, timeout_s=20)
+            for service, verb, value in (("bridge", "offboard", 0.0), ("bridge", "arm", 0.0), ("mpc", "takeoff", 2.0)):
+                reply = send_command(bus, service, verb, value=value, timeout_s=20)
                 assert reply is not None and reply.ok, (verb, reply)
-            time.sleep(14.0)  # take off, fly
+            time.sleep(3.0)  # take off to the reference's start, hover
+            reply = send_command(bus, "mpc", "start", timeout_s=20)
+            assert reply is not None and reply.ok, reply
+            time.sleep(11.0)  # fly the hourglass
             alt = -np.array([t.position_ned_m[2] for t in truth[-200:]])
             horizontal = np.array([t.position_ned_m[:2] for t in truth[-200:]])
             assert 0.7 < alt.mean() < 1.3, alt.mean()

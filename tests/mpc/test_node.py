@@ -136,10 +136,9 @@ def test_mpc_node_answers_each_frame_flags_nan_and_exits_on_sigterm(node, profil
         pub.put(_estimate(k, stamp, mode_id))
         status = box.wait(box.status_for(k), 10.0)
         assert status is not None, f"no ControllerStatus for frame {k}"
-        sp = box.wait(lambda b: next((s for s in b.got[AttitudeSetpoint] if s.frame_seq == k),
-                                     None), 2.0)
-        contract = box.wait(lambda b: next((c for c in b.got[Contract]
-                                            if c.from_frame_seq == k + 1), None), 2.0)
+        sp = box.wait(lambda b, k=k: next((s for s in b.got[AttitudeSetpoint] if s.frame_seq == k), None), 2.0)
+        contract = box.wait(lambda b, k=k: next((c for c in b.got[Contract] if c.from_frame_seq == k + 1), None),
+                            2.0)
         assert sp is not None and contract is not None
         assert sp.stamp_ns == stamp and sp.mode_id == mode_id
         assert sp.apply_at_ns == stamp + delta_ns[mode_id]

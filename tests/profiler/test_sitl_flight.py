@@ -9,13 +9,11 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from schemas.messages import CameraFrame, GroundTruth
-from services.experiment.config import FlightConfig, Setting
-from services.experiment.flight import Flight
 from services.profiler.dataset import read_records
 from services.profiler.flight_eval import run_modes_interleaved
 from services.profiler.flight_replay import load_flight
 from services.profiler.profiler import default_knob_grid
-from services.profiler.sitl_flight import DatasetRecorder, SitlFlightConfig, record_sitl_flight
+from services.profiler.sitl_flight import SitlFlightConfig, record_sitl_flight
 from services.vo.vo_config import VoMode
 
 PERIOD_NS = 50_000_000
@@ -59,9 +57,3 @@ def test_sitl_recording_has_the_tilt_of_a_flying_vehicle(sitl_path):
     q = np.array([f.q_wxyz for f in load_flight(sitl_path).frames])
     tilt = np.degrees(Rotation.from_quat(q[:, [1, 2, 3, 0]]).as_euler("ZYX")[:, 1:])
     assert np.abs(tilt).max() > 2.0 and tilt.std(axis=0).min() > 0.3
-
-
-def test_an_observer_cannot_share_the_frames_with_the_real_vo(tmp_path):
-    with pytest.raises(ValueError, match="observer"):
-        Flight(Setting(controller="rampc"), FlightConfig(estimator="vo"),
-               observer=DatasetRecorder(None, 0.6))
