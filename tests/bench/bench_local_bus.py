@@ -20,7 +20,7 @@ from schemas.stack import StackConfig
 from services.runtime.lockstep import LockstepStack
 from services.runtime.node import Node
 
-ROUNDS, N = 7, 20_000
+ROUNDS, N = 15, 20_000
 
 
 def _imu() -> ImuSample:
