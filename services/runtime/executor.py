@@ -76,8 +76,9 @@ class Timer:
 class LockstepExecutor:
     """Deterministic discrete-event executor on a SteppedClock (see the module doc)."""
 
-    def __init__(self, clock: SteppedClock | None = None) -> None:
+    def __init__(self, clock: SteppedClock | None = None, metered: bool = False) -> None:
         self.clock = clock or SteppedClock()
+        self.metered = metered   # nodes' drivers time their callbacks (lockstep_driver.py)
         self._fifo: collections.deque = collections.deque()
         self._timers: list[tuple[int, int, Timer]] = []   # heap of (due_ns, order, timer)
         self._order = itertools.count()

@@ -42,11 +42,11 @@ class LockstepStack:
 
     def __init__(self, stack: StackConfig, stack_path: str | Path | None = None,
                  configs: dict[str, Any] | None = None, args: dict[str, list[str]] | None = None,
-                 check_encoding: bool = False) -> None:
+                 check_encoding: bool = False, metered: bool = False) -> None:
         self.stack = msgspec.structs.replace(stack, clock="lockstep")
         self.path = Path(stack_path) if stack_path else None
         self.clock = SteppedClock()
-        self.executor = LockstepExecutor(self.clock)
+        self.executor = LockstepExecutor(self.clock, metered)
         self.network = LocalNetwork(check_encoding)
         self.bus = LocalBus(self.network, self.stack.vehicle)   # the stack's own: taps, commands
         self.nodes: dict[str, Node] = {}
@@ -68,9 +68,11 @@ class LockstepStack:
 
     @classmethod
     def from_file(cls, path: str | Path, configs: dict[str, Any] | None = None,
-                  args: dict[str, list[str]] | None = None, check_encoding: bool = False) -> LockstepStack:
-        """The stack of a stack file; ``check_encoding`` encodes every message (tests)."""
-        return cls(load_stack(path), path, configs, args, check_encoding)
+                  args: dict[str, list[str]] | None = None, check_encoding: bool = False,
+                  metered: bool = False) -> LockstepStack:
+        """The stack of a stack file; ``check_encoding`` encodes every message (tests);
+        ``metered`` times every node's callbacks (``cost_s``)."""
+        return cls(load_stack(path), path, configs, args, check_encoding, metered)
 
     # ---- lifecycle ----------------------------------------------------------------------
     def add(self, name: str, node: Node) -> None:
@@ -151,6 +153,11 @@ class LockstepStack:
         finally:
             sub.undeclare()
         return got[0] if got else None
+
+    def cost_s(self) -> dict[str, float]:
+        """Wall time spent in each node's callbacks so far [s] (a ``metered`` stack; else 0):
+        where a lockstep run's time goes. A diagnostic, never read by a node."""
+        return {name: getattr(node._driver, "cost_s", 0.0) for name, node in self.nodes.items()}
 
     def callback_errors(self) -> dict[str, int]:
         """Failed callbacks per node (logged and counted by each node, as in a process)."""

@@ -1,8 +1,14 @@
 """The lockstep driver of a Node: its inputs and timers are served by the stack's
 LockstepExecutor (services/runtime/executor.py), on the one thread, in the executor's
-order; Health is an executor timer. ``close`` stops serving this node only."""
+order; Health is an executor timer. ``close`` stops serving this node only.
+
+With ``executor.metered`` every callback of the node is timed (wall clock, perf_counter)
+into ``cost_s``: a diagnostic of where a lockstep run spends its time (LockstepStack's
+``cost_s()``), never an input to any node.
+"""
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -18,15 +24,31 @@ class LockstepDriver:
         self._queues: list[InputQueue] = []
         self._timers: list[Timer] = []
         self.closed = False
+        self.cost_s = 0.0
+        self._metered = executor.metered
+
+    def _timed(self, fn: Callable[[Any], object]) -> Callable[[Any], object]:
+        if not self._metered:
+            return fn
+
+        def timed(arg: Any) -> None:
+            t0 = time.perf_counter()
+            try:
+                fn(arg)
+            finally:
+                self.cost_s += time.perf_counter() - t0
+
+        timed.__name__ = getattr(fn, "__name__", "callback")
+        return timed
 
     def queue(self, callback: Callable[[Any], object], maxlen: int,
               on_drop: Callable[[], None] | None) -> Callable[[Any], object]:
-        q = self.executor.queue(callback, maxlen, on_drop, self.on_error)
+        q = self.executor.queue(self._timed(callback), maxlen, on_drop, self.on_error)
         self._queues.append(q)
         return q.push
 
     def every(self, period_ns: int, fn: Callable[[int], object]) -> None:
-        self._timers.append(self.executor.every(period_ns, fn, self.on_error))
+        self._timers.append(self.executor.every(period_ns, self._timed(fn), self.on_error))
 
     def at(self, t_ns: int, fn: Callable[[int], object]) -> None:
         def once(now_ns: int) -> None:
@@ -34,7 +56,7 @@ class LockstepDriver:
                 fn(now_ns)
 
         once.__name__ = getattr(fn, "__name__", "at")  # errors name the node's callback
-        self.executor.at(t_ns, once, self.on_error)
+        self.executor.at(t_ns, self._timed(once), self.on_error)
 
     def start_health(self, period_s: float, publish: Callable[[], None]) -> None:
         self.every(int(round(period_s * 1e9)), lambda now_ns: publish())

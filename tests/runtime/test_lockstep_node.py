@@ -182,3 +182,25 @@ def test_add_refuses_a_node_on_another_clock():
     stack = LockstepStack(StackConfig())
     with pytest.raises(ValueError, match="clock"):
         stack.add("probe", Probe(stack.stack, None))
+
+
+def test_a_metered_stack_times_each_nodes_callbacks(monkeypatch):
+    """The diagnostic clock is injected: every perf_counter reading is 1 s later, so each
+    callback costs exactly 1 s; an unmetered stack wraps nothing."""
+    import itertools
+
+    import services.runtime.lockstep_driver as driver
+
+    ticks = itertools.count()
+    monkeypatch.setattr(driver.time, "perf_counter", lambda: float(next(ticks)))
+    stack = LockstepStack(StackConfig(vehicle="lt", health_period_s=0.5), metered=True)
+    probe = Probe(stack.stack, None, clock=stack.clock)
+    stack.add("probe", probe)
+    stack.start()
+    stack.run_until(30 * MS)
+    # liveliness (own token), ticks at 10/20/30 ms, each tick's range sample
+    assert stack.cost_s() == {"probe": float(len(probe.seen))} and len(probe.seen) == 7
+    stack.close()
+    plain, _ = _stack()
+    assert plain.cost_s() == {"probe": 0.0} and plain.executor.metered is False
+    plain.close()
