@@ -20,7 +20,7 @@ import msgspec
 
 from services.experiment import sensitivity_report
 from services.experiment.config import STACK_FOR_ESTIMATOR, FlightConfig, Setting, default_grid
-from services.experiment.flight import fly, stack_profile
+from services.experiment.flight import fly, quiet_nodes, stack_profile
 from services.experiment.report import aggregate, markdown_table, plot_flight, plot_performance
 from services.experiment.sensitivity import SensitivityRun, run_study, study_settings
 
@@ -104,6 +104,7 @@ def sensitivity_main(argv: list[str]) -> int:
 
 
 def main(argv: list[str]) -> int:
+    quiet_nodes()
     if argv[:1] == ["sensitivity"]:
         return sensitivity_main(argv[1:])
     p = argparse.ArgumentParser(prog="contractflight experiment", description=__doc__.splitlines()[0],

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from services.experiment.config import FlightConfig, Setting
-from services.experiment.flight import Flight
+from services.experiment.flight import Flight, quiet_nodes
 from services.experiment.report import plot_flight
 
 
@@ -19,6 +19,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("--stack", default=FlightConfig().stack, help="the lockstep stack file flown")
     p.add_argument("--out", default="out/demo", help="where the flight plot goes")
     args = p.parse_args(argv)
+    quiet_nodes()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     print(f"  stack {args.stack}: offboard, arm, take-off, then the reference", flush=True)

@@ -174,6 +174,13 @@ def _seeded(stack_path: str, seed: int) -> dict[str, Any]:
     return out
 
 
+def quiet_nodes() -> None:
+    """The nodes' own INFO lines (discovery, mode changes, fusion counts) at WARNING: in a
+    grid of flights the progress lines are the output."""
+    for name in ("cf", "bridge", "services.sim", "services.runtime", "services.vo", "services.camera"):
+        logging.getLogger(name).setLevel(logging.WARNING)
+
+
 def fly(setting: Setting, cfg: FlightConfig) -> tuple[FlightScore, FlightLog]:
     """Fly one setting; returns its score and log."""
     flight = Flight(setting, cfg)
