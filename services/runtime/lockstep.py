@@ -154,10 +154,14 @@ class LockstepStack:
             sub.undeclare()
         return got[0] if got else None
 
-    def cost_s(self) -> dict[str, float]:
-        """Wall time spent in each node's callbacks so far [s] (a ``metered`` stack; else 0):
-        where a lockstep run's time goes. A diagnostic, never read by a node."""
-        return {name: getattr(node._driver, "cost_s", 0.0) for name, node in self.nodes.items()}
+    def cost_s(self, by_callback: bool = False) -> dict[str, float]:
+        """Wall time spent in each node's callbacks so far [s] (a ``metered`` stack; else 0),
+        per node or per ``node.callback``: where a lockstep run's time goes. A diagnostic,
+        never read by a node."""
+        if not by_callback:
+            return {name: getattr(node._driver, "cost_s", 0.0) for name, node in self.nodes.items()}
+        return {f"{name}.{cb}": t for name, node in self.nodes.items()
+                for cb, t in getattr(node._driver, "costs", {}).items()}
 
     def callback_errors(self) -> dict[str, int]:
         """Failed callbacks per node (logged and counted by each node, as in a process)."""

@@ -24,21 +24,28 @@ class LockstepDriver:
         self._queues: list[InputQueue] = []
         self._timers: list[Timer] = []
         self.closed = False
-        self.cost_s = 0.0
+        self.costs: dict[str, float] = {}   # callback name -> wall time in it [s] (metered)
         self._metered = executor.metered
+
+    @property
+    def cost_s(self) -> float:
+        return sum(self.costs.values())
 
     def _timed(self, fn: Callable[[Any], object]) -> Callable[[Any], object]:
         if not self._metered:
             return fn
+        name = getattr(fn, "__name__", "callback")
+        costs = self.costs
+        costs.setdefault(name, 0.0)
 
         def timed(arg: Any) -> None:
             t0 = time.perf_counter()
             try:
                 fn(arg)
             finally:
-                self.cost_s += time.perf_counter() - t0
+                costs[name] += time.perf_counter() - t0
 
-        timed.__name__ = getattr(fn, "__name__", "callback")
+        timed.__name__ = name
         return timed
 
     def queue(self, callback: Callable[[Any], object], maxlen: int,

@@ -200,6 +200,8 @@ def test_a_metered_stack_times_each_nodes_callbacks(monkeypatch):
     stack.run_until(30 * MS)
     # liveliness (own token), ticks at 10/20/30 ms, each tick's range sample
     assert stack.cost_s() == {"probe": float(len(probe.seen))} and len(probe.seen) == 7
+    detail = stack.cost_s(by_callback=True)
+    assert detail["probe.tick"] == 3.0 and detail["probe.on_range"] == 3.0 and detail["probe.on_imu"] == 0.0
     stack.close()
     plain, _ = _stack()
     assert plain.cost_s() == {"probe": 0.0} and plain.executor.metered is False
