@@ -51,7 +51,7 @@ class LockstepStack:
         self.bus = LocalBus(self.network, self.stack.vehicle)   # the stack's own: taps, commands
         self.nodes: dict[str, Node] = {}
         configs, args = configs or {}, args or {}
-        check_entries(self.stack, self.path)
+        check_entries(self.stack, self.path, cpus=False)
         names = {spec.name for spec in self.stack.services}
         unknown = sorted((set(configs) | set(args)) - names)
         if unknown:

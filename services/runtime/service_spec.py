@@ -65,10 +65,12 @@ def _relative(stack_path: Path | None, path: str) -> Path:
     return resolve((stack_path.parent if stack_path else Path(".")) / path)
 
 
-def check_entries(stack: StackConfig, stack_path: Path | None, known_commands: set[str] | None = None) -> None:
+def check_entries(stack: StackConfig, stack_path: Path | None, known_commands: set[str] | None = None,
+                  cpus: bool = True) -> None:
     """The entries' own fields (StackError on the first fault): unique names, known commands
-    (default: every ``contractflight`` subcommand), CPUs this machine has, the config files
-    of entries that run no Node."""
+    (default: every ``contractflight`` subcommand), CPUs this machine has (``cpus``: not for
+    lockstep, where every node shares one thread), the config files of entries that run no
+    Node."""
     if known_commands is None:
         from services.runtime.cli import COMMANDS
 
@@ -83,7 +85,7 @@ def check_entries(stack: StackConfig, stack_path: Path | None, known_commands: s
         if spec.command not in known_commands:
             raise StackError(f"{where}: command = {spec.command!r}: unknown command; known: "
                              f"{sorted(known_commands)}")
-        bad_cpus = sorted(set(spec.cpus) - usable)
+        bad_cpus = sorted(set(spec.cpus) - usable) if cpus else []
         if bad_cpus:
             raise StackError(f"{where}: cpus = {list(spec.cpus)}: CPU {bad_cpus} not available here "
                              f"(usable: {sorted(usable)})")
