@@ -5,7 +5,7 @@ VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 
-.PHONY: demo test lint bench install clean wheel image test-containers
+.PHONY: demo test lint bench install clean wheel image test-containers test-autopilot
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -54,6 +54,13 @@ image: wheel
 # them, saying why, when not.
 test-containers: $(STAMP)
 	$(BIN)/python -m pytest -q -m containers tests/containers
+
+# test-autopilot: the tests against real PX4 / ArduPilot SITL firmware (tests/autopilot), built
+# outside the repository by deploy/sitl/build-px4.sh and build-ardupilot.sh (deploy/sitl/README.md;
+# CF_PX4_SITL / CF_ARDUPILOT_SITL point elsewhere). `make test` runs them too, or skips them
+# with the reason when a binary is absent.
+test-autopilot: $(STAMP)
+	$(BIN)/python -m pytest -q -m autopilot tests/autopilot
 
 bench: $(STAMP)
 	$(BIN)/python -m tests.bench.run --out BENCHMARKS.md
