@@ -42,9 +42,11 @@ $(WHEELHOUSE)/.deps: pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip wheel --quiet -w $(WHEELHOUSE) .
 	touch $@
 
+# SOURCE_DATE_EPOCH: the wheel's bytes depend on the sources only, so an unchanged tree
+# hits the image's layer cache (keyed on the wheelhouse's sha256).
 wheel: $(WHEELHOUSE)/.deps
 	rm -rf build/lib $(WHEELHOUSE)/contractflight-*.whl
-	$(BIN)/python -m pip wheel --quiet --no-deps -w $(WHEELHOUSE) .
+	SOURCE_DATE_EPOCH=315532800 $(BIN)/python -m pip wheel --quiet --no-deps -w $(WHEELHOUSE) .
 
 image: wheel
 	WHEELHOUSE=$(WHEELHOUSE) deploy/image.sh

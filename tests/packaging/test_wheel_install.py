@@ -20,7 +20,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 #: what the wheel is built from (the rest of the tree is not needed, and not copied)
 SOURCES = ("pyproject.toml", "README.md", "schemas", "services", "bridge", "deploy")
-SKIP = shutil.ignore_patterns("__pycache__", "*.pyc", "*.png", "Containerfile", "Dockerfile", "compose.yaml")
+SKIP = shutil.ignore_patterns("__pycache__", "*.pyc", "*.png", "Containerfile", "compose.yaml", "image.sh")
 
 
 class Installed:
