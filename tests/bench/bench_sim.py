@@ -135,16 +135,17 @@ def bare_warp_ms(n: int = 200) -> float:
     return float(np.median(out) * 1e3)
 
 
-def stack_section() -> None:
+def stack_section(bare_rtf: float) -> None:
     print("Lockstep real-time factor of the stack's real nodes, one experiment flight each (connect, offboard, "
           "arm, 3 s take-off, 1.5 s hover, the 14 s hourglass + 0.5 s, RAMPC alpha = 0): "
-          f"{', '.join(STACK_FOR_ESTIMATOR.values())}.\n")
-    print("| stack | simulated | wall | real-time factor | target |")
-    print("|---|---|---|---|---|")
+          f"{', '.join(STACK_FOR_ESTIMATOR.values())}. Beside it, the bare simulated vehicle's factor of the "
+          f"same run ({bare_rtf:.0f}x, camera off, below): the stack's share of a loaded machine.\n")
+    print("| stack | simulated | wall | real-time factor | bare sim / stack | target |")
+    print("|---|---|---|---|---|---|")
     for kind, stack in STACK_FOR_ESTIMATOR.items():
         rtf, sim_s, wall_s = stack_rtf(stack)
         target = TARGET_RTF_STACK[kind]
-        print(f"| {stack} | {sim_s:.1f} s | {wall_s:.1f} s | {rtf:.1f}x | >= {target:.0f}x: "
+        print(f"| {stack} | {sim_s:.1f} s | {wall_s:.1f} s | {rtf:.1f}x | {bare_rtf / rtf:.1f} | >= {target:.0f}x: "
               f"{'met' if rtf >= target else 'NOT met'} |")
     for stack in STACK_FOR_ESTIMATOR.values():
         rows = time_by_package(stack)
@@ -161,8 +162,8 @@ def main() -> None:
     logging.disable(logging.WARNING)   # the VO flight's late-setpoint warnings are not figures
     print("## Sim\n")
     print(f"Machine: {describe()}.\n")
-    stack_section()
     rtf_off, _ = lockstep_rtf(camera=False)
+    stack_section(rtf_off)
     rtf_on, sim_cam = lockstep_rtf(camera=True)
     render = np.array(sim_cam.render_times_s) * 1e3
     r50, r99 = float(np.percentile(render, 50)), float(np.percentile(render, 99))
