@@ -18,24 +18,43 @@ Fraction = Annotated[float, Meta(ge=0.0, le=1.0)]
 class LinkConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """The MAVLink connection.
 
-    url: pymavlink connection string: ``udpin:0.0.0.0:14540`` (PX4 SITL offboard port),
+    url: connection string: ``udpin:127.0.0.1:14540`` (PX4 SITL offboard port),
     ``udpout:HOST:PORT``, ``tcp:127.0.0.1:5760`` (ArduPilot SITL), ``/dev/ttyACM0:921600``.
     system_id / component_id: ours (MAV_COMP_ID_ONBOARD_COMPUTER = 191).
     signing_key_file: file holding the MAVLink 2 signing key as 64 hex chars (32 bytes; text
     that is not all hex is a passphrase, hashed with SHA-256 as MAVProxy's ``signing setup``
     does; schemas.mavlink_protocol.signing_key); "" = unsigned.
     signing_link_id: our link id in signatures.
+    signing: "auto" (default): a real link (serial, or any address that is not loopback,
+    0.0.0.0 included) must sign, so it needs ``signing_key_file``; loopback and in-process
+    links sign only when a key file is given. "on": always sign. "off": never (a real
+    vehicle then obeys anyone on its link).
     heartbeat_period_s: our HEARTBEAT period [s]. connection_timeout_s: no autopilot
-    HEARTBEAT for this long -> disconnected [s].
+    HEARTBEAT for this long -> disconnected, and a udpin link releases the peer's address
+    (its system/component ids stay locked) [s].
+    px4_gcs_heartbeat: also send a HEARTBEAT of MAV_TYPE_GCS (component 190) to PX4, which
+    sends STATUSTEXT only to links where it has seen a ground station.
+    tlog_path: write a .tlog of the link there ("" = none); an existing file is never
+    overwritten (a numbered name is taken instead); ``{time}`` becomes the UTC start time.
+    gcs_url: ground-station forwarding as MAVROS's gcs_url ("" = none; e.g.
+    ``udpout:127.0.0.1:14550`` or ``udpin:127.0.0.1:14551``; bridge/gcs_forward.py).
+    gcs_allow_while_flying: messages (``SET_ATTITUDE_TARGET``) or commands
+    (``MAV_CMD_NAV_LAND``) the ground station may still send while the stack flies; every
+    other control message, arming and mode change from it is dropped then.
     """
 
-    url: str = "udpin:0.0.0.0:14540"
+    url: str = "udpin:127.0.0.1:14540"
     system_id: Annotated[int, Meta(ge=1, le=255)] = 1
     component_id: Annotated[int, Meta(ge=1, le=255)] = 191
     signing_key_file: str = ""
     signing_link_id: Annotated[int, Meta(ge=0, le=255)] = 1
+    signing: Literal["auto", "on", "off"] = "auto"
     heartbeat_period_s: PosFloat = 1.0
     connection_timeout_s: PosFloat = 3.0
+    px4_gcs_heartbeat: bool = True
+    tlog_path: str = ""
+    gcs_url: str = ""
+    gcs_allow_while_flying: list[str] = msgspec.field(default_factory=list)
 
 
 class SetpointConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):

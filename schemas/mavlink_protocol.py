@@ -8,7 +8,7 @@ Written once here, each with its source:
 - the SET_ATTITUDE_TARGET type_mask bits (MAVLink common.xml ATTITUDE_TARGET_TYPEMASK);
 - ArduCopter's GUID_OPTIONS bit 3 (SetAttitudeTarget_ThrustAsThrust);
 - the hover-thrust and offboard-loss parameters of each autopilot;
-- the MAVLink 2 signing key (32 bytes) from its text.
+- the MAVLink 2 signing key (32 bytes) from its text, and the signing check (signature first).
 
 PX4 custom_mode (px4_custom_mode.h): main mode in bits 16-23, sub mode in bits 24-31;
 DO_SET_MODE takes param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 = main, param3 = sub.
@@ -20,7 +20,7 @@ from __future__ import annotations
 import hashlib
 import os
 import re
-from typing import Literal
+from typing import Any, Literal
 
 os.environ.setdefault("MAVLINK20", "1")  # pymavlink speaks MAVLink 2 from the first byte
 from pymavlink import mavutil  # noqa: E402
@@ -182,3 +182,54 @@ def signing_key(text: str | None = None, *, path: str | None = None) -> bytes:
                                   "(use a passphrase that is not all hex digits instead)")
         return bytes.fromhex(key)
     return hashlib.sha256(key.encode()).digest()
+
+
+#: the signing timestamp's epoch, 2015-01-01 UTC [s since 1970]; its unit is 10 us
+SIGNING_EPOCH_S = 1420070400
+#: a stream not seen before is accepted if its timestamp is at most this far behind ours
+#: (MAVLink signing spec: one minute) [10 us]
+SIGNING_NEW_STREAM_WINDOW = 60 * 100_000
+
+
+def signing_timestamp(unix_s: float) -> int:
+    """The signing timestamp of a wall-clock instant [10 us since SIGNING_EPOCH_S]."""
+    return int((max(unix_s, SIGNING_EPOCH_S) - SIGNING_EPOCH_S) * 100_000)
+
+
+class SignatureCheck:
+    """The incoming-frame check of the MAVLink 2 signing spec, signature FIRST: a frame's
+    timestamp counts only once its SHA-256 signature is right, so forged frames carrying the
+    largest timestamp cannot poison a stream (pymavlink's own check records the timestamp
+    before it checks the signature). Then, per stream (link id, system, component): the
+    timestamp must increase; a new stream must be within SIGNING_NEW_STREAM_WINDOW of ours.
+    Installed as ``mav.check_signature`` by ``enable_signing``."""
+
+    def __init__(self, signing: object) -> None:
+        self.signing: Any = signing
+        self.replays = 0
+
+    def __call__(self, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+        s = self.signing
+        if hashlib.sha256(bytes(s.secret_key) + bytes(msgbuf[:-6])).digest()[:6] != bytes(msgbuf[-6:]):
+            return False
+        stamp = int.from_bytes(bytes(msgbuf[-12:-6]), "little")
+        stream = (msgbuf[-13], src_system, src_component)
+        last = s.stream_timestamps.get(stream)
+        if (last is not None and stamp <= last) or (last is None and stamp + SIGNING_NEW_STREAM_WINDOW < s.timestamp):
+            self.replays += 1
+            return False
+        s.stream_timestamps[stream] = stamp
+        s.timestamp = max(s.timestamp, stamp)
+        return True
+
+
+def enable_signing(mav: Any, key: bytes, link_id: int, unix_s: float) -> SignatureCheck:
+    """Sign every outgoing frame of a pymavlink ``MAVLink`` object with ``key`` and check
+    incoming ones with SignatureCheck; unsigned frames are rejected (no unsigned callback)."""
+    s = mav.signing
+    s.secret_key, s.sign_outgoing, s.link_id = key, True, link_id
+    s.allow_unsigned_callback = None
+    s.timestamp = max(int(s.timestamp), signing_timestamp(unix_s))
+    check = SignatureCheck(s)
+    mav.check_signature = check
+    return check

@@ -48,7 +48,7 @@ def test_discovery_asks_for_stream_rates_reads_hover_thrust_and_heartbeats():
                          mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR: 50000.0, mavlink.MAVLINK_MSG_ID_SYS_STATUS: 500000.0}
         assert h.node.fcu.mapper.cfg.hover_thrust == pytest.approx(0.42)
         h.run_for(0.5)
-        hb = h.peer.messages("HEARTBEAT")                                 # ours: from the first stream tick, 1 Hz
+        hb = [(t, m) for t, m in h.peer.messages("HEARTBEAT") if m.get_srcComponent() == 191]  # ours: 1 Hz
         assert [t for t, _ in hb] == [TICK, TICK + 1000 * MS] and hb[0][1].type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER
         assert [t for t, _ in h.peer.messages("TIMESYNC")] == [200 * MS, 1200 * MS]   # 1 s period from discovery
 

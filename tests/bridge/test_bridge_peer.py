@@ -139,9 +139,10 @@ def test_malformed_datagrams_and_unknown_messages_are_counted_not_fatal(px4_brid
     unknown = bytearray(good)
     unknown[7:10] = (60000).to_bytes(3, "little")             # a message id no dialect has
     for blob in [os.urandom(200), b"\xfd" * 30, good[:6], good[:-2] + b"\x00\x00", bytes(unknown)] * 4:
-        raw.sendto(blob, addr)
+        raw.sendto(blob, addr)                    # another address: dropped by the lock, counted
+        peer.conn.port.sendto(blob, addr)         # the locked peer's own socket: parsed, counted
     raw.close()
-    assert wait_until(lambda: h.node.link.bad_data > 0, 10)
+    assert wait_until(lambda: h.node.link.bad_data > 0 and h.node.link.foreign >= 20, 10)
     h.bus.publisher(AttitudeSetpoint).put(_setpoint(0.11, time.monotonic_ns()))
     assert wait_until(lambda: _first_with_roll(peer, 0.11) is not None, 10)   # still working
     assert h.node.callback_errors == 0
