@@ -3,9 +3,15 @@ Zenoh node and the standalone command)."""
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 from services.runtime import mavlink_pipe
+from services.sim.ardupilot_lockstep import JsonLockstep
 from services.sim.config import SimConfig
+from services.sim.firmware_links import JsonUdpServer
+from services.sim.firmware_process import FirmwareProcess, ardupilot_command, default_binary, run_folder
 from services.sim.mavlink_endpoint import MavlinkEndpoint
 from services.sim.mavlink_links import InprocLink, TcpServerLink, UdpLink
 from services.sim.simulator import SimOptions, Simulator
@@ -18,7 +24,32 @@ def build_simulator(cfg: SimConfig) -> Simulator:
     vehicle = load_vehicle(cfg.vehicle_file or DEFAULT_VEHICLE_FILE)
     return Simulator(vehicle, SimOptions(personality=cfg.personality, seed=cfg.seed,
                                          camera_enabled=cfg.camera_enabled,
-                                         camera_rate_hz=cfg.camera_rate_hz, camera=cfg.camera))
+                                         camera_rate_hz=cfg.camera_rate_hz, camera=cfg.camera,
+                                         motors="autopilot" if cfg.backend == "builtin" else "external"))
+
+
+def build_firmware_link(cfg: SimConfig, sim: Simulator) -> tuple[Any, Callable[[bytes], bytes | None], Any]:
+    """(socket server, its handler, the lockstep core) of a firmware backend."""
+    if cfg.backend == "ardupilot-json":
+        core = JsonLockstep(sim, cfg.ardupilot_json)
+        server = JsonUdpServer(cfg.ardupilot_json.port, cfg.links.host)
+        log.info("ArduPilot JSON physics on udp %s:%d (arducopter --model JSON:%s --sim-port-out %d)",
+                 *server.local_address, cfg.links.host, server.local_address[1])
+        return server, core.on_datagram, core
+    raise ValueError(f"backend {cfg.backend!r} has no firmware link")
+
+
+def start_firmware(cfg: SimConfig, server: Any) -> FirmwareProcess | None:
+    """Start cfg.firmware.binary against ``server`` (None when no binary is configured)."""
+    fc = cfg.firmware
+    if not fc.binary:
+        return None
+    binary = default_binary(cfg.backend) if fc.binary == "default" else Path(fc.binary).expanduser()
+    run_dir, owns = run_folder(fc)
+    if cfg.backend == "ardupilot-json":
+        argv = ardupilot_command(binary, fc, server.local_address[1], cfg.links.host)
+        return FirmwareProcess(argv, run_dir, owns_dir=owns)
+    raise ValueError(f"backend {cfg.backend!r} cannot start a firmware")
 
 
 def build_links(cfg: SimConfig) -> list:

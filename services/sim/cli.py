@@ -3,6 +3,8 @@
 
     contractflight sim --personality px4          # UDP 14550 (GCS) + 14540 (offboard)
     contractflight sim --personality ardupilot    # TCP 5760
+    contractflight sim --backend ardupilot-json   # physics for real ArduCopter SITL (UDP 9032):
+        arducopter -I3 --model JSON:127.0.0.1 --sim-port-out 9032 --defaults copter.parm,copter-hexa.parm,...
     mavproxy.py --master=udp:127.0.0.1:14550      # or --master=tcp:127.0.0.1:5760
 """
 from __future__ import annotations
@@ -12,8 +14,9 @@ import threading
 
 from schemas.stack import StackError, load_toml_struct
 from services.runtime.node import build_parser, install_signal_handlers, run_node
-from services.sim.assembly import build_endpoint, build_simulator
+from services.sim.assembly import build_endpoint, build_firmware_link, build_simulator, start_firmware
 from services.sim.config import SimConfig
+from services.sim.firmware_links import serve
 from services.sim.node import SimNode
 from services.sim.realtime import RealTimeRunner
 from services.sim.sim_args import apply_sim_arguments
@@ -27,14 +30,27 @@ def run_standalone(cfg: SimConfig) -> int:
         log.error("--lockstep needs the bus (steps arrive as commands on cmd/sim)")
         return 2
     sim = build_simulator(cfg)
-    endpoint = build_endpoint(cfg, sim)
     stop = threading.Event()
     install_signal_handlers(stop.set)
-    log.info("sim %s running (MAVLink only, speed %.1fx); Ctrl-C stops", cfg.personality, cfg.speed)
 
     def discard_frames() -> None:  # no bus: rendered frames have nowhere to go
         sim.drain_frames()
 
+    if cfg.backend != "builtin":
+        server, handler, _ = build_firmware_link(cfg, sim)
+        log.info("sim physics for %s firmware (no bus); Ctrl-C stops", cfg.backend)
+        firmware = None
+        try:
+            firmware = start_firmware(cfg, server)
+            serve(server, handler, stop, discard_frames)
+        finally:
+            if firmware is not None:
+                log.info("firmware stopped (exit %s)", firmware.stop())
+            server.close()
+        log.info("sim stopped at t=%.1f s", sim.now_ns / 1e9)
+        return 0
+    endpoint = build_endpoint(cfg, sim)
+    log.info("sim %s running (MAVLink only, speed %.1fx); Ctrl-C stops", cfg.personality, cfg.speed)
     try:
         RealTimeRunner(sim, endpoint, cfg.speed, on_tick=discard_frames).run(stop)
     finally:

@@ -9,6 +9,14 @@ this field is not used. seed: wind/sensor/camera noise seed.
 camera_enabled / camera_rate_hz [Hz] / camera: the downward camera and its renderer.
 truth_rate_hz: GroundTruth publication rate on sim/truth [Hz].
 links: where the MAVLink endpoint listens/sends (see LinksConfig).
+backend: who flies the vehicle. "builtin": the personality's own autopilot (MAVLink
+endpoint on links). "ardupilot-json": real ArduPilot SITL firmware over its JSON physics
+interface (ardupilot_json: services/sim/ardupilot_lockstep.py); "px4-hil": real PX4 SITL
+over its simulator MAVLink API (px4_hil: services/sim/px4_lockstep.py). With a firmware the
+personality and links are not used: the firmware is the autopilot and serves MAVLink itself;
+the firmware paces the world in lockstep, and truth and frames are stamped on the stack
+clock when they are computed. firmware: the firmware binary the sim starts itself
+(services/sim/firmware_process.py; none by default).
 """
 from __future__ import annotations
 
@@ -17,7 +25,9 @@ from typing import Annotated, Literal
 import msgspec
 from msgspec import Meta
 
+from services.sim.ardupilot_lockstep import ArduPilotJsonConfig
 from services.sim.camera_render import CameraRenderConfig
+from services.sim.firmware_process import FirmwareProcessConfig
 from services.sim.mavlink_endpoint import EndpointConfig
 
 Port = Annotated[int, Meta(ge=0, le=65535)]
@@ -53,3 +63,6 @@ class SimConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     truth_rate_hz: Annotated[float, Meta(gt=0.0, le=1000.0)] = 50.0
     links: LinksConfig = msgspec.field(default_factory=LinksConfig)
     mavlink: EndpointConfig = msgspec.field(default_factory=EndpointConfig)
+    backend: Literal["builtin", "ardupilot-json", "px4-hil"] = "builtin"
+    ardupilot_json: ArduPilotJsonConfig = msgspec.field(default_factory=ArduPilotJsonConfig)
+    firmware: FirmwareProcessConfig = msgspec.field(default_factory=FirmwareProcessConfig)

@@ -31,6 +31,17 @@ log = logging.getLogger(__name__)
 MAX_DATAGRAM = 65535
 
 
+def recv_ready(conn: socket.socket) -> bytes | None:
+    """What a non-blocking stream socket holds now: bytes, b"" when the other end is gone
+    (hung up or errored), None when nothing is waiting."""
+    try:
+        return conn.recv(MAX_DATAGRAM)
+    except (BlockingIOError, InterruptedError):
+        return None
+    except OSError:
+        return b""
+
+
 class Peer:
     """One remote end: its address and its own parser state (set by the endpoint)."""
 
@@ -133,13 +144,7 @@ class TcpServerLink:
         self._accept()
         out = []
         for conn, peer in list(self.clients.items()):
-            while True:
-                try:
-                    data = conn.recv(MAX_DATAGRAM)
-                except (BlockingIOError, InterruptedError):
-                    break
-                except OSError:
-                    data = b""
+            while (data := recv_ready(conn)) is not None:
                 if not data:
                     self._drop(conn)
                     break

@@ -13,7 +13,11 @@ Three ways to run, one publishing path (``_publish``):
   UDP/TCP and publishes in its on_tick (publishers are thread-safe; nothing else touches
   the simulator);
 - clock master over Zenoh (config clock "lockstep" in a process): time moves only on a
-  ``step`` command (``cmd/sim``, value = seconds), published as a ClockTick.
+  ``step`` command (``cmd/sim``, value = seconds), published as a ClockTick;
+- firmware in the loop (config backend "ardupilot-json" / "px4-hil"): real firmware is the
+  autopilot and the clock. A thread serves its socket (firmware_links.serve); each of its
+  frames steps the physics (the lockstep core) and publishes; stamps are the stack time
+  at which the state was computed (the world runs at the firmware's pace).
 """
 from __future__ import annotations
 
@@ -25,8 +29,9 @@ import msgspec
 from schemas.messages import ClockTick, Command, GroundTruth
 from schemas.topics import topic_for
 from services.runtime.node import Node
-from services.sim.assembly import build_endpoint, build_simulator
+from services.sim.assembly import build_endpoint, build_firmware_link, build_simulator, start_firmware
 from services.sim.config import SimConfig
+from services.sim.firmware_links import serve
 from services.sim.mavlink_endpoint import MavlinkEndpoint
 from services.sim.realtime import RealTimeRunner
 from services.sim.sim_args import add_sim_arguments, apply_sim_arguments
@@ -45,6 +50,8 @@ class SimNode(Node):
     # set before setup runs: teardown works whatever failed
     endpoint: MavlinkEndpoint | None = None
     _runner_thread: threading.Thread | None = None
+    firmware_server = None
+    firmware_process = None
 
     @classmethod
     def add_arguments(cls, parser) -> None:
@@ -55,12 +62,11 @@ class SimNode(Node):
         self._event_ns: int | None = None     # the one chained lockstep event pending
         self.cfg = apply_sim_arguments(self.config, self.args)
         self.sim = build_simulator(self.cfg)
+        if self.cfg.backend != "builtin":
+            self._start_firmware_loop()
+            return
         self.endpoint = self.ep = build_endpoint(self.cfg, self.sim)
-        self.truth_pub = self.publisher(GroundTruth)
-        self.cam_pub = self.publisher(topic_for("sim/camera"))
-        self.info_pub = self.publisher(topic_for("sim/camera_info"))
-        self._truth_ns = int(1e9 / self.cfg.truth_rate_hz)
-        self._next_truth = self._next_info = 0
+        self._publishers()
         # stamps go out on the stack clock (DESIGN.md §2): the sim's own time (which its
         # MAVLink side reports as time since boot) plus the stack time at start
         realtime = not self.lockstep and self.cfg.clock == "realtime"
@@ -78,7 +84,32 @@ class SimNode(Node):
                       "lockstep stack" if self.lockstep else f"clock {self.cfg.clock}",
                       "on" if self.cfg.camera_enabled else "off")
 
+    # -- firmware in the loop ------------------------------------------------------------------
+    def _start_firmware_loop(self) -> None:
+        if self.lockstep:
+            raise ValueError(f"backend {self.cfg.backend} runs real firmware in real time, not in a lockstep stack")
+        self._publishers()
+        self.firmware_server, handler, self.firmware_core = build_firmware_link(self.cfg, self.sim)
+        self._runner_thread = threading.Thread(target=serve, args=(self.firmware_server, handler, self.stop_event,
+                                                                   self._publish_firmware_frame),
+                                               name="sim-firmware", daemon=True)
+        self._runner_thread.start()
+        self.firmware_process = start_firmware(self.cfg, self.firmware_server)
+        self.log.info("sim physics for %s firmware, camera %s", self.cfg.backend,
+                      "on" if self.cfg.camera_enabled else "off")
+
+    def _publish_firmware_frame(self) -> None:
+        self._stamp_offset_ns = self.clock.now_ns() - self.sim.now_ns
+        self._publish()
+
     # -- lockstep stack ---------------------------------------------------------------------
+    def _publishers(self) -> None:
+        self.truth_pub = self.publisher(GroundTruth)
+        self.cam_pub = self.publisher(topic_for("sim/camera"))
+        self.info_pub = self.publisher(topic_for("sim/camera_info"))
+        self._truth_ns = int(1e9 / self.cfg.truth_rate_hz)
+        self._next_truth = self._next_info = 0
+
     def _start_lockstep(self) -> None:
         links = self.ep.links
         if any(link.kind != "inproc" for link in links):
@@ -155,6 +186,9 @@ class SimNode(Node):
             self.info_pub.put(msgspec.structs.replace(info, stamp_ns=now + off))
         sim.drain_imu()
         h = self.health
+        if self.endpoint is None:   # firmware in the loop: its own failsafes, seen on its MAVLink
+            h.flag("firmware_frame_errors", self.firmware_server is not None and self.firmware_server.errors > 0)
+            return
         h.flag("offboard_lost", sim.autopilot.failsafe == "offboard_lost")
         h.flag("guided_timeout", sim.autopilot.failsafe == "guided_timeout")
         h.flag("mavlink_handler_errors", self.ep.handler_errors > 0)
@@ -186,3 +220,8 @@ class SimNode(Node):
         if self.endpoint is not None:
             for link in self.endpoint.links:
                 link.close()
+        if self.firmware_process is not None:
+            code = self.firmware_process.stop()
+            self.log.info("firmware stopped (exit %s)", code)
+        if self.firmware_server is not None:
+            self.firmware_server.close()

@@ -12,6 +12,16 @@ def add_sim_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("simulation (override the --config file)")
     g.add_argument("--personality", choices=["px4", "ardupilot"],
                    help="autopilot to imitate: px4 (UDP 14550 GCS + 14540 offboard) or ardupilot (TCP 5760)")
+    g.add_argument("--backend", choices=["builtin", "ardupilot-json", "px4-hil"],
+                   help="who flies: builtin (the personality's autopilot), ardupilot-json (real ArduPilot "
+                        "SITL on its JSON port), px4-hil (real PX4 SITL on its simulator TCP port)")
+    g.add_argument("--json-port", type=int, metavar="PORT",
+                   help="ArduPilot JSON UDP port we listen on (its --sim-port-out; 9032 = 9002 + 10 x -I3)")
+    g.add_argument("--firmware", metavar="PATH",
+                   help="start this firmware with the physics: the arducopter binary / PX4 install folder, "
+                        "or 'default' ($CF_ARDUPILOT_SITL / $CF_PX4_SITL, else ~/.cache/contractflight/...)")
+    g.add_argument("--firmware-instance", type=int, metavar="N",
+                   help="SITL instance of the started firmware (ArduPilot: MAVLink TCP 5760 + 10 N; default 3)")
     g.add_argument("--no-bus", action="store_true",
                    help="MAVLink only: do not open a Zenoh session (no truth/camera topics)")
     g.add_argument("--lockstep", action="store_true",
@@ -38,6 +48,14 @@ def apply_sim_arguments(cfg: SimConfig, args: argparse.Namespace) -> SimConfig:
     get = lambda name: getattr(args, name, None)  # noqa: E731
     if get("personality"):
         cfg = rep(cfg, personality=args.personality)
+    if get("backend"):
+        cfg = rep(cfg, backend=args.backend)
+    if get("json_port") is not None:
+        cfg = rep(cfg, ardupilot_json=rep(cfg.ardupilot_json, port=args.json_port))
+    if get("firmware"):
+        cfg = rep(cfg, firmware=rep(cfg.firmware, binary=args.firmware))
+    if get("firmware_instance") is not None:
+        cfg = rep(cfg, firmware=rep(cfg.firmware, instance=args.firmware_instance))
     if get("lockstep"):
         cfg = rep(cfg, clock="lockstep")
     if get("speed"):

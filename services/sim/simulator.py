@@ -23,6 +23,7 @@ import collections
 import logging
 import math
 import time
+from typing import Literal
 
 import msgspec
 import numpy as np
@@ -48,6 +49,9 @@ class SimOptions(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     camera: the renderer's config (services/sim/camera_render.py).
     start_position_ned_m [m], start_yaw_rad [rad]: initial pose (on the ground if z >= 0).
     imu_buffer: how many undrained IMU samples are kept (oldest dropped, counted).
+    motors: "autopilot" (the built-in personality flies the vehicle) or "external" (a real
+    firmware does: ``set_motor_commands`` each of its frames; no periodic IMU, the firmware
+    loop reads ``sample_imu`` at its own instants).
     """
 
     personality: str = "px4"
@@ -59,6 +63,7 @@ class SimOptions(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     start_yaw_rad: float = 0.0
     imu_buffer: int = 2000
     frame_buffer: int = 20
+    motors: Literal["autopilot", "external"] = "autopilot"
 
 
 class Simulator:
@@ -88,6 +93,7 @@ class Simulator:
         self._next_imu, self._next_range, self._next_cam = self._imu_ns, self._range_ns, self._cam_ns
         self._last_ctrl_ns: int | None = None
         self._cmds = [0.0] * 6
+        self._external = o.motors == "external"
         self._imu: collections.deque[ImuSample] = collections.deque(maxlen=o.imu_buffer)
         self._frames: collections.deque[CameraFrame] = collections.deque(maxlen=o.frame_buffer)
         self.last_imu: ImuSample | None = None
@@ -107,7 +113,7 @@ class Simulator:
         t_ns = int(t_ns)
         while self.now_ns < t_ns:
             t = self.now_ns
-            if t >= self._next_ctrl:
+            if t >= self._next_ctrl and not self._external:
                 self._control(t)
                 self._next_ctrl += self._ctrl_ns
             t_next = min((t // self._phys_ns + 1) * self._phys_ns, t_ns)
@@ -129,7 +135,7 @@ class Simulator:
                                             idle_cmd=self.vehicle.airframe.motor_idle_cmd)
 
     def _sample_sensors(self, t: int) -> None:
-        if t >= self._next_imu:
+        if t >= self._next_imu and not self._external:
             self._next_imu += self._imu_ns
             self.last_imu = self.imu_model.sample(self.physics.state(t), t, self._rng_imu)
             self._imu.append(self.last_imu)
@@ -149,6 +155,21 @@ class Simulator:
         self._frames.append(CameraFrame(seq=self.frames_rendered, stamp_ns=t, width=w, height=h, step=w,
                                         data=img.tobytes()))
         self.frames_rendered += 1
+
+    # -- inputs of a real firmware (motors = "external") -----------------------------------
+    def set_motor_commands(self, cmds: list[float]) -> None:
+        """Six rotor commands in [0, 1] (our rotor order, physics.rotor_positions), held
+        until the next call (zero-order hold, as an ESC holds its last PWM)."""
+        if not self._external:
+            raise RuntimeError("set_motor_commands needs SimOptions(motors='external')")
+        if len(cmds) != 6:
+            raise ValueError(f"six motor commands expected, got {len(cmds)}")
+        self._cmds = [float(c) for c in cmds]
+
+    def sample_imu(self) -> ImuSample:
+        """The IMU model read now (a firmware's sensor frame); kept as ``last_imu``."""
+        self.last_imu = self.imu_model.sample(self.physics.state(self.now_ns), self.now_ns, self._rng_imu)
+        return self.last_imu
 
     # -- inputs (the same autopilot paths MAVLink uses) -----------------------------------
     def set_attitude_target(self, roll_rad: float, pitch_rad: float, yaw_rad: float, thrust: float) -> bool:

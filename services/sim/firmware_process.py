@@ -1,0 +1,138 @@
+"""The firmware process of firmware-in-the-loop: the sim starts the real autopilot binary
+beside its physics (as a vehicle carries its flight controller), keeps its output in a run
+folder and stops it with the sim. One command then serves a whole stack.
+
+ArduCopter SITL (``ardupilot_command``):
+    arducopter -I N --model JSON:HOST --sim-port-out PORT --speedup 1 --wipe --home H
+               --defaults copter.parm,copter-hexa.parm,deploy/sitl/fil-ardupilot.parm
+  -I N adds 10 N to its ports: MAVLink TCP 5760 + 10 N (SERIAL0), 5762/5763 + 10 N
+  (SERIAL1/2), RC input UDP 5501 + 10 N. --wipe: parameters come from the defaults files
+  every boot (no eeprom.bin left from an earlier run).
+PX4 SITL (``px4_command``): bin/px4 -i N -d ETC_DIR/etc -s etc/init.d-posix/rcS, in a run
+  folder, environment PX4_SIM_MODEL (the airframe) and PX4_SIMULATOR=none (simulator_mavlink
+  then connects to TCP 4560 + N); see px4_lockstep.py.
+
+``binary`` "default" finds the build scripts' install: $CF_ARDUPILOT_SITL (the arducopter
+file) / $CF_PX4_SITL (the install folder), else $CF_FIRMWARE_DIR (~/.cache/contractflight)
+/ardupilot/arducopter and .../px4.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+import signal
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import Annotated
+
+import msgspec
+from msgspec import Meta
+
+from schemas.resources import resolve
+
+log = logging.getLogger(__name__)
+
+#: the default parameter files an ArduCopter SITL hexa boots with, beside the binary, in order
+ARDUPILOT_DEFAULTS = ("copter.parm", "copter-hexa.parm")
+#: our own parameters, loaded last (they win): frame, rangefinder, guided thrust, hover
+ARDUPILOT_PROJECT_PARAMS = "deploy/sitl/fil-ardupilot.parm"
+#: CMAC, ArduPilot's usual SITL home (lat [deg], lon [deg], alt AMSL [m], heading [deg])
+DEFAULT_HOME = "-35.363261,149.165230,584,0"
+
+
+class FirmwareProcessConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """The firmware the sim starts (``binary`` "" = none: it is started by someone else).
+
+    binary: the arducopter file or PX4 install folder, or "default" (module doc).
+    instance: SITL instance N (ports + 10 N for ArduPilot, + N for PX4); never 0 here.
+    run_dir: where it runs and logs ("" = a fresh temporary folder, removed at stop).
+    home: ArduPilot --home "lat,lon,alt,heading" [deg, deg, m AMSL, deg].
+    params: extra parameter files for ArduPilot, loaded after ours.
+    px4_model: PX4_SIM_MODEL (the airframe; px4_lockstep.py says which fit our vehicle).
+    speedup: ArduPilot --speedup / PX4_SIM_SPEED_FACTOR (sim s per wall s).
+    """
+
+    binary: str = ""
+    instance: Annotated[int, Meta(ge=1, le=60)] = 3
+    run_dir: str = ""
+    home: str = DEFAULT_HOME
+    params: list[str] = []
+    px4_model: str = "none_iris"
+    speedup: Annotated[float, Meta(gt=0.0, le=100.0)] = 1.0
+
+
+def default_binary(backend: str) -> Path:
+    """Where the build scripts install the firmware of ``backend`` (module doc)."""
+    fw = Path(os.environ.get("CF_FIRMWARE_DIR", Path.home() / ".cache" / "contractflight")).expanduser()
+    if backend == "ardupilot-json":
+        return Path(os.environ.get("CF_ARDUPILOT_SITL", fw / "ardupilot" / "arducopter")).expanduser()
+    return Path(os.environ.get("CF_PX4_SITL", fw / "px4")).expanduser()
+
+
+def ardupilot_command(binary: Path, cfg: FirmwareProcessConfig, json_port: int, host: str = "127.0.0.1") -> list[str]:
+    """arducopter's command line for our JSON physics (module doc)."""
+    files = [binary.parent / f for f in ARDUPILOT_DEFAULTS]
+    missing = [str(f) for f in files if not f.is_file()]
+    if missing:
+        raise FileNotFoundError(f"ArduCopter defaults missing beside {binary}: {missing}")
+    files += [resolve(ARDUPILOT_PROJECT_PARAMS), *(Path(p) for p in cfg.params)]
+    return [str(binary), "-I", str(cfg.instance), "--model", f"JSON:{host}", "--sim-port-out", str(json_port),
+            "--speedup", f"{cfg.speedup:g}", "--wipe", "--home", cfg.home,
+            "--defaults", ",".join(str(f) for f in files)]
+
+
+def px4_command(install: Path, cfg: FirmwareProcessConfig, etc_dir: Path) -> list[str]:
+    """PX4's command line (module doc); etc_dir holds etc/ (ours: px4_lockstep.px4_etc)."""
+    return [str(install / "bin" / "px4"), "-i", str(cfg.instance), "-d", str(etc_dir / "etc"),
+            "-s", "etc/init.d-posix/rcS"]
+
+
+class FirmwareProcess:
+    """A started firmware: ``stop()`` ends it (SIGTERM, then SIGKILL) and its run folder."""
+
+    def __init__(self, argv: list[str], run_dir: Path, env: dict[str, str] | None = None,
+                 owns_dir: bool = False) -> None:
+        self.argv, self.run_dir, self.owns_dir = argv, run_dir, owns_dir
+        self.log_path = run_dir / "firmware.log"
+        self._log = open(self.log_path, "wb")  # noqa: SIM115 (kept open for the child's life)
+        log.info("starting firmware: %s (log %s)", " ".join(argv), self.log_path)
+        self.proc = subprocess.Popen(argv, cwd=run_dir, stdout=self._log, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, env={**os.environ, **(env or {})},
+                                     start_new_session=True)
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self, timeout_s: float = 5.0) -> int | None:
+        """End the firmware's process group; its exit code (None if it had to be killed)."""
+        code = self.proc.poll()
+        if code is None:
+            for sig, wait in ((signal.SIGTERM, timeout_s), (signal.SIGKILL, 2.0)):
+                try:
+                    os.killpg(self.proc.pid, sig)
+                except ProcessLookupError:
+                    break
+                try:
+                    code = self.proc.wait(wait)
+                    break
+                except subprocess.TimeoutExpired:
+                    continue
+        self._log.close()
+        if self.owns_dir:
+            shutil.rmtree(self.run_dir, ignore_errors=True)
+        return code
+
+
+def run_folder(cfg: FirmwareProcessConfig) -> tuple[Path, bool]:
+    """(the folder to run in, whether it is ours to remove)."""
+    if cfg.run_dir:
+        d = Path(cfg.run_dir).expanduser()
+        d.mkdir(parents=True, exist_ok=True)
+        return d, False
+    return Path(tempfile.mkdtemp(prefix="cf-firmware-")), True
