@@ -1,45 +1,106 @@
-"""Autopilot time -> stack time (core): stack_ns = autopilot_ns + offset_ns.
+"""Autopilot time -> stack time (core): stack_ns = autopilot_ns + offset(autopilot_ns), with
+the offset a straight line over the window, ``offset(r) = a + b (r - r_ref)``: ``b`` is the
+skew of the two clocks (PX4 SITL's clock ran at 0.982x wall time: b = +0.018, 18 ms/s),
+which a constant offset cannot follow (issue 17).
 
-Two estimators, both minimum filters over a sliding window (so they follow slow drift and
-forget a reboot within the window):
+Both estimators keep, per bin of autopilot time (``window_s / BINS``), the best sample of
+that bin, and fit the line to the bins of the window by least squares:
 
 - TIMESYNC (preferred when the autopilot answers): we send (tc1 = 0, ts1 = our t0); it
-  answers (tc1 = its time, ts1 = t0), received at t1. offset = (t0 + t1) / 2 - tc1, exact
-  when the link is symmetric; the answer with the smallest round trip t1 - t0 in the
-  window is kept.
-- One-way (always): each stamped message gives arrival - time_usec = offset + latency with
-  latency >= 0, so the window's minimum is the offset plus the smallest latency seen
-  (microseconds on loopback, the transmission time on a serial link).
+  answers (tc1 = its time, ts1 = t0), received at t1. Sample offset = (t0 + t1) / 2 - tc1,
+  exact when the link is symmetric, within the round trip / 2 in any case; the best sample
+  of a bin is the one with the smallest round trip t1 - t0, and bins whose round trip is
+  over twice the window's median stay out of the fit.
+- One-way (always): each stamped message gives d = arrival - time_usec = offset + latency,
+  latency >= 0. The best sample of a bin is the one with the smallest d - b r (d with the
+  present skew taken out), and the fitted line is lowered onto the lowest of them (a lower
+  envelope): the offset plus the smallest latency seen, microseconds on loopback.
 
-A remote time that jumps back by more than a second (autopilot reboot) resets both.
-Stamps are never put after the arrival instant.
+Until two bins exist the line is flat (b = 0). A remote time that jumps back by more than
+a second (autopilot reboot) clears both. Stamps are never put after the arrival instant.
 """
 from __future__ import annotations
 
 import collections
+from dataclasses import dataclass
 
 REBOOT_JUMP_NS = 1_000_000_000
+#: bins per window (the points of the line fit)
+BINS = 20
 
 
-class _WindowMin:
-    """Sliding-window minimum of (key, value) samples over time (monotonic deque)."""
+@dataclass
+class _Best:
+    """The best sample of one bin: its remote time, its offset sample, its score (lower wins)."""
+    index: int
+    remote_ns: int
+    offset_ns: int
+    score: float
 
-    def __init__(self, window_ns: int) -> None:
-        self.window_ns = window_ns
-        self._q: collections.deque[tuple[int, int, int]] = collections.deque()  # (t, key, value)
 
-    def add(self, t_ns: int, key: int, value: int) -> None:
-        while self._q and self._q[-1][1] >= key:
-            self._q.pop()
-        self._q.append((t_ns, key, value))
-        while self._q and self._q[0][0] < t_ns - self.window_ns:
-            self._q.popleft()
+class _DriftLine:
+    """Per-bin best samples over the window and the least-squares line through them."""
 
-    def best(self) -> int | None:
-        return self._q[0][2] if self._q else None
+    def __init__(self, window_ns: int, lower_envelope: bool) -> None:
+        self.bin_ns = max(1, window_ns // BINS)
+        self.lower_envelope = lower_envelope
+        self.bins: collections.deque[_Best] = collections.deque(maxlen=BINS + 1)
+        self.ref_ns = 0
+        self.a = 0.0          # offset at ref_ns [ns]
+        self.b = 0.0          # skew [ns/ns]
+        self.fitted = False
+
+    def add(self, remote_ns: int, offset_ns: int, score: float) -> None:
+        idx = remote_ns // self.bin_ns
+        last = self.bins[-1] if self.bins else None
+        if last is None or idx > last.index:             # a new bin: the one before it closed
+            self.bins.append(_Best(idx, remote_ns, offset_ns, score))
+            while self.bins[0].index <= idx - BINS:
+                self.bins.popleft()
+        else:                                             # a sample of the open bin, or a late one
+            old = next((p for p in reversed(self.bins) if p.index == idx), None)
+            if old is None or score >= old.score:
+                return
+            old.remote_ns, old.offset_ns, old.score = remote_ns, offset_ns, score
+            if idx == last.index and len(self.bins) > 2:
+                return                                    # the open bin is not in the fit
+        closed = list(self.bins)[:-1]
+        self._fit(closed if len(closed) >= 2 else list(self.bins))   # start-up: what there is
+
+    def _usable(self, pts: list[_Best]) -> list[_Best]:
+        """TIMESYNC: the samples whose round trip is at most twice the window's median (a
+        delayed answer is off by up to half its round trip)."""
+        if self.lower_envelope or len(pts) < 4:
+            return pts
+        med = sorted(p.score for p in pts)[len(pts) // 2]
+        return [p for p in pts if p.score <= 2 * med]
+
+    def _fit(self, pts: list[_Best]) -> None:
+        """offset = a + b (r - ref): least squares over the bins (flat with one bin), then
+        lowered onto the lowest point when it is a lower envelope. The open bin joins only
+        at start-up: its best of a few samples would tilt the line."""
+        pts = self._usable(pts)
+        ref = pts[-1].remote_ns
+        xs = [float(p.remote_ns - ref) for p in pts]
+        ys = [float(p.offset_ns) for p in pts]
+        n = len(pts)
+        mx, my = sum(xs) / n, sum(ys) / n
+        sxx = sum((x - mx) ** 2 for x in xs)
+        b = sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True)) / sxx if n >= 2 and sxx > 0 else 0.0
+        a = my - b * mx
+        if self.lower_envelope:
+            a += min(y - (a + b * x) for x, y in zip(xs, ys, strict=True))
+        self.ref_ns, self.a, self.b, self.fitted = ref, a, b, True
+
+    def at(self, remote_ns: int) -> int | None:
+        if not self.fitted:
+            return None
+        return int(round(self.a + self.b * (remote_ns - self.ref_ns)))
 
     def clear(self) -> None:
-        self._q.clear()
+        self.bins.clear()
+        self.a = self.b = 0.0
+        self.fitted = False
 
 
 class ClockOffset:
@@ -47,43 +108,61 @@ class ClockOffset:
 
     def __init__(self, window_s: float = 10.0) -> None:
         w = int(window_s * 1e9)
-        self._oneway = _WindowMin(w)
-        self._timesync = _WindowMin(w)
+        self._oneway = _DriftLine(w, lower_envelope=True)
+        self._timesync = _DriftLine(w, lower_envelope=False)
         self._last_remote: int | None = None
         self.resets = 0
         self.source = "none"
 
     def _check_reboot(self, remote_ns: int) -> None:
         if self._last_remote is not None and remote_ns < self._last_remote - REBOOT_JUMP_NS:
-            self._oneway.clear()
-            self._timesync.clear()
+            self.reset()
             self.resets += 1
         self._last_remote = remote_ns
 
+    def reset(self) -> None:
+        """Forget everything (a reboot, or a new connection to the autopilot)."""
+        self._oneway.clear()
+        self._timesync.clear()
+        self._last_remote = None
+
     def one_way(self, remote_ns: int, arrival_ns: int) -> None:
+        """A stamped message: the autopilot's sample time and our arrival time [ns]."""
         self._check_reboot(remote_ns)
         d = arrival_ns - remote_ns
-        self._oneway.add(arrival_ns, d, d)
+        line = self._oneway
+        line.add(remote_ns, d, d - line.b * (remote_ns % line.bin_ns))   # d with the skew taken out
 
     def timesync(self, remote_ns: int, sent_ns: int, received_ns: int) -> None:
         """An answer to our TIMESYNC request sent at ``sent_ns``, received at ``received_ns``."""
         if received_ns < sent_ns:
             return
         self._check_reboot(remote_ns)
-        self._timesync.add(received_ns, received_ns - sent_ns, (sent_ns + received_ns) // 2 - remote_ns)
+        self._timesync.add(remote_ns, (sent_ns + received_ns) // 2 - remote_ns, float(received_ns - sent_ns))
 
-    def offset_ns(self) -> int | None:
-        ts = self._timesync.best()
-        if ts is not None:
-            self.source = "timesync"
-            return ts
-        ow = self._oneway.best()
-        self.source = "one_way" if ow is not None else "none"
-        return ow
+    @property
+    def skew(self) -> float:
+        """The fitted rate of the offset [ns of offset per ns of autopilot time]."""
+        line = self._timesync if self._timesync.fitted else self._oneway
+        return line.b
+
+    def offset_ns(self, remote_ns: int | None = None) -> int | None:
+        """The offset at autopilot time ``remote_ns`` (default: the latest sample's)."""
+        r = self._last_remote if remote_ns is None else remote_ns
+        if r is None:
+            self.source = "none"
+            return None
+        for name, line in (("timesync", self._timesync), ("one_way", self._oneway)):
+            off = line.at(r)
+            if off is not None:
+                self.source = name
+                return off
+        self.source = "none"
+        return None
 
     def to_stack(self, remote_ns: int, arrival_ns: int) -> int:
         """Stack time of an autopilot stamp (arrival time when no estimate yet)."""
-        off = self.offset_ns()
+        off = self.offset_ns(remote_ns)
         if off is None:
             return arrival_ns
         return min(remote_ns + off, arrival_ns)

@@ -1,0 +1,87 @@
+"""The clock-offset estimator against a drifting autopilot clock, in simulated time (issue
+17: PX4 SITL's clock ran at 0.982x wall time; stamps must stay within 5 ms, p99, over a
+2-minute flight). The autopilot stamps its samples on its own clock; they reach the stack
+after a random latency (a floor, an exponential tail, and bursts of delay as a loaded
+machine gives); the error of a stamp is the mapped stamp minus the true sample instant."""
+from __future__ import annotations
+
+import random
+
+import pytest
+
+from bridge.clock_offset import ClockOffset
+
+MS = 1_000_000
+S = 1_000_000_000
+
+
+def _latency_ns(rng: random.Random) -> int:
+    """0.2 ms floor + exponential tail (mean 1.5 ms) + 3 % bursts of 5-60 ms."""
+    lat = 0.2 * MS + rng.expovariate(1 / (1.5 * MS))
+    if rng.random() < 0.03:
+        lat += rng.uniform(5 * MS, 60 * MS)
+    return int(lat)
+
+
+def _fly(rate: float, seconds: float = 120.0, imu_hz: float = 200.0, timesync_hz: float = 0.0,
+         seed: int = 7, boot_at_s: float = 3.0, window_s: float = 10.0) -> tuple[list[int], ClockOffset]:
+    """Errors [ns] of every IMU stamp over ``seconds`` of stack time; the autopilot clock
+    runs at ``rate`` x the stack's and booted ``boot_at_s`` before the stack's zero."""
+    rng = random.Random(seed)
+    c = ClockOffset(window_s)
+    errors: list[int] = []
+
+    def remote(t_ns: int) -> int:
+        return int((t_ns + boot_at_s * S) * rate)
+
+    events: list[tuple[int, int, str, int]] = []          # (arrival, true time, kind, sent)
+    for k in range(int(seconds * imu_hz)):
+        t = int(k * S / imu_hz)
+        events.append((t + _latency_ns(rng), t, "imu", 0))
+    if timesync_hz:
+        for k in range(int(seconds * timesync_hz)):
+            t0 = int(k * S / timesync_hz) + 1
+            t_remote = t0 + _latency_ns(rng)               # the request reaches the autopilot
+            events.append((t_remote + _latency_ns(rng), t_remote, "timesync", t0))
+    for arrival, t, kind, sent in sorted(events):
+        if kind == "imu":
+            c.one_way(remote(t), arrival)
+            errors.append(c.to_stack(remote(t), arrival) - t)
+        else:
+            c.timesync(remote(t), sent, arrival)
+    return errors, c
+
+
+def _p99_abs(errors: list[int]) -> float:
+    e = sorted(abs(x) for x in errors)
+    return e[int(0.99 * (len(e) - 1))]
+
+
+@pytest.mark.parametrize("rate", [0.982, 1.0, 1.015])
+def test_one_way_stamps_follow_a_drifting_clock_within_5_ms_p99_over_2_minutes(rate):
+    errors, c = _fly(rate)
+    assert len(errors) == 24_000
+    p99 = _p99_abs(errors)
+    assert p99 <= 5 * MS, f"p99 {p99 / MS:.2f} ms"
+    assert c.skew == pytest.approx(1 / rate - 1, abs=2e-4)          # offset slope per ns of autopilot time
+    assert max(errors) <= 60 * MS                                     # never after arrival (clamped)
+
+
+def test_timesync_with_skew_within_5_ms_p99():
+    errors, c = _fly(0.982, timesync_hz=1.0)
+    assert c.source == "timesync"
+    assert _p99_abs(errors) <= 5 * MS
+    assert c.skew == pytest.approx(1 / 0.982 - 1, abs=5e-4)
+
+
+def test_a_reboot_clears_the_fit_and_the_new_clock_is_followed():
+    c = ClockOffset(10.0)
+    for k in range(2000):                                             # 10 s at 200 Hz, rate 0.982
+        t = k * 5 * MS
+        c.one_way(int((t + 100 * S) * 0.982), t + MS)
+    assert c.resets == 0 and c.skew == pytest.approx(1 / 0.982 - 1, abs=1e-4)
+    for k in range(2000, 4000):                                       # rebooted: remote from 0, rate 1
+        t = k * 5 * MS
+        c.one_way(t - 10 * S, t + MS)
+    assert c.resets == 1
+    assert c.to_stack(10 * S - 10 * S, 30 * S) == pytest.approx(10 * S + MS, abs=MS // 10)
