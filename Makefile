@@ -55,7 +55,7 @@ image: wheel
 # `make image` first); `make test` runs the same tests when podman is installed and skips
 # them, saying why, when not.
 test-containers: $(STAMP)
-	$(BIN)/python -m pytest -q -m containers tests/containers
+	$(BIN)/python -m pytest -q tests/containers
 
 # test-autopilot: the tests against real PX4 / ArduPilot SITL firmware (tests/autopilot), built
 # outside the repository by deploy/sitl/build-px4.sh and build-ardupilot.sh (deploy/sitl/README.md;

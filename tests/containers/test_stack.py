@@ -56,7 +56,7 @@ def take_off(obs: Observer) -> None:
     assert obs.wait_until(lambda: obs.altitude_m() > 0.9, 15.0), f"altitude {obs.altitude_m():.2f} m"
 
 
-def test_the_stack_flies_the_hourglass_as_containers_and_lands(stack: ComposeStack) -> None:
+def test_the_stack_flies_the_hourglass_as_containers_and_lands(stack: ComposeStack, capsys) -> None:
     reference = load_trajectory(load_mpc_config("deploy/mpc.toml").trajectory)
     with observe(stack) as obs:
         missing = obs.wait_alive(SERVICES, 120.0)
@@ -72,9 +72,10 @@ def test_the_stack_flies_the_hourglass_as_containers_and_lands(stack: ComposeSta
         assert t0_ns is not None, "the MPC never flew the reference"
         err = tracking_error_m(obs.truth_since(n), reference, t0_ns)
         status = obs.last_status()
-        print(f"\ncontainerised hourglass: {err.size} truth samples, position error rms "
-              f"{np.sqrt(np.mean(err ** 2)) * 100:.1f} cm, max {err.max() * 100:.1f} cm, "
-              f"late setpoints {status.late_setpoints if status else '?'}")
+        with capsys.disabled():  # the figures belong in the output of a green run too
+            print(f"\ncontainerised hourglass: {err.size} truth samples, position error rms "
+                  f"{np.sqrt(np.mean(err ** 2)) * 100:.1f} cm, max {err.max() * 100:.1f} cm, "
+                  f"late setpoints {status.late_setpoints if status else '?'}")
         assert err.size > 0.8 * reference.duration_s * 50, err.size   # truth at 50 Hz throughout
         assert np.sqrt(np.mean(err ** 2)) < 0.10, np.sqrt(np.mean(err ** 2))
         assert err.max() < 0.30, err.max()
