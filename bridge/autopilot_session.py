@@ -3,7 +3,9 @@ bus; it talks through a bridge.link.MavLink).
 
 On the autopilot's first HEARTBEAT (discovery): the personality picks the setpoint mapper,
 SET_MESSAGE_INTERVAL asks for the telemetry rates, and the parameter sync starts
-(bridge/param_sync.py: hover thrust, GUID_OPTIONS). Then: telemetry messages become bus
+(bridge/param_sync.py: hover thrust, GUID_OPTIONS). Discovery runs again on every
+reconnect: a new link epoch (TCP reconnect, re-lock), a HEARTBEAT back after
+connection_timeout_s, or the autopilot's clock going back (a reboot). Then: telemetry messages become bus
 messages (bridge/telemetry.py), COMMAND_ACKs resolve commands (bridge/commands.py), the
 offboard entry runs (bridge/offboard.py), and the failsafe's safe-mode request goes out.
 Deferred command answers go to ``reply(request, ok, text)``.
@@ -45,6 +47,8 @@ class AutopilotSession:
         self.params: ParamSync | None = None
         self.personality = ""
         self.text = ""   # the latest autopilot STATUSTEXT or bridge note, for fcu/status
+        self.rediscoveries = 0
+        self._epoch = self._resets = 0
         self.now_ns = 0  # stack time of the call being served [ns]
 
     # ---- received ---------------------------------------------------------------------------
@@ -62,15 +66,38 @@ class AutopilotSession:
         elif kind == "PARAM_VALUE" and self.params is not None:
             self._send_params(self.params.on_value(m.param_id, m.param_value, arrival_ns))
         elif m.get_srcComponent() == ap.component_id:
+            why = self._discovery_due(m, arrival_ns)
             self.ap.on_message(m, arrival_ns)
             if kind == "STATUSTEXT":
                 self.text = self.ap.text
                 log.info("autopilot: %s", self.ap.text)
-            if kind == "HEARTBEAT" and not self.personality:
-                self._on_discovered(arrival_ns)
+            if why:
+                self._on_discovered(arrival_ns, why)
         return None
 
-    def _on_discovered(self, now_ns: int) -> None:
+    def _discovery_due(self, m: Any, arrival_ns: int) -> str:
+        """Why discovery must run (again) at this message, or "": the first HEARTBEAT, a new
+        link epoch (a reconnect or a re-lock), a HEARTBEAT back after connection_timeout_s,
+        or an autopilot clock that went back (a reboot; bridge.clock_offset resets)."""
+        if m.get_type() != "HEARTBEAT":
+            return ""
+        last = self.ap.last_heartbeat_ns
+        if not self.personality:
+            return "first HEARTBEAT"
+        if self.link.epoch != self._epoch:
+            return "new connection"
+        if last is not None and arrival_ns - last > self.cfg.link.connection_timeout_s * 1e9:
+            return f"HEARTBEAT back after {(arrival_ns - last) / 1e9:.1f} s"
+        if self.decoder.offset.resets != self._resets:
+            return "autopilot clock went back (reboot)"
+        return ""
+
+    def _on_discovered(self, now_ns: int, why: str) -> None:
+        """Discovery: telemetry rates asked for, the parameter sync (hover thrust) started."""
+        if self.personality:
+            log.warning("autopilot rediscovery: %s: telemetry rates and parameters asked for again", why)
+            self.rediscoveries += 1
+        self._epoch, self._resets = self.link.epoch, self.decoder.offset.resets
         self.personality = self.ap.personality
         self._remap(self.cfg.setpoint)
         for mc in cmds.stream_rate_commands(self.cfg.telemetry):
