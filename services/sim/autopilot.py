@@ -250,8 +250,9 @@ class Autopilot:
                 return CommandResult(False, reason)
             return CommandResult(False, f"unsupported custom_mode {custom_mode}", unsupported=True)
         if mode.name in self.p.stream_gated_modes and not self.setpoint_streaming(t_ns):
-            return CommandResult(False, f"{mode.name} refused: no setpoint stream for >= "
-                                        f"{self.p.stream_warmup_s:g} s")
+            warmup = self.p.stream_warmup_s
+            return CommandResult(False, f"{mode.name} refused: no offboard setpoint within {self.timeout_s():g} s"
+                                        + (f" or a stream shorter than {warmup:g} s" if warmup > 0 else ""))
         self.enter(mode)
         return CommandResult(True)
 

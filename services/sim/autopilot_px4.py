@@ -1,9 +1,10 @@
 """The PX4 personality of the sim autopilot (commander + mavlink_receiver + flight_mode_manager
 behaviour):
 
-- OFFBOARD is accepted (and arming in it) only when setpoints have streamed for >= 1 s
-  (OFFBOARD_WARMUP_S) without a gap longer than COM_OF_LOSS_T; every accepted setpoint is
-  proof of life.
+- OFFBOARD is accepted (and arming in it) only when the offboard signal is available: the
+  last setpoint arrived within COM_OF_LOSS_T (commander's OffboardChecks: no minimum stream
+  length, so MAVSDK's "one setpoint, then Offboard.start()" works, as on real PX4);
+  every accepted setpoint is proof of life.
 - In OFFBOARD, no setpoint for COM_OF_LOSS_T -> failsafe to COM_OBL_RC_ACT's mode
   (0 POSCTL hold, 1 ALTCTL, 4 AUTO.LAND, 5 AUTO.LOITER; anything else -> AUTO.LAND).
 - SET_ATTITUDE_TARGET thrust is normalised 0..1 (MPC_THR_HOVER = hover).
@@ -27,7 +28,8 @@ from services.sim.flight_modes import PX4_MODES, PX4_RC_MODES
 from services.sim.params import ParamSpec, px4_params
 from services.sim.physics import BodyState
 
-OFFBOARD_WARMUP_S = 1.0
+#: how long a setpoint stream must have run before OFFBOARD (PX4's OffboardChecks: none) [s]
+OFFBOARD_WARMUP_S = 0.0
 MPC_LAND_SPEED_MPS = 0.7
 #: COM_OBL_RC_ACT -> the mode the offboard-loss failsafe switches to (others: AUTO.LAND)
 OFFBOARD_LOSS_ACTION = {0: "POSCTL", 1: "ALTCTL", 4: "AUTO.LAND", 5: "AUTO.LOITER"}

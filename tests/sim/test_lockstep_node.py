@@ -58,7 +58,7 @@ def test_set_message_interval_sets_the_exact_rate():
 def _px4_offboard(c) -> float:
     hover = c.param("MPC_THR_HOVER")
     c.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20000)
-    c.hold(hover, 0.0, 1.2)                                          # >= 1 s of setpoints first
+    c.hold(hover, 0.0, 1.2)                                          # a stream, as the bridge sends
     assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0).result == ACCEPTED
     assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
     return hover
@@ -74,13 +74,19 @@ def test_px4_offboard_takeoff_holds_altitude_within_5cm():
     assert max(abs(z + 1.0) for _, z in samples) < 0.05
 
 
-def test_px4_offboard_refused_without_a_second_of_setpoints():
+def test_px4_offboard_needs_a_setpoint_within_com_of_loss_t_as_real_px4():
+    """commander's OffboardChecks: available iff the last setpoint is within COM_OF_LOSS_T
+    (1 s); no minimum stream length (MAVSDK sends one setpoint, then switches)."""
     with lockstep_sim("px4") as c:
         assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0).result == DENIED
-        c.hold(0.5, 0.0, 0.5)
+        assert any("no offboard setpoint within 1 s" in m.text for _, m in c.of("STATUSTEXT"))
+        c.attitude(0.0, 0.0, 0.0)
+        c.run_for(1.1)                                   # older than COM_OF_LOSS_T
         assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0).result == DENIED
         assert c.sim.autopilot.mode.name == "AUTO.LOITER"
-        assert any("no setpoint stream" in m.text for _, m in c.of("STATUSTEXT"))
+        c.attitude(0.0, 0.0, 0.0)                        # one fresh setpoint is enough
+        assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0).result == ACCEPTED
+        assert c.sim.autopilot.mode.name == "OFFBOARD"
 
 
 def test_a_setpoint_acts_from_the_stack_instant_it_arrives_off_the_physics_grid():
