@@ -49,6 +49,8 @@ class AutopilotSession:
         self.text = ""   # the latest autopilot STATUSTEXT or bridge note, for fcu/status
         self.rediscoveries = 0
         self._epoch = self._resets = 0
+        self.streaming = False
+        link.flying = self.stack_flies
         self.now_ns = 0  # stack time of the call being served [ns]
 
     # ---- received ---------------------------------------------------------------------------
@@ -116,11 +118,17 @@ class AutopilotSession:
     def tick(self, now_ns: int, streaming_since_ns: int | None) -> None:
         """The stream timer: HEARTBEAT/TIMESYNC, command and parameter re-tries, offboard entry."""
         self.now_ns = now_ns
+        self.streaming = streaming_since_ns is not None
         self.link.tick(now_ns, self.cfg.telemetry.timesync_period_s)
         self._send_commands(self.tracker.due(now_ns))
         if self.params is not None:
             self._send_params(self.params.due(now_ns))
         self._offboard(self.offboard.step(now_ns, streaming_since_ns, self.ap.mode), now_ns)
+
+    def stack_flies(self) -> bool:
+        """The vehicle armed, in its attitude mode, or the bridge streaming setpoints (the
+        ground-station rules, bridge/gcs_forward.py)."""
+        return self.ap.armed or self.ap.offboard or self.streaming
 
     def command(self, mc: cmds.MavCommand | None, now_ns: int, done: Callable[[bool, str], None]) -> None:
         if mc is not None:
@@ -141,15 +149,21 @@ class AutopilotSession:
         self.command(mc, now_ns, lambda ok, text: self.reply(request, ok, text))
         return None
 
-    def request_safe_mode(self, reason: str, now_ns: int) -> None:
-        """The failsafe's request for the autopilot's own safe mode (DESIGN.md §6 step 3)."""
+    def request_safe_mode(self, reason: str, now_ns: int, done: Callable[[bool, str], None] | None = None) -> None:
+        """The failsafe's request for the autopilot's own safe mode (DESIGN.md §6 step 3);
+        ``done(ok, text)`` when it is resolved (ACK or last timeout)."""
         mc = cmds.safe_mode_command(self.personality, self.cfg.failsafe)
         if mc is None:
             self.text = "failsafe: autopilot unknown, no safe mode to ask for"
             return
         self.text = f"failsafe {reason}: requesting {mc.label}"
         log.warning("%s", self.text)
-        self.command(mc, now_ns, lambda ok, text: setattr(self, "text", f"failsafe safe mode: {text}"))
+
+        def answered(ok: bool, text: str) -> None:
+            self.text = f"failsafe safe mode: {text}"
+            if done is not None:
+                done(ok, text)
+        self.command(mc, now_ns, answered)
 
     def cancel_offboard(self, why: str) -> None:
         self._offboard(self.offboard.cancel(why), self.now_ns)

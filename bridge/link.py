@@ -29,8 +29,8 @@ Delivery: ``start(input_queue)`` takes the node's ``input_queue`` factory; every
 message reaches ``on_message(msg, arrival_ns)`` on the node's worker. A socket or tty has a
 receive thread that pushes ``(bytes, address, arrival_ns)``; a pipe pushes its bytes. Both
 are parsed here on the worker, in order, so a lockstep run is deterministic. Writes never
-block (transport.py). Raw taps: ``tlog`` (bridge/tlog.py) gets every frame from the locked
-peer and every frame we send; ``on_peer_frame`` (ground-station forwarding) gets each
+block (transport.py). Raw taps: ``tlog`` (bridge/tlog.py, opened from ``tlog_path``) gets
+every frame from the locked peer and every frame we send; ``on_peer_frame`` (ground-station forwarding) gets each
 frame from the locked address.
 """
 from __future__ import annotations
@@ -50,6 +50,7 @@ from bridge.commands import Pending  # noqa: E402
 from bridge.config import LinkConfig  # noqa: E402
 from bridge.param_sync import ParamOut, ParamWrite  # noqa: E402
 from bridge.setpoint_map import MavSetpoint  # noqa: E402
+from bridge.tlog import TlogWriter  # noqa: E402
 from bridge.transport import Transport, TransportError, open_transport  # noqa: E402
 from schemas.mavlink_protocol import (  # noqa: E402
     SignatureCheck,
@@ -144,6 +145,8 @@ class MavLink:
         self.epoch = 0
         self.tlog: Any = None
         self.on_peer_frame: Callable[[Any], None] | None = None
+        self.flying: Callable[[], bool] = lambda: True   # the session says; until then: the strict rules
+        self.gcs: Any = None
         self.last_peer_ns: int | None = None
         self._peer_addr: Any = None
         self._seen_connects = 0
@@ -167,6 +170,12 @@ class MavLink:
         self.signature_check: SignatureCheck | None = None
         if key is not None:
             self.signature_check = enable_signing(self.mav, key, cfg.signing_link_id, time.time())
+        if cfg.tlog_path:
+            try:
+                self.tlog = TlogWriter(cfg.tlog_path)
+            except OSError as e:
+                self.close()
+                raise LinkError(f"link.tlog_path {cfg.tlog_path!r}: {e}") from None
 
     @staticmethod
     def _key(cfg: LinkConfig) -> bytes | None:
@@ -320,7 +329,12 @@ class MavLink:
 
     # -- receiving ------------------------------------------------------------------------
     def start(self, input_queue: InputQueue) -> None:
-        """Wire reception into the node: ``input_queue(callback, maxlen, on_drop)`` -> push."""
+        """Wire reception into the node: ``input_queue(callback, maxlen, on_drop)`` -> push;
+        the ground-station forwarding of ``gcs_url`` starts here too (bridge/gcs_forward.py,
+        asking ``flying()`` whether the stack flies)."""
+        if self.cfg.gcs_url:
+            from bridge.gcs_forward import GcsForward  # it builds on this module
+            self.gcs = GcsForward.open(self.cfg, self, input_queue, self.flying)
         if self._pipe is not None:
             self._pipe.set_receiver(input_queue(self._feed, maxlen=RX_QUEUE, on_drop=self._count_drop))
             return
@@ -425,11 +439,15 @@ class MavLink:
                  ap.system_id, ap.component_id, m.type, addr, self.epoch)
 
     def close(self) -> None:
+        if self.gcs is not None:
+            self.gcs.close()
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+        end: Any = self._pipe if self._pipe is not None else self.transport
         try:
-            (self._pipe or self.transport).close()
+            if end is not None:
+                end.close()
         except Exception:
             pass
         if self.tlog is not None:
