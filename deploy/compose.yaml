@@ -1,7 +1,7 @@
 # The SITL stack as containers: one image (deploy/Containerfile, `make image`), one container
 # per service on the container network `bus`; the router is its own container and every
 # service a Zenoh peer connected to tcp/router:7447 (peers reach each other by name).
-# MAVLink between sim and bridge: TCP by name (tcp:sim:5760).
+# MAVLink between sim and bridge: TCP by name (tcp:sim:5760), signed.
 #   make image
 #   podman-compose -f deploy/compose.yaml up -d     # or: docker compose -f deploy/compose.yaml up -d
 #   podman-compose -f deploy/compose.yaml down
@@ -29,7 +29,10 @@ services:
   bridge:
     <<: *service
     depends_on: [router, sim]
-    command: ["bridge", "--stack", "deploy/containers/stack.toml", "--url", "tcp:sim:5760"]
+    command: ["bridge", "--stack", "deploy/containers/stack.toml", "--url", "tcp:sim:5760",
+              "--signing-key-file", "/run/secrets/mavlink-signing.key"]
+    # the MAVLink signing key shared with the sim (SITL: public; on a vehicle, your key file)
+    volumes: ["./containers/sitl-signing.key:/run/secrets/mavlink-signing.key:ro"]
   vo:
     <<: *service
     command: ["vo", "--stack", "deploy/containers/stack.toml"]

@@ -1,15 +1,18 @@
 """deploy/compose.yaml and the stack file its containers read (deploy/containers/stack.toml)
 agree, without a container runtime: the stack file passes the launcher's full pre-start
-check, every stack service has its container with the same command and arguments, and the
-containers find each other by name on one internal network."""
+check, every stack service has its container with the same command and arguments, the
+containers find each other by name on one internal network, and the sim and the bridge
+sign their MAVLink link with one key."""
 from __future__ import annotations
 
 from pathlib import Path
 
 import yaml
 
-from schemas.stack import load_stack
+from schemas.mavlink_protocol import signing_key
+from schemas.stack import load_stack, load_toml_struct
 from services.runtime.service_spec import check_stack
+from services.sim.config import SimConfig
 
 ROOT = Path(__file__).resolve().parents[2]
 STACK = "deploy/containers/stack.toml"
@@ -44,3 +47,11 @@ def test_one_internal_network_and_peers_reach_the_router_by_name() -> None:
     assert all(s["networks"] == ["bus"] for s in c["services"].values())
     assert load_stack(ROOT / STACK).zenoh.connect == ["tcp/router:7447"]
     assert c["services"]["router"]["command"][-1] == "tcp/0.0.0.0:7447"
+
+
+def test_the_sim_and_the_bridge_sign_the_link_with_the_same_key() -> None:
+    bridge = compose()["services"]["bridge"]
+    mount, target = bridge["volumes"][0].split(":")[:2]
+    assert bridge["command"][bridge["command"].index("--signing-key-file") + 1] == target
+    sim = load_toml_struct(ROOT / "deploy" / "containers" / "sim.toml", SimConfig)
+    assert signing_key(path=str(ROOT / "deploy" / mount)) == signing_key(sim.mavlink.signing_key)
