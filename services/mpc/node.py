@@ -1,7 +1,8 @@
 """The MPC node: on each StateEstimate for frame k (kind "frame"), fly frame k in the
-phase the operator commands chose (phases.py): nothing on the ground (idle), the take-off
-law after ``takeoff``, the contract MPC after ``start`` (reference clock t0 = the first
-frame stamped at or after the command). Each flown frame gives an AttitudeSetpoint
+phase the operator commands chose (phases.py): nothing on the ground (idle), the contract
+MPC on a take-off reference after ``takeoff`` (a climb from where the vehicle is to the
+reference's start), the contract MPC on the reference after ``start`` (reference clock
+t0 = the first frame stamped at or after the command). Each flown frame gives an AttitudeSetpoint
 (apply_at_ns = t_s,k + delta_k), the Contract for frame k+1 and a ControllerStatus.
 The previous input u_{k-1} is the last one this node sent."""
 from __future__ import annotations
@@ -13,8 +14,11 @@ from schemas.messages import AttitudeSetpoint, Command, Contract, ControllerStat
 from schemas.profile import load_profile
 from services.mpc.config import MpcConfig
 from services.mpc.controller import ContractController
-from services.mpc.phases import IDLE, TAKEOFF, FlightPhases, takeoff_messages
+from services.mpc.phases import IDLE, TAKEOFF, TAKEOFF_FLAG, FlightPhases, no_estimate_setpoint
 from services.runtime.node import Node, run_node
+
+#: frame periods without an estimate after which a take-off frame is flown without one
+GAP_FRAMES = 2
 
 
 class MpcNode(Node):
@@ -38,7 +42,7 @@ class MpcNode(Node):
         self.mode_k = self.config.initial_mode
         self.last_frame = -1
         self._gap_timer = False
-        self._fresh = False   # a frame estimate came since the last gap_tick
+        self._last_estimate_ns: int | None = None   # stack time the last frame estimate came
         self.pub_sp = self.publisher(AttitudeSetpoint)
         self.pub_contract = self.publisher(Contract)
         self.pub_status = self.publisher(ControllerStatus)
@@ -61,44 +65,53 @@ class MpcNode(Node):
                                  msg.kind, msg.frame_seq, self.last_frame)
             return
         self.last_frame = msg.frame_seq
-        self._fresh = True
+        self._last_estimate_ns = self.clock.now_ns()
         x_hat = np.array(msg.position_ned_m + msg.velocity_ned_mps, float)
         mode_k = msg.mode_id if msg.mode_id in {m.id for m in self.core.modes} else self.mode_k
         phase = self.phases.on_frame(msg.stamp_ns, x_hat)
         if phase == IDLE:
             return
+        ref = None
         if phase == TAKEOFF:
-            u = self.phases.takeoff_u(msg.stamp_ns, x_hat)
-            sp, contract, status = takeoff_messages(self.profile, self.config.controller, u, msg.stamp_ns,
-                                                    msg.frame_seq, mode_k)
-            self._send(sp, u, contract, status)
-            return
-        self.core.start_ns = self.phases.start_ns
-        out = self.core.step(x_hat, msg.stamp_ns, msg.frame_seq, mode_k, self.u_prev)
-        self.health.flag("mpc_fallback", bool(out.status.fallback))
-        self.health.flag("nan_estimate", "nan_estimate" in out.status.flags)
-        self._send(out.setpoint, out.u, out.contract, out.status)
+            ref = self.phases.takeoff_reference(msg.stamp_ns, self.core.design.horizon, self.profile.frame_period_s)
+            if ref is None or not np.all(np.isfinite(x_hat)):
+                u = self.phases.no_estimate_u()
+                self._send(no_estimate_setpoint(self.profile, u, msg.stamp_ns, msg.frame_seq, mode_k), u)
+                return
+        else:
+            self.core.start_ns = self.phases.start_ns
+        out = self.core.step(x_hat, msg.stamp_ns, msg.frame_seq, mode_k, self.u_prev, ref=ref)
+        status = out.status
+        if phase == TAKEOFF:
+            status = msgspec.structs.replace(status, flags=[*status.flags, TAKEOFF_FLAG])
+        else:
+            self.health.flag("mpc_fallback", bool(status.fallback))
+            self.health.flag("nan_estimate", "nan_estimate" in status.flags)
+        self._send(out.setpoint, out.u, out.contract, status)
 
-    def _send(self, sp: AttitudeSetpoint | None, u, contract: Contract, status: ControllerStatus) -> None:
+    def _send(self, sp: AttitudeSetpoint | None, u, contract: Contract | None = None,
+              status: ControllerStatus | None = None) -> None:
         if sp is not None:
             self.pub_sp.put(sp)
             self.u_prev = np.asarray(u, float)
-        self.mode_k = contract.mode_id
-        self.pub_contract.put(contract)
-        self.pub_status.put(status)
+        if contract is not None:
+            self.mode_k = contract.mode_id
+            self.pub_contract.put(contract)
+        if status is not None:
+            self.pub_status.put(status)
 
     def gap_tick(self, now_ns: int) -> None:
-        """Every frame period of a take-off in which no estimate came: the take-off law without
-        an estimate (level; a blind climb before the first fix, hover thrust after a loss),
-        applied one delta later like every setpoint."""
-        fresh, self._fresh = self._fresh, False
-        if fresh or self.phases.phase != TAKEOFF:
+        """Every frame period of a take-off: when no estimate came for GAP_FRAMES frame periods
+        (none yet, or the estimator lost track), the no-estimate input (level; a blind climb
+        before the first fix, hover thrust after a loss), applied one delta later like every
+        setpoint. (Not one period: a contract switch moves the estimates' arrival phase.)"""
+        last = self._last_estimate_ns
+        gap_ns = GAP_FRAMES * int(round(self.profile.frame_period_s * 1e9))
+        if self.phases.phase != TAKEOFF or (last is not None and now_ns - last < gap_ns):
             return
         self.last_frame += 1   # this frame's estimate did not come: its setpoint is this one
-        u = self.phases.takeoff_u(now_ns, np.full(6, np.nan))
-        sp, _, _ = takeoff_messages(self.profile, self.config.controller, u, now_ns, self.last_frame, self.mode_k)
-        self.pub_sp.put(sp)
-        self.u_prev = u
+        u = self.phases.no_estimate_u()
+        self._send(no_estimate_setpoint(self.profile, u, now_ns, self.last_frame, self.mode_k), u)
 
 
 def main(argv: list[str]) -> int:

@@ -20,7 +20,7 @@ def rampc_flight():
 
 def test_rampc_flies_the_hourglass_within_centimetres_and_inside_x_and_u(rampc_flight):
     """With deploy/mpc.toml's weights (R = 4 on tilt: the attitude loop lags ~0.15 s)
-    measured rms 1.5 cm (1.3 cm with the old hand-built wiring). With R = 1 the MPC
+    measured rms 1.4 cm (1.3 cm with the old hand-built wiring and its PD take-off). With R = 1 the MPC
     excited that lag: rms 10.6 cm."""
     score, log = rampc_flight
     assert score.steps == 290  # 14 s reference + 0.5 s hover at 20 Hz

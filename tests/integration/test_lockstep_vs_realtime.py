@@ -16,7 +16,7 @@ jitter, and it enters the input through the estimate the MPC acts on: the paper 
 errors (epsilon ~1-2 cm, sigma below) and a few ms of timing move the MPC's tilt by
 thousandths of a radian frame to frame. Measured (the hourglass at its own speed, RAMPC
 alpha = 0.01): median |d roll| 0.004, |d pitch| 0.006 rad, |d thrust_accel| 0.023 m/s^2;
-rms 0.006 / 0.008 rad / 0.034 m/s^2; position error rms 2.3 vs 2.4 cm. Tolerances ~4x
+rms 0.006 / 0.008 rad / 0.034 m/s^2; position error rms 1.3 vs 1.4 cm. Tolerances ~4x
 that, for a loaded machine: median <= 0.02 rad / 0.15 m/s^2, rms <= 0.03 rad / 0.2 m/s^2;
 the two sequences correlate (> 0.8 on roll and pitch); the modes chosen agree on >= 90 %
 of the frames and the same set of modes is used. (Flown twice as fast, the hourglass drives

@@ -3,7 +3,7 @@
 AttitudeSetpoint applied at t_s,k + delta_k, a Contract from frame k + 1 and a
 ControllerStatus; a NaN estimate gives no setpoint and a flag; SIGTERM ends it within a
 second. The phase core (services/mpc/phases.py): the reference clock starts at the first
-frame stamped at or after `start`, the take-off law climbs from where the vehicle is."""
+frame stamped at or after `start`; the take-off reference climbs from where the vehicle is."""
 from __future__ import annotations
 
 import math
@@ -19,7 +19,16 @@ import tomli_w
 from schemas import StateEstimate
 from schemas.messages import AttitudeSetpoint, Contract, ControllerStatus, Health
 from schemas.stack import ZenohConfig
-from services.mpc.phases import IDLE, REFERENCE, TAKEOFF, TAKEOFF_FLAG, FlightPhases, takeoff_messages
+from services.mpc.phases import (
+    BLIND_CLIMB_MPS2,
+    DEFAULT_TAKEOFF_S,
+    IDLE,
+    REFERENCE,
+    TAKEOFF,
+    TAKEOFF_FLAG,
+    FlightPhases,
+    no_estimate_setpoint,
+)
 from services.runtime.bus import Bus
 from services.runtime.cmd_cmd import send_command
 from services.runtime.liveliness import LivelinessWatcher
@@ -183,32 +192,34 @@ def test_the_reference_clock_starts_at_the_first_frame_stamped_at_or_after_start
     assert not ph.command_takeoff(3.0)[0]  # no take-off once the reference runs
 
 
-def test_takeoff_climbs_from_the_first_estimate_after_the_command_toward_r0_unsaturated(profile):
+def test_takeoff_is_a_min_jerk_climb_from_the_first_estimate_after_the_command_to_r0():
     ph = FlightPhases(GOAL)
     assert ph.command_takeoff(2.0)[0] and ph.takeoff_s == 2.0
     ground = np.zeros(6)
+    assert ph.takeoff_reference(0, 15, 0.05) is None  # no estimate since the command yet
     assert ph.on_frame(1_000_000_000, ground) == TAKEOFF
-    u0 = ph.takeoff_u(1_000_000_000, ground)
-    np.testing.assert_allclose(u0, 0.0, atol=1e-12)  # target = where it is, at rest: no push yet
-    u = ph.takeoff_u(1_500_000_000, ground)  # a quarter of the climb in: target above and ahead
-    assert u[2] > 0.0 and abs(u[2]) < 4.0 and max(abs(u[0]), abs(u[1])) < 0.35
-    assert u[0] < 0.0 and u[1] < 0.0  # toward east -0.5 (roll < 0) and north +0.5 (pitch < 0)
-    at_goal = ph.takeoff_u(5_000_000_000, GOAL)
-    np.testing.assert_allclose(at_goal, 0.0, atol=1e-12)  # climb done: hold r(0)
-    mode = profile.usable_modes()[0]
-    sp, contract, status = takeoff_messages(profile, "rampc", u, 1_500_000_000, 30, mode.id)
-    assert sp.apply_at_ns == 1_500_000_000 + round(mode.delta_s * 1e9) and sp.mode_id == mode.id
-    assert contract.from_frame_seq == 31 and contract.mode_id == mode.id
-    assert TAKEOFF_FLAG in status.flags and status.fallback == ""
+    ref = ph.takeoff_reference(1_000_000_000, 15, 0.05)
+    assert ref.shape == (16, 6)
+    np.testing.assert_allclose(ref[0], ground, atol=1e-12)  # starts where the vehicle is, at rest
+    mid = ph.takeoff_reference(2_000_000_000, 15, 0.05)[0]  # half-way: the midpoint, climbing
+    np.testing.assert_allclose(mid[:3], 0.5 * GOAL[:3], atol=1e-12)
+    assert mid[5] < 0.0 and abs(mid[5]) == pytest.approx(1.875 * 1.0 / 2.0)  # min-jerk peak 15/8 mean speed
+    done = ph.takeoff_reference(5_000_000_000, 15, 0.05)
+    np.testing.assert_allclose(done, np.tile(GOAL, (16, 1)), atol=1e-12)  # then hover at r(0)
+    assert ph.on_frame(1_050_000_000, GOAL) == TAKEOFF  # the climb is planned once
+    np.testing.assert_allclose(ph.takeoff_reference(1_000_000_000, 15, 0.05)[0], ground, atol=1e-12)
 
 
-def test_a_takeoff_without_any_estimate_is_a_level_blind_climb():
+def test_a_takeoff_without_any_estimate_is_a_level_blind_climb(profile):
     ph = FlightPhases(GOAL)
     ph.command_takeoff(0.0)
-    assert ph.blind
+    assert ph.takeoff_s == DEFAULT_TAKEOFF_S
     nan = np.full(6, np.nan)
-    assert ph.on_frame(0, nan) == TAKEOFF and ph.blind
-    np.testing.assert_array_equal(ph.takeoff_u(0, nan), [0.0, 0.0, 1.0])
+    assert ph.on_frame(0, nan) == TAKEOFF and ph.takeoff_reference(0, 15, 0.05) is None
+    np.testing.assert_array_equal(ph.no_estimate_u(), [0.0, 0.0, BLIND_CLIMB_MPS2])
     ph.on_frame(50_000_000, np.r_[0.0, 0.0, -0.3, 0.0, 0.0, -0.5])
-    assert not ph.blind  # the first fix: the PD law from here
-    np.testing.assert_array_equal(ph.takeoff_u(100_000_000, nan), [0.0, 0.0, 0.0])  # a loss: hover thrust
+    np.testing.assert_array_equal(ph.no_estimate_u(), [0.0, 0.0, 0.0])  # after a fix, a loss: hover thrust
+    mode = profile.usable_modes()[0]
+    sp = no_estimate_setpoint(profile, ph.no_estimate_u(), 1_500_000_000, 30, mode.id)
+    assert sp.apply_at_ns == 1_500_000_000 + round(mode.delta_s * 1e9) and sp.mode_id == mode.id
+    assert sp.frame_seq == 30 and sp.thrust_accel_mps2 == 0.0
