@@ -181,7 +181,7 @@ def test_px4_sih_boots_and_reports_hover_thrust(px4_sitl_dir: Path, tmp_path: Pa
             assert p.param_value == pytest.approx(expected, rel=1e-6)
 
             rc = stop(proc)
-            assert rc is not None, f"PX4 ignored SIGTERM for {STOP_TIMEOUT_S} s:\n{console_tail(run_dir)}"
+            assert rc == 0, f"PX4 on SIGTERM: rc {rc} (None: killed after {STOP_TIMEOUT_S} s):\n{console_tail(run_dir)}"
     finally:
         conn.close()
 
