@@ -4,15 +4,15 @@ process on the in-process bus (services/runtime/lockstep.py), with this setting'
 config; the flight only drives it like an operator and scores what it taps.
 
 Operator sequence: once fcu/status says the autopilot is connected, ``offboard`` and
-``arm`` to the bridge; ``takeoff`` to the MPC node
-(its take-off law climbs to the reference's start in takeoff_s); settle_s of hover;
-``start`` to the MPC node (the reference clock t0 = the first frame stamped at or after
-it); then the scored frames: the first (reference duration + extra_s) / T frames flown
-on the reference, or those flown until the bridge fails safe (e.g. a VO that lost track
-for longer than the bridge's stale-setpoint time: the score then names the failsafe).
-The timing per frame is the stack's own: frame at t_s,k, estimate
-released by the estimator service, fusion, MPC, and the bridge's LET scheduler sending
-SET_ATTITUDE_TARGET at apply_at = t_s,k + delta_k to the sim's autopilot over MAVLink.
+``arm`` to the bridge; ``takeoff`` to the MPC node (it climbs to the reference's start in
+takeoff_s, services/mpc/phases.py); settle_s of hover; ``start`` to the MPC node (the
+reference clock t0 = the first frame stamped at or after it); then the scored frames: the
+first (reference duration + extra_s) / T frames flown on the reference, or those flown
+until the bridge fails safe (e.g. a VO that lost track for longer than the bridge's
+stale-setpoint time: the score then names the failsafe). The timing per frame is the
+stack's own: frame at t_s,k, estimate released by the estimator service, fusion, MPC, and
+the bridge's LET scheduler sending SET_ATTITUDE_TARGET at apply_at = t_s,k + delta_k to
+the sim's autopilot over MAVLink.
 """
 from __future__ import annotations
 
