@@ -20,6 +20,8 @@ from bridge.link import MavLink
 from bridge.setpoint_map import RejectedSetpoint
 from bridge.stream import SetpointStream, StreamInputs
 from schemas.messages import AttitudeSample, AttitudeSetpoint, Command, ImuSample, RangeSample, VehicleStatus
+from schemas.messages import VoEstimate
+from schemas.topics import topic_for
 from services.runtime.node import DEFERRED, Node
 
 
@@ -42,6 +44,10 @@ class BridgeNode(Node):
         self.subscribe(AttitudeSetpoint, self.on_setpoint, maxlen=cfg.queue_len)   # FIFO
         self.link = MavLink(cfg.link, self.on_mavlink, self.clock, WANTED)
         self.fcu = AutopilotSession(cfg, self.link, self.reply)
+        if cfg.fcu_estimate.enabled:                        # the autopilot's EKF as a position source
+            self.pubs[VoEstimate] = self.publisher(VoEstimate)
+        if cfg.vision_out.enabled:                          # our estimate to the autopilot
+            self.subscribe(topic_for(cfg.vision_out.topic), self.fcu.on_estimate, latest=True)
         self.link.start(self.input_queue)
         self.watch_liveliness(self.on_liveliness)
         self.every(1.0 / cfg.stream_rate_hz, self.stream_tick)
