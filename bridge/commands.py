@@ -1,4 +1,5 @@
-"""Autopilot commands (MAVLink command protocol) and their COMMAND_ACK tracking (core).
+"""Autopilot commands (MAVLink command protocol), their COMMAND_ACK tracking, and the
+operator verbs of ``cmd/bridge`` (core).
 
 Each command goes out as COMMAND_LONG; the tracker waits ``timeout_s`` for the
 COMMAND_ACK with the same command id, re-sends up to ``retries`` times with
@@ -7,23 +8,32 @@ MAV_RESULT_ACCEPTED, on any other result, or on the last timeout. MAV_RESULT_IN_
 keeps waiting. An ACK names only the command id, so commands with the same id go one at
 a time: a second one waits in a queue until the first is resolved.
 
-Verbs (the bridge node's command verbs, sent on ``cmd/bridge``):
-arm, disarm (argument "force": MAV_CMD_COMPONENT_ARM_DISARM param2 = 21196), offboard
-(bridge/offboard.py: PX4 streams setpoints >= offboard_prestream_s first, then
-MAV_CMD_DO_SET_MODE OFFBOARD; ArduPilot: DO_SET_MODE GUIDED_NOGPS; answered when the
-HEARTBEAT reports the mode), land (MAV_CMD_NAV_LAND), reset_failsafe. ``refusal`` says
-which the bridge refuses in the present state. Also here: the SET_MESSAGE_INTERVAL and
-safe-mode commands.
+Operator verbs (sent on ``cmd/bridge``; ``Verbs`` answers them):
+
+| verb | does | answered |
+|---|---|---|
+| arm / disarm [force] | MAV_CMD_COMPONENT_ARM_DISARM (force: param2 21196) | when the HEARTBEAT reports the armed state |
+| offboard | bridge/offboard.py: stream, DO_SET_MODE OFFBOARD / GUIDED_NOGPS | when the mode is reported |
+| land | MAV_CMD_NAV_LAND | when the land mode (AUTO.LAND / LAND) is reported |
+| hold | DO_SET_MODE px4_hold_mode / ardupilot_hold_mode (the autopilot holds; the stack's setpoints are no longer followed) | when the mode is reported |
+| takeoff [value: climb time s] / start | relayed to the setpoint producer (the MPC: take-off to the reference's start, then the reference from ``start``) | with the producer's reply |
+| reset_failsafe [force] | the node clears a latched failsafe | at once |
+
+The report is what counts, never the ACK alone (a mode set during ArduPilot's boot was
+ACKed, then reset to STABILIZE 1.5 s later). ``refusal`` says which verbs the bridge
+refuses in the present state. Also here: the SET_MESSAGE_INTERVAL and safe-mode commands.
 """
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import msgspec
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from bridge.config import FailsafeConfig, TelemetryConfig
+from bridge.config import BridgeConfig, FailsafeConfig, TelemetryConfig
 from schemas.mavlink_protocol import ARDUPILOT, PX4, set_mode_params
+from schemas.messages import Command, CommandReply
 
 FORCE_ARM_DISARM_MAGIC = 21196.0
 
@@ -76,15 +86,142 @@ def safe_mode_command(personality: str, fs: FailsafeConfig) -> MavCommand | None
     return None
 
 
-def refusal(verb: str, failsafe: str, armed: bool, producer_alive: bool, producer: str) -> str:
-    """Why the bridge refuses a verb now ("" = go ahead): no arming and no offboard entry
-    while a failsafe is latched; no offboard entry of an armed vehicle whose setpoint
-    producer is not alive (it would get thrust nobody controls)."""
-    if verb in ("arm", "offboard") and failsafe:
-        return f"{verb} refused: failsafe {failsafe} latched (reset_failsafe first)"
-    if verb == "offboard" and armed and not producer_alive:
-        return f"offboard refused: armed and the setpoint producer {producer!r} is not alive"
+#: verbs relayed to the setpoint producer (the MPC node has them)
+RELAYED = ("takeoff", "start")
+#: verbs whose MAVLink command the bridge sends and whose outcome it waits for
+REPORTED = ("arm", "disarm", "land", "hold")
+#: the land mode each autopilot reports after MAV_CMD_NAV_LAND
+LAND_MODE = {PX4: "AUTO.LAND", ARDUPILOT: "LAND"}
+
+
+class VerbFacts(msgspec.Struct, frozen=True, kw_only=True):
+    """The state the refusals decide on. blocked: the pre-flight check's failure ("")."""
+
+    personality: str
+    failsafe: str
+    armed: bool
+    attitude_mode: bool
+    producer_alive: bool
+    producer: str
+    blocked: str = ""
+
+
+def refusal(verb: str, f: VerbFacts) -> str:
+    """Why the bridge refuses a verb now ("" = go ahead): nothing before discovery; no arming,
+    offboard entry, take-off or start while a failsafe is latched or a pre-flight check
+    fails; no offboard entry of an armed vehicle whose setpoint producer is not alive (it
+    would get thrust nobody controls); take-off and start only armed, in the attitude mode,
+    with the producer alive. land, hold and disarm are never refused once discovered."""
+    if f.personality not in (PX4, ARDUPILOT) and verb in (*REPORTED, "offboard", *RELAYED):
+        return f"no autopilot discovered yet (is {f.personality or 'none'!r})"
+    if verb in ("arm", "offboard", *RELAYED) and f.failsafe:
+        return f"{verb} refused: failsafe {f.failsafe} latched (reset_failsafe first)"
+    if verb in ("arm", "offboard", *RELAYED) and f.blocked:
+        return f"{verb} refused: {f.blocked}"
+    if verb == "offboard" and f.armed and not f.producer_alive:
+        return f"offboard refused: armed and the setpoint producer {f.producer!r} is not alive"
+    if verb in RELAYED and not (f.armed and f.attitude_mode and f.producer_alive):
+        return (f"{verb} refused: needs the vehicle armed (is {f.armed}), in its offboard mode (is {f.attitude_mode}) "
+                f"and the producer {f.producer!r} alive (is {f.producer_alive})")
     return ""
+
+
+def verb_command(cmd: Command, personality: str, cfg: BridgeConfig) -> tuple[MavCommand, str]:
+    """The MAVLink command of a REPORTED verb and the outcome to wait for ("armed",
+    "disarmed" or "mode:<name>")."""
+    if cmd.verb in ("arm", "disarm"):
+        return arm_command(cmd.verb == "arm", force=cmd.argument == "force"), cmd.verb + "ed"
+    if cmd.verb == "land":
+        return land_command(), f"mode:{LAND_MODE.get(personality, '')}"
+    mode = cfg.px4_hold_mode if personality == PX4 else cfg.ardupilot_hold_mode
+    return set_mode_command(personality, mode), f"mode:{mode}"
+
+
+class _Awaited(msgspec.Struct, kw_only=True):
+    request: Any
+    want: str
+    deadline_ns: int
+    text: str
+
+
+#: ``Verbs.handle``: the answer comes later through ``reply``
+LATER = "later"
+
+
+class Verbs:
+    """The operator verbs (module doc): ``handle`` refuses or starts one; REPORTED verbs are
+    answered when the HEARTBEAT reports their outcome (``on_ack``, then ``step`` on every
+    stream tick); RELAYED verbs go to the producer (``forward``, ``on_relay_reply``). Every
+    later answer goes to ``reply(request, ok, text)``. ``fcu`` is the AutopilotSession
+    (``command``, ``verb``), ``relay(Command)`` publishes on the producer's cmd topic."""
+
+    def __init__(self, cfg: BridgeConfig, fcu: Any, relay: Callable[[Command], None],
+                 reply: Callable[[Any, bool, str], None]) -> None:
+        self.cfg, self.fcu, self.relay, self.reply = cfg, fcu, relay, reply
+        self.confirm_ns = int(cfg.offboard_confirm_timeout_s * 1e9)
+        self.relay_ns = int(cfg.command_timeout_s * (cfg.command_retries + 1) * 1e9)
+        self.producer = cfg.failsafe.producer_service
+        self.awaited: list[_Awaited] = []
+        self.relayed: dict[int, _Awaited] = {}
+        self._n = 0
+
+    def handle(self, cmd: Command, failsafe: Any, blocked: str, now_ns: int, streaming_since_ns: int | None
+               ) -> tuple[bool, str] | str | None:
+        """(False, why) refused; LATER (answered through ``reply``); None: not a verb of ours.
+        failsafe: the bridge.failsafe.Failsafe; blocked: the pre-flight check's failure."""
+        ap = self.fcu.ap
+        facts = VerbFacts(personality=self.fcu.personality, failsafe=failsafe.reason, armed=ap.armed,
+                          attitude_mode=ap.offboard, producer_alive=failsafe.producer_alive, producer=self.producer,
+                          blocked=blocked)
+        why = refusal(cmd.verb, facts)
+        if why:
+            return False, why
+        if cmd.verb in RELAYED:
+            self.relay(self.forward(cmd, now_ns))
+        elif cmd.verb in REPORTED:
+            mc, want = verb_command(cmd, facts.personality, self.cfg)
+            self.fcu.command(mc, now_ns, lambda ok, text: self.on_ack(cmd, want, ok, text, self.fcu.now_ns))
+        elif cmd.verb == "offboard":
+            answer = self.fcu.verb(cmd, now_ns, streaming_since_ns)
+            return LATER if answer is None else answer
+        else:
+            return None
+        return LATER
+
+    def on_ack(self, request: Any, want: str, ok: bool, text: str, now_ns: int) -> None:
+        if not ok:
+            self.reply(request, False, text)
+        else:
+            self.awaited.append(_Awaited(request=request, want=want, deadline_ns=now_ns + self.confirm_ns, text=text))
+
+    def step(self, now_ns: int, armed: bool, mode: str) -> None:
+        """Answer what the autopilot now reports, or what timed out."""
+        reported = {"armed": armed, "disarmed": not armed}
+        for a in list(self.awaited):
+            seen = reported.get(a.want, a.want == f"mode:{mode}")
+            if seen or now_ns >= a.deadline_ns:
+                self.awaited.remove(a)
+                what = a.want.removeprefix("mode:")
+                self.reply(a.request, seen, f"{a.text}; {what} reported" if seen else
+                           f"{a.text}, but the autopilot still reports {'armed' if armed else 'disarmed'}, "
+                           f"mode {mode or 'none'} ({what} expected)")
+        for rid, r in list(self.relayed.items()):
+            if now_ns >= r.deadline_ns:
+                del self.relayed[rid]
+                self.reply(r.request, False, f"{r.request.verb}: no reply from {self.producer}")
+
+    def forward(self, cmd: Command, now_ns: int) -> Command:
+        """The Command to send to the producer for ``cmd`` (a fresh request id)."""
+        self._n += 1
+        rid = now_ns + self._n
+        self.relayed[rid] = _Awaited(request=cmd, want="", deadline_ns=now_ns + self.relay_ns, text="")
+        return Command(stamp_ns=now_ns, target=self.producer, verb=cmd.verb, request_id=rid,
+                       argument=cmd.argument, value=cmd.value)
+
+    def on_relay_reply(self, r: CommandReply) -> None:
+        pending = self.relayed.pop(r.request_id, None)
+        if pending is not None:
+            self.reply(pending.request, r.ok, f"{self.producer}: {r.message}")
 
 
 def result_name(result: int) -> str:

@@ -11,9 +11,6 @@ from typing import Annotated, Literal
 import msgspec
 from msgspec import Meta
 
-from bridge.fcu_estimate import FcuEstimateConfig
-from bridge.vision_out import VisionOutConfig
-
 PosFloat = Annotated[float, Meta(gt=0.0)]
 Fraction = Annotated[float, Meta(ge=0.0, le=1.0)]
 
@@ -69,10 +66,22 @@ class SetpointConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     parameter at connection and use it instead. thrust_min/max: clamp of the 0..1 thrust.
     gravity_mps2 [m/s^2].
     ardupilot_thrust: "climb_rate" (ArduCopter default, GUID_OPTIONS bit 3 clear) or
-    "thrust" (bit 3 set). ardupilot_set_guid_options: PARAM_SET GUID_OPTIONS to match
-    ``ardupilot_thrust`` at connection. ardupilot_climb_gain_s: climb rate [m/s] per m/s^2
-    of thrust_accel in climb-rate mode [s]. ardupilot_speed_up/dn_mps: the autopilot's
-    WPNAV_SPEED_UP / WPNAV_SPEED_DN [m/s] (thrust 1 / 0 of the climb-rate scale).
+    "thrust" (bit 3 set). GUID_OPTIONS is read at every connection and must agree: on a
+    mismatch the bridge streams nothing and refuses arm / offboard, saying why.
+    ardupilot_set_guid_options: instead PARAM_SET GUID_OPTIONS to match ``ardupilot_thrust``
+    at connection; ArduPilot stores every PARAM_SET in its permanent parameters (EEPROM), so
+    this changes the vehicle for every later flight, with any companion: off by default.
+    ardupilot_angle_boost: the autopilot's ATC_ANGLE_BOOST (ArduCopter default 1: it divides
+    the thrust by the cosine of the target tilt itself, AC_AttitudeControl_Multi::
+    get_throttle_boosted); the bridge then sends thrust without tilt compensation (false:
+    the bridge compensates). Read at connection; a different answer blocks like GUID_OPTIONS.
+    ardupilot_climb_gain_s: climb rate [m/s] per m/s^2 of thrust_accel in climb-rate mode
+    [s]. ardupilot_speed_up/dn_mps: the autopilot's WPNAV_SPEED_UP / WPNAV_SPEED_DN [m/s]
+    (thrust 1 / 0 of the climb-rate scale).
+    hover_learn_gain_per_s: rate of the in-flight hover-thrust estimate (1 / its time
+    constant) [1/s]; 0 = off. hover_learn_max_fraction: the learned hover thrust stays
+    within this fraction of the parameter's [1]. hover_learn_min_height_m: it learns only
+    above this height of the estimate (NED origin on the ground) [m].
     """
 
     max_tilt_rad: Annotated[float, Meta(gt=0.0, le=math.pi / 2)] = math.radians(30.0)
@@ -85,9 +94,13 @@ class SetpointConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     gravity_mps2: PosFloat = 9.80665
     ardupilot_thrust: Literal["climb_rate", "thrust"] = "climb_rate"
     ardupilot_set_guid_options: bool = False
+    ardupilot_angle_boost: bool = True
     ardupilot_climb_gain_s: PosFloat = 0.5
     ardupilot_speed_up_mps: PosFloat = 2.5
     ardupilot_speed_dn_mps: PosFloat = 1.5
+    hover_learn_gain_per_s: Annotated[float, Meta(ge=0.0, le=5.0)] = 0.2
+    hover_learn_max_fraction: Annotated[float, Meta(ge=0.0, le=0.5)] = 0.15
+    hover_learn_min_height_m: Annotated[float, Meta(ge=0.0)] = 0.3
 
 
 class FailsafeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
@@ -101,8 +114,16 @@ class FailsafeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     level_hover_max_s: level hover is streamed at most this long after the failsafe began;
     then the stream stops and the autopilot's own offboard-loss failsafe acts [s].
     producer_service: the service publishing control/setpoint; while its liveliness token
-    is absent an armed vehicle gets no hover thrust outside the failsafe, and ``offboard``
+    is absent an armed vehicle gets idle thrust only outside the failsafe, and ``offboard``
     is refused to an armed vehicle.
+    safe_mode_retry_s: the safe mode is asked for again this long after the last request
+    was answered (or timed out) while the autopilot does not report it [s].
+    brake_gain_per_s: the level hover's brake: horizontal acceleration -gain * v from the
+    last good velocity estimate (state/estimate), i.e. 1 / the velocity's time constant
+    [1/s]; 0 = no brake. brake_max_tilt_rad: clamp of the brake's tilt [rad].
+    brake_max_s: the brake acts at most this long after the failsafe began [s].
+    brake_estimate_max_age_s: an estimate older than this at the failsafe's start is not
+    used [s].
     """
 
     stale_after_s: PosFloat = 0.25
@@ -112,6 +133,11 @@ class FailsafeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     ardupilot_safe_mode: Literal["LAND", "ALT_HOLD", "LOITER"] = "LAND"
     level_hover_max_s: PosFloat = 5.0
     producer_service: str = "mpc"
+    safe_mode_retry_s: PosFloat = 1.0
+    brake_gain_per_s: Annotated[float, Meta(ge=0.0, le=10.0)] = 1.5
+    brake_max_tilt_rad: Annotated[float, Meta(ge=0.0, le=0.35)] = 0.17
+    brake_max_s: Annotated[float, Meta(ge=0.0)] = 3.0
+    brake_estimate_max_age_s: PosFloat = 0.5
 
 
 class AdmissionConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
@@ -150,13 +176,14 @@ class BridgeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     status_period_s: fcu/status period [s]. command_timeout_s: COMMAND_ACK wait per try [s];
     command_retries: re-sends after a timeout. offboard_prestream_s: setpoints streamed
     before asking PX4 for OFFBOARD [s] (PX4 needs >= 1 s). offboard_confirm_timeout_s: after
-    the ACK, the HEARTBEAT must report the offboard mode within this [s]. queue_len: pending
-    setpoints kept.
+    the ACK, the HEARTBEAT must report the offboard mode within this [s]; the same bound
+    holds for ``arm`` / ``disarm`` (the reported armed state), ``land`` and ``hold`` (the
+    reported mode). queue_len: pending setpoints kept.
+    px4_hold_mode / ardupilot_hold_mode: the autopilot's own mode the ``hold`` verb asks
+    for (the stack's setpoints are then no longer followed).
     """
 
     link: LinkConfig = msgspec.field(default_factory=LinkConfig)
-    fcu_estimate: FcuEstimateConfig = msgspec.field(default_factory=FcuEstimateConfig)
-    vision_out: VisionOutConfig = msgspec.field(default_factory=VisionOutConfig)
     setpoint: SetpointConfig = msgspec.field(default_factory=SetpointConfig)
     failsafe: FailsafeConfig = msgspec.field(default_factory=FailsafeConfig)
     telemetry: TelemetryConfig = msgspec.field(default_factory=TelemetryConfig)
@@ -168,6 +195,8 @@ class BridgeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     offboard_prestream_s: Annotated[float, Meta(ge=0.0)] = 1.2
     offboard_confirm_timeout_s: PosFloat = 3.0
     queue_len: Annotated[int, Meta(ge=1)] = 64
+    px4_hold_mode: Literal["AUTO.LOITER", "POSCTL", "ALTCTL"] = "AUTO.LOITER"
+    ardupilot_hold_mode: Literal["LOITER", "ALT_HOLD"] = "ALT_HOLD"
 
 
 def add_link_arguments(parser: argparse.ArgumentParser) -> None:

@@ -1,18 +1,27 @@
-"""The autopilot parameters the bridge depends on (core, time passed in).
+"""The autopilot parameters the bridge depends on, and the pre-flight check on them (core,
+time passed in). Run at every connection (a new ParamSync per discovery).
 
 MAVLink parameter protocol: PARAM_REQUEST_READ is answered by PARAM_VALUE; PARAM_SET is
 answered by a PARAM_VALUE echoing the value now in force. Without an answer within
 ``timeout_s`` the request is sent again, at most ``retries`` times, then given up
-(``failed``, the configured value stays).
+(``failed``) -- except GUID_OPTIONS, which is asked for until it comes.
 
 - Hover thrust (MPC_THR_HOVER / MOT_THST_HOVER), when ``hover_thrust_from_autopilot``:
   a value in (0.05, 0.95) replaces ``SetpointConfig.hover_thrust``.
-- ArduPilot GUID_OPTIONS bit 3 (thrust field read as thrust, else as a climb rate):
-  with ``ardupilot_set_guid_options`` it is PARAM_SET to match ``ardupilot_thrust`` and
-  the echo is checked; without, it is read and the bridge's thrust semantics follow the
-  autopilot's bit, because the autopilot reads the field by its own bit.
+- ArduPilot GUID_OPTIONS bit 3 (the thrust field read as thrust, else as a climb rate):
+  read, and it must agree with ``ardupilot_thrust``. With ``ardupilot_set_guid_options``
+  it is PARAM_SET to agree and the echo checked (ArduPilot saves every PARAM_SET to its
+  permanent parameters: an explicit, documented choice, off by default).
+- ArduPilot ATC_ANGLE_BOOST, with thrust semantics: when it answers, it must agree with
+  ``ardupilot_angle_boost`` (else the tilt is compensated twice or never); no answer
+  (an autopilot without it): the configured value is taken, with a warning.
 
-``setpoint_config()`` is the SetpointConfig with what the autopilot said applied.
+``blocked`` is why the check fails ("" = it passes): until GUID_OPTIONS is read and agrees,
+the bridge streams nothing and refuses arm / offboard with that text. The autopilot reads
+the field by its own bit, so the bridge never follows the bit silently (a climb-rate "hold"
+of 0.5 read as raw throttle climbed a real ArduCopter to 76 m).
+
+``setpoint_config()`` is the SetpointConfig with the autopilot's hover thrust applied.
 """
 from __future__ import annotations
 
@@ -34,6 +43,8 @@ log = logging.getLogger(__name__)
 
 #: accepted range of a hover thrust read from the autopilot (exclusive) [0..1]
 HOVER_THRUST_RANGE = (0.05, 0.95)
+#: ArduCopter's angle boost switch (AC_AttitudeControl_Multi, 1 = on, its default)
+ANGLE_BOOST_PARAM = "ATC_ANGLE_BOOST"
 
 
 class ParamRead(msgspec.Struct, frozen=True):
@@ -71,7 +82,8 @@ class ParamSync:
         self.timeout_ns = int(timeout_s * 1e9)
         self.retries = retries
         self.hover_thrust: float | None = None
-        self.thrust_semantics: str | None = None   # ArduPilot: what GUID_OPTIONS bit 3 says
+        self.guid_options: int | None = None       # ArduPilot: the value in force, once read
+        self.angle_boost: bool | None = None       # ArduPilot: ATC_ANGLE_BOOST, once read
         self.waiting: dict[str, _Wait] = {}
         self.failed: list[str] = []
 
@@ -81,7 +93,30 @@ class ParamSync:
             names.append(HOVER_THRUST_PARAM[self.personality])
         if self.personality == ARDUPILOT:
             names.append(GUID_OPTIONS_PARAM)
+            if self.cfg.ardupilot_thrust == "thrust":
+                names.append(ANGLE_BOOST_PARAM)
         return [self._ask(ParamRead(n), now_ns) for n in names]
+
+    @property
+    def blocked(self) -> str:
+        """Why the pre-flight check fails ("" = it passes); see the module doc."""
+        if self.personality != ARDUPILOT:
+            return ""
+        want = self.cfg.ardupilot_thrust
+        if self.guid_options is None:
+            return f"pre-flight: GUID_OPTIONS not read yet (it must say {want!r}): streaming nothing"
+        has = "thrust" if self.guid_options & GUID_OPTIONS_THRUST_BIT else "climb_rate"
+        if has != want:
+            return (f"pre-flight: GUID_OPTIONS = {self.guid_options} says the thrust field is a {has}, "
+                    f"but ardupilot_thrust = {want!r}: streaming nothing; "
+                    f"{'set' if want == 'thrust' else 'clear'} GUID_OPTIONS bit 3 (8) on the autopilot, "
+                    f"or set ardupilot_thrust = {has!r}")
+        boost = self.cfg.ardupilot_angle_boost
+        if want == "thrust" and self.angle_boost is not None and self.angle_boost != boost:
+            return (f"pre-flight: ATC_ANGLE_BOOST = {int(self.angle_boost)} but ardupilot_angle_boost = "
+                    f"{str(boost).lower()}: the tilt would be compensated {'never' if boost else 'twice'}; "
+                    f"streaming nothing")
+        return ""
 
     def _ask(self, out: ParamOut, now_ns: int) -> ParamOut:
         self.waiting[out.name] = _Wait(out=out, deadline_ns=now_ns + self.timeout_ns)
@@ -94,6 +129,9 @@ class ParamSync:
             return []
         if name == GUID_OPTIONS_PARAM:
             return self._on_guid_options(int(value), wait, now_ns)
+        if name == ANGLE_BOOST_PARAM:
+            self.angle_boost = int(value) != 0
+            return []
         lo, hi = HOVER_THRUST_RANGE
         if lo < value < hi:
             self.hover_thrust = float(value)
@@ -114,11 +152,9 @@ class ParamSync:
             out = self._ask(ParamWrite(GUID_OPTIONS_PARAM, float(want), mav.MAV_PARAM_TYPE_INT32), now_ns)
             self.waiting[GUID_OPTIONS_PARAM].tries = wait.tries + 1
             return [out]
-        self.thrust_semantics = "thrust" if value & GUID_OPTIONS_THRUST_BIT else "climb_rate"
-        if self.thrust_semantics != self.cfg.ardupilot_thrust:
-            log.warning("GUID_OPTIONS bit 3 %s: the thrust field is a %s, not a %s as configured; "
-                        "following the autopilot", "set" if value & GUID_OPTIONS_THRUST_BIT else "clear",
-                        self.thrust_semantics, self.cfg.ardupilot_thrust)
+        self.guid_options = value
+        if self.blocked:
+            log.warning("%s", self.blocked)
         return []
 
     def _give_up(self, name: str, value: int | None = None) -> list[ParamOut]:
@@ -126,7 +162,10 @@ class ParamSync:
         log.warning("parameter %s: no %s after %d tries", name, "answer" if value is None else "match",
                     self.retries + 1)
         if name == GUID_OPTIONS_PARAM and value is not None:
-            self.thrust_semantics = "thrust" if value & GUID_OPTIONS_THRUST_BIT else "climb_rate"
+            self.guid_options = value
+        elif name == ANGLE_BOOST_PARAM:
+            log.warning("no %s: ardupilot_angle_boost = %s taken as the autopilot's", name,
+                        self.cfg.ardupilot_angle_boost)
         return []
 
     def due(self, now_ns: int) -> list[ParamOut]:
@@ -135,20 +174,20 @@ class ParamSync:
         for name, wait in list(self.waiting.items()):
             if now_ns < wait.deadline_ns:
                 continue
-            if wait.tries > self.retries:
+            if wait.tries > self.retries and name != GUID_OPTIONS_PARAM:
                 del self.waiting[name]
                 self._give_up(name)
                 continue
+            if wait.tries > self.retries:                    # GUID_OPTIONS: asked for until it comes
+                log.warning("no answer for %s after %d tries; asking again", name, wait.tries)
+                wait.tries = 0
             wait.tries += 1
             wait.deadline_ns = now_ns + self.timeout_ns
             out.append(wait.out)
         return out
 
     def setpoint_config(self) -> SetpointConfig:
-        """The configured SetpointConfig with the autopilot's hover thrust and thrust semantics."""
-        cfg = self.cfg
-        if self.hover_thrust is not None:
-            cfg = msgspec.structs.replace(cfg, hover_thrust=self.hover_thrust)
-        if self.thrust_semantics is not None:
-            cfg = msgspec.structs.replace(cfg, ardupilot_thrust=self.thrust_semantics)
-        return cfg
+        """The configured SetpointConfig with the autopilot's hover thrust."""
+        if self.hover_thrust is None:
+            return self.cfg
+        return msgspec.structs.replace(self.cfg, hover_thrust=self.hover_thrust)

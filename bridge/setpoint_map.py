@@ -7,17 +7,30 @@ Attitude: q of the ZYX Euler angles (yaw, pitch, roll), the body FRD -> NED rota
 SET_ATTITUDE_TARGET carries (MAVLink: w, x, y, z): schemas.frames.from_euler, the stack's
 one quaternion convention.
 
-Thrust, tilt-compensated: the vertical specific force of a multirotor with collective
-thrust T (normalised, linear in force, T_hover balancing g) at roll r and pitch p is
-g * (T / T_hover) * cos(r) cos(p); asking it to equal g + thrust_accel gives
+Thrust, and who compensates the tilt (exactly once). The vertical specific force of a
+multirotor with collective thrust T (normalised, linear in force, T_hover balancing g) at
+roll r and pitch p is g * (T / T_hover) * cos(r) cos(p); asking it to equal g + thrust_accel
+gives
 
-    T = T_hover * (g + thrust_accel) / (g * cos(r) * cos(p)),
+    T = T_hover * (g + thrust_accel) / (g * cos(r) * cos(p))        (tilt-compensated)
+    T = T_hover * (g + thrust_accel) / g                            (the autopilot compensates)
 
-clamped to [thrust_min, thrust_max]. That is PX4's normalised thrust and ArduPilot's with
-GUID_OPTIONS bit 3 (SetAttitudeTarget_ThrustAsThrust). ArduPilot's default reads the field
-as a climb rate (ArduCopter GCS_MAVLink: 0.5 = hold, 1 = +WPNAV_SPEED_UP, 0 =
--WPNAV_SPEED_DN); there u maps to climb = ardupilot_climb_gain_s * thrust_accel [m/s], and
-the field is 0.5 + climb / (2 * speed_up) (climbing) or 0.5 + climb / (2 * speed_dn).
+clamped to [thrust_min, thrust_max]. Per firmware:
+
+- PX4 (OFFBOARD, attitude setpoint): the thrust is the normalised collective thrust, passed
+  on as the body-z thrust with no tilt compensation by PX4 (mc_att_control uses it as is):
+  the bridge compensates.
+- ArduCopter with GUID_OPTIONS bit 3 (SetAttitudeTarget_ThrustAsThrust): the field is the
+  throttle, set with AC_AttitudeControl::set_throttle_out(thrust, apply_angle_boost=true),
+  so with ATC_ANGLE_BOOST = 1 (its default) ArduCopter divides by the cosine of the target
+  tilt itself: the bridge does not (``ardupilot_angle_boost``); with 0 the bridge does.
+- ArduCopter's default (bit 3 clear) reads the field as a climb rate (GCS_MAVLink: 0.5 =
+  hold, 1 = +WPNAV_SPEED_UP, 0 = -WPNAV_SPEED_DN): u maps to climb =
+  ardupilot_climb_gain_s * thrust_accel [m/s], and the field is 0.5 + climb / (2 * speed_up)
+  (climbing) or 0.5 + climb / (2 * speed_dn); the autopilot's altitude loop does the rest.
+
+T_hover is the parameter's (MPC_THR_HOVER / MOT_THST_HOVER) times ``hover_scale``, which
+HoverLearner estimates in flight.
 
 type_mask: schemas.mavlink_protocol.TYPE_MASK_ATTITUDE_THRUST (body roll, pitch and yaw
 rate ignored, bits 0-2): attitude and thrust are used.
@@ -61,18 +74,28 @@ class SetpointMapper:
     Counters: ``rejected`` (NaN/inf), ``clamped`` (any field limited to U).
     """
 
-    def __init__(self, cfg: SetpointConfig, thrust_semantics: str = "thrust") -> None:
+    def __init__(self, cfg: SetpointConfig, thrust_semantics: str = "thrust", tilt_compensation: bool = True) -> None:
         if thrust_semantics not in ("thrust", "climb_rate"):
             raise ValueError(f"thrust_semantics must be 'thrust' or 'climb_rate', not {thrust_semantics!r}")
         self.cfg = cfg
         self.semantics = thrust_semantics
+        self.tilt_compensation = tilt_compensation
+        self.hover_scale = 1.0     # learned T_hover / the parameter's (HoverLearner)
         self.rejected = 0
         self.clamped = 0
 
     @classmethod
     def for_autopilot(cls, cfg: SetpointConfig, personality: str) -> SetpointMapper:
-        """PX4 (and unknown autopilots): normalised thrust; ArduPilot: ``cfg.ardupilot_thrust``."""
-        return cls(cfg, cfg.ardupilot_thrust if personality == "ardupilot" else "thrust")
+        """PX4 (and unknown autopilots): normalised thrust, compensated here; ArduPilot:
+        ``cfg.ardupilot_thrust``, compensated here only without its angle boost."""
+        if personality == "ardupilot":
+            return cls(cfg, cfg.ardupilot_thrust, tilt_compensation=not cfg.ardupilot_angle_boost)
+        return cls(cfg, "thrust")
+
+    @property
+    def hover_thrust(self) -> float:
+        """T_hover in use: the parameter's times the learned scale."""
+        return self.cfg.hover_thrust * self.hover_scale
 
     def map(self, roll_rad: float, pitch_rad: float, thrust_accel_mps2: float,
             yaw_rad: float = 0.0) -> MavSetpoint:
@@ -97,14 +120,21 @@ class SetpointMapper:
             climb = _clamp(c.ardupilot_climb_gain_s * a, -c.ardupilot_speed_dn_mps, c.ardupilot_speed_up_mps)
             scale = c.ardupilot_speed_up_mps if climb >= 0.0 else c.ardupilot_speed_dn_mps
             return _clamp(0.5 + climb / (2.0 * scale), 0.0, 1.0), False
-        raw = c.hover_thrust * (c.gravity_mps2 + a) / (c.gravity_mps2 * math.cos(r) * math.cos(p))
+        tilt = math.cos(r) * math.cos(p) if self.tilt_compensation else 1.0
+        raw = self.hover_thrust * (c.gravity_mps2 + a) / (c.gravity_mps2 * tilt)
         t = _clamp(raw, c.thrust_min, c.thrust_max)
         return t, t != raw
 
+    def hover(self, roll_rad: float, pitch_rad: float, yaw_rad: float) -> MavSetpoint:
+        """Hover thrust (thrust_accel 0) at this attitude (the failsafe's brake tilt);
+        climb-rate semantics: 0.5 = hold. Not counted as clamped."""
+        thrust = 0.5 if self.semantics == "climb_rate" else self._thrust(roll_rad, pitch_rad, 0.0)[0]
+        return MavSetpoint(q_wxyz=from_euler(roll_rad, pitch_rad, yaw_rad), thrust=thrust, roll_rad=roll_rad,
+                           pitch_rad=pitch_rad, yaw_rad=yaw_rad)
+
     def level_hover(self, yaw_rad: float = 0.0) -> MavSetpoint:
         """Level attitude (yaw kept) with hover thrust (climb-rate semantics: 0.5 = hold)."""
-        thrust = 0.5 if self.semantics == "climb_rate" else self.cfg.hover_thrust
-        return MavSetpoint(q_wxyz=from_euler(0.0, 0.0, yaw_rad), thrust=thrust, yaw_rad=yaw_rad)
+        return self.hover(0.0, 0.0, yaw_rad)
 
     def idle(self, yaw_rad: float = 0.0) -> MavSetpoint:
         """Level, no lift: what is streamed on the ground before the MPC's first setpoint

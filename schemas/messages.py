@@ -130,8 +130,7 @@ class VoEstimate(Message, kw_only=True):
     deadline_s: the mode's delta [s]; deadline_met: compute_time_s <= deadline_s.
     quality: 0 ok, 1 degraded (few features, early stop), 2 lost (do not fuse).
     n_features: corners tracked / inliers used.
-    source: "vo" for the visual odometry, "injected" for the truth-injected estimator,
-    "autopilot" for the autopilot's own EKF through the bridge (bridge/fcu_estimate.py).
+    source: "vo" for the visual odometry, "injected" for the truth-injected estimator.
     """
 
     frame_seq: NonNegInt
@@ -145,7 +144,7 @@ class VoEstimate(Message, kw_only=True):
     quality: Quality = QUALITY_OK
     n_features: NonNegInt = 0
     has_velocity: bool = True
-    source: Literal["vo", "injected", "autopilot"] = "vo"
+    source: Literal["vo", "injected"] = "vo"
 
 
 class StateEstimate(Message, kw_only=True):
@@ -223,6 +222,8 @@ class VehicleStatus(Message, kw_only=True):
     setpoint_age_s: time since the last accepted setpoint [s].
     failsafe: "" or the active fallback ("stale_setpoint", "dead:<service>", ...).
     late_setpoints: count of setpoints that arrived after their apply_at_ns.
+    hover_thrust: normalised hover thrust the bridge uses, learned in flight (0: climb-rate
+    semantics, the autopilot holds the height itself).
     """
 
     connected: bool
@@ -236,6 +237,7 @@ class VehicleStatus(Message, kw_only=True):
     rejected_setpoints: NonNegInt = 0
     battery_v: float = 0.0
     message: str = ""
+    hover_thrust: float = 0.0
 
 
 class GroundTruth(Message, kw_only=True):

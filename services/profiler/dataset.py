@@ -9,9 +9,8 @@ from __future__ import annotations
 
 import logging
 import struct
-from collections.abc import Iterator
 from pathlib import Path
-from typing import BinaryIO
+from typing import BinaryIO, Iterator
 
 import msgspec
 
@@ -58,7 +57,7 @@ class DatasetWriter:
     def close(self) -> None:
         self._f.close()
 
-    def __enter__(self) -> DatasetWriter:
+    def __enter__(self) -> "DatasetWriter":
         return self
 
     def __exit__(self, *exc) -> None:

@@ -9,8 +9,7 @@ corners the attitude stays the autopilot's, with many the image refines it.
 """
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import numpy as np
 from scipy.spatial.transform import Rotation

@@ -20,6 +20,7 @@ import msgspec
 from bridge.config import BridgeConfig, FailsafeConfig, LinkConfig
 from bridge.link import mavlink, mavutil
 from bridge.node import BridgeNode
+from schemas.mavlink_protocol import PX4_MODES, px4_custom_mode
 from schemas.messages import Command, CommandReply, VehicleStatus
 from schemas.stack import StackConfig, ZenohConfig
 from services.runtime.bus import Bus
@@ -94,11 +95,18 @@ class PeerAutopilot:
             if m.get_type() == "COMMAND_LONG" and self.ack_result is not None:
                 if m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and self.ack_result == 0:
                     self.armed = m.param1 > 0.5
+                elif m.command == mavlink.MAV_CMD_NAV_LAND and self.ack_result == 0:   # PX4: AUTO.LAND
+                    self.custom_mode = px4_custom_mode(*PX4_MODES["AUTO.LAND"])
                 self.send(mavlink.MAVLink_command_ack_message(m.command, self.ack_result, 0, 0, 0, 0))
 
     def messages(self, kind: str) -> list[tuple[int, Any]]:
         with self._lock:
             return [(t, m) for t, m in self.received if m.get_type() == kind]
+
+    def fly(self) -> None:
+        """Report OFFBOARD and armed from the next HEARTBEAT (the bridge then streams the
+        setpoints applied after it sees that, with a live producer: bridge/stream.py)."""
+        self.custom_mode, self.armed = px4_custom_mode(*PX4_MODES["OFFBOARD"]), True
 
 
 class BridgeHarness:

@@ -20,7 +20,7 @@ import msgspec
 from bridge.config import BridgeConfig, FailsafeConfig, LinkConfig
 from bridge.link import mavlink
 from bridge.node import BridgeNode
-from schemas.mavlink_protocol import PX4, custom_mode, px4_custom_mode, signing_key
+from schemas.mavlink_protocol import OFFBOARD_MODE, PX4, custom_mode, px4_custom_mode, signing_key
 from schemas.messages import AttitudeSetpoint, CommandReply, VehicleStatus
 from schemas.stack import ServiceSpec, StackConfig
 from services.runtime import mavlink_pipe
@@ -108,6 +108,8 @@ class PeerNode(Node):
             elif m.command == mavlink.MAV_CMD_DO_SET_MODE and self.follow_modes:
                 self.custom_mode = (px4_custom_mode(m.param2, m.param3) if self.personality == PX4
                                     else int(m.param2))
+            elif m.command == mavlink.MAV_CMD_NAV_LAND and self.follow_modes:      # PX4 / ArduCopter: the land mode
+                self.custom_mode = custom_mode(self.personality, "AUTO.LAND" if self.personality == PX4 else "LAND")
         self.send(mavlink.MAVLink_command_ack_message(m.command, self.ack_result, 0, 0, 0, 0))
 
     def messages(self, kind: str) -> list[tuple[int, Any]]:
@@ -123,6 +125,7 @@ class LockstepBridge:
         stack.tap(VehicleStatus, self.status.append)
         self.setpoints = stack.bus.publisher(AttitudeSetpoint)
         self.frame_seq = 0
+        self.producer_token: Any = None
 
     def now_ns(self) -> int:
         return self.stack.now_ns()
@@ -155,9 +158,22 @@ class LockstepBridge:
         return self.status[-1]
 
 
+def fly(h: LockstepBridge, producer: bool = True) -> None:
+    """Peer in OFFBOARD and armed, reported by a HEARTBEAT, the producer 'mpc' declared alive
+    unless told (its token kept as ``h.producer_token``): the bridge then streams setpoints
+    applied from now on (bridge/stream.py rule 2)."""
+    if producer:
+        h.producer_token = h.stack.bus.declare_alive("mpc")
+    h.peer.custom_mode, h.peer.armed = custom_mode(h.peer.personality, OFFBOARD_MODE[h.peer.personality]), True
+    h.peer.heartbeat()
+    h.run_for(0.01)
+
+
 @contextlib.contextmanager
-def lockstep_bridge(cfg: BridgeConfig | None = None, start_s: float = 1.0, **peer: Any) -> Iterator[LockstepBridge]:
-    """Bridge and peer in one lockstep stack, run for ``start_s`` (discovery) before the test."""
+def lockstep_bridge(cfg: BridgeConfig | None = None, start_s: float = 1.0, flying: bool = False,
+                    **peer: Any) -> Iterator[LockstepBridge]:
+    """Bridge and peer in one lockstep stack, run for ``start_s`` (discovery) before the test
+    (then ``fly`` when flying)."""
     stack = LockstepStack(StackConfig(vehicle="bt", clock="lockstep"))
     node = BridgeNode(stack.stack, cfg or lockstep_config(), clock=stack.clock)
     p = PeerNode(stack.stack, stack.clock, **peer)
@@ -166,6 +182,8 @@ def lockstep_bridge(cfg: BridgeConfig | None = None, start_s: float = 1.0, **pee
     with stack:
         h = LockstepBridge(stack, node, p)
         h.run_for(start_s)
+        if flying:
+            fly(h)
         yield h
     assert stack.callback_errors() == {"peer": 0, "bridge": 0} and node.link.handler_errors == 0
 

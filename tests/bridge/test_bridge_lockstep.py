@@ -54,7 +54,7 @@ def test_discovery_asks_for_stream_rates_reads_hover_thrust_and_heartbeats():
 
 
 def test_setpoint_goes_out_exactly_at_apply_at_with_its_quaternion_and_thrust():
-    with lockstep_bridge() as h:
+    with lockstep_bridge(flying=True) as h:
         cfg = h.node.fcu.mapper.cfg
         for k in range(5):
             roll, at = 0.01 * (k + 1), h.now_ns() + 30 * MS + k * MS
@@ -74,7 +74,7 @@ def test_setpoint_goes_out_exactly_at_apply_at_with_its_quaternion_and_thrust():
 
 
 def test_setpoint_in_force_is_streamed_at_50hz_between_mpc_outputs():
-    with lockstep_bridge() as h:
+    with lockstep_bridge(flying=True) as h:
         h.put(0.05, h.now_ns())
         h.run_for(0.001)
         t0 = h.now_ns()
@@ -85,7 +85,7 @@ def test_setpoint_in_force_is_streamed_at_50hz_between_mpc_outputs():
 
 
 def test_admission_window_late_within_budget_at_once_older_or_too_far_ahead_dropped():
-    with lockstep_bridge() as h:
+    with lockstep_bridge(flying=True) as h:
         now = h.now_ns()
         h.put(0.07, now - 20 * MS)                                       # late, inside the 50 ms budget
         h.run_for(0.0)
@@ -103,12 +103,13 @@ def test_admission_window_late_within_budget_at_once_older_or_too_far_ahead_drop
 
 
 def test_frame_seq_must_increase_until_the_producer_restarts():
-    with lockstep_bridge() as h:
+    with lockstep_bridge(flying=True) as h:
         h.put(0.01, h.now_ns(), frame_seq=5)
         h.put(0.02, h.now_ns(), frame_seq=5)                             # a duplicate
         h.put(0.03, h.now_ns(), frame_seq=4)                             # an older frame
         h.run_for(0.05)
         assert h.node.admission.out_of_sequence == 2
+        h.producer_token.undeclare()
         token = h.stack.bus.declare_alive("mpc")                        # the producer (re)starts
         h.run_for(0.0)
         h.put(0.04, h.now_ns(), frame_seq=1)
@@ -248,11 +249,11 @@ def test_no_thrust_to_an_armed_vehicle_without_a_live_producer():
         h.run_for(0.01)
         t1 = h.now_ns()
         h.run_for(0.1)
-        assert all(m.thrust == pytest.approx(h.node.fcu.mapper.cfg.hover_thrust) for _, m in _targets(h, t1))
+        assert _targets(h, t1) and all(m.thrust == 0.0 for _, m in _targets(h, t1))  # no setpoint yet: idle
         token.undeclare()
 
 
-def test_ardupilot_guid_options_set_to_thrust_and_confirmed_or_followed():
+def test_ardupilot_guid_options_set_to_thrust_and_confirmed_or_refused():
     cfg = lockstep_config()
     sp = SetpointConfig(ardupilot_thrust="thrust", ardupilot_set_guid_options=True)
     with lockstep_bridge(msgspec.structs.replace(cfg, setpoint=sp), autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
@@ -263,8 +264,11 @@ def test_ardupilot_guid_options_set_to_thrust_and_confirmed_or_followed():
         assert h.node.fcu.mapper.semantics == "thrust" and h.node.fcu.mapper.cfg.hover_thrust == pytest.approx(0.35)
     with lockstep_bridge(cfg, autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, mode="STABILIZE",
                          params={"GUID_OPTIONS": 8.0}) as h:                  # configured climb_rate, bit set
-        assert not h.peer.messages("PARAM_SET")
-        assert h.node.fcu.mapper.semantics == "thrust"                        # follows the autopilot
+        assert not h.peer.messages("PARAM_SET")                               # never written by default
+        assert h.node.fcu.mapper.semantics == "climb_rate"                    # never follows the bit silently
+        assert "GUID_OPTIONS = 8" in h.last_status().message                  # refused, and says why
+        r = h.command("offboard")
+        assert not r.ok and "ardupilot_thrust = 'climb_rate'" in r.message and not _targets(h)
 
 
 def test_telemetry_is_stamped_on_the_stack_clock_exactly():
@@ -290,7 +294,7 @@ def test_telemetry_is_stamped_on_the_stack_clock_exactly():
 
 
 def test_malformed_bytes_and_unknown_messages_on_the_pipe_are_counted_not_fatal():
-    with lockstep_bridge() as h:
+    with lockstep_bridge(flying=True) as h:
         good = mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 0, 3).pack(mavlink.MAVLink(None, 1, 1))
         unknown = bytearray(good)
         unknown[7:10] = (60000).to_bytes(3, "little")
@@ -311,7 +315,7 @@ def test_signing_on_the_pipe_signed_bridge_accepted_unsigned_rejected(tmp_path):
     key_file.write_text(key + "\n")
     cfg = lockstep_config()
     signed = msgspec.structs.replace(cfg, link=msgspec.structs.replace(cfg.link, signing_key_file=str(key_file)))
-    with lockstep_bridge(signed, key=key) as h:
+    with lockstep_bridge(signed, key=key, flying=True) as h:
         assert h.node.fcu.personality == "px4"
         h.put(0.05, h.now_ns())
         h.run_for(0.2)

@@ -43,7 +43,11 @@ def px4_bridge():
     port = free_udp_port()
     with running_bridge(bridge_config(f"udpin:127.0.0.1:{port}")) as h, PeerAutopilot(port) as peer:
         assert wait_until(lambda: h.node.fcu.personality == "px4", 10)
+        token = declare_alive(h.session, h.vehicle, "mpc")              # flying: setpoints are streamed
+        peer.fly()
+        assert wait_until(lambda: h.node.fcu.ap.armed and h.node.failsafe.producer_alive, 10)
         yield h, peer
+        token.undeclare()
 
 
 def test_bridge_discovers_px4_over_udp_and_requests_stream_rates(px4_bridge):
@@ -164,8 +168,12 @@ def test_contractflight_bridge_process_serves_and_stops_cleanly_on_sigterm():
                      "--connect", ep, "--vehicle", "bproc")
         try:
             assert wait_until(lambda: status and status[-1].autopilot == "px4", 30)
-            pub.put(_setpoint(0.09, time.monotonic_ns() + 20 * MS))
-            assert wait_until(lambda: _first_with_roll(peer, 0.09) is not None, 10)
+            token = declare_alive(session, "bproc", "mpc")
+            peer.fly()
+            assert wait_until(lambda: status[-1].armed, 10)
+            # setpoints until the producer's token has reached the bridge and one is streamed
+            assert wait_until(lambda: pub.put(_setpoint(0.09, time.monotonic_ns() + 20 * MS))
+                              or _first_with_roll(peer, 0.09) is not None, 10)
         finally:
             rc, _took = stop(proc, timeout_s=10)
         bus.close()

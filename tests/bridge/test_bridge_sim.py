@@ -18,6 +18,7 @@ import pytest
 
 from bridge.config import LinkConfig
 from schemas.messages import AttitudeSample, AttitudeSetpoint, CommandReply, ImuSample, RangeSample
+from services.runtime.liveliness import declare_alive
 from tests.bridge.harness import bridge_config, running_bridge, running_sim, wait_until
 from tests.bridge.lockstep_harness import MS, lockstep_config, lockstep_sim_bridge
 
@@ -53,8 +54,9 @@ def test_lockstep_px4_offboard_after_prestream_arm_and_a_setpoint_acting_from_ex
         assert r.ok, r
         assert stack.now_ns() - t0 >= bridge.config.offboard_prestream_s * 1e9        # streamed first
         assert sim.autopilot.mode.name == "OFFBOARD"
+        stack.bus.declare_alive("mpc")                                   # the producer: its setpoints are streamed
         r = _command(stack, "arm")
-        assert r.ok and sim.autopilot.armed
+        assert r.ok and sim.autopilot.armed and "armed reported" in r.message
         pub = stack.bus.publisher(AttitudeSetpoint)
         at = stack.now_ns() + 40 * MS
         pub.put(_setpoint(0.1, at, frame_seq=1, thrust_accel=0.3))
@@ -119,14 +121,12 @@ def test_lockstep_signed_sim_accepts_the_signed_bridge_and_ignores_an_unsigned_o
     signed = msgspec.structs.replace(cfg, link=msgspec.structs.replace(cfg.link, signing_key_file=str(key_file)))
     with lockstep_sim_bridge("px4", signed, sim_args=("--signing-key", KEY)) as (stack, sim, bridge):
         assert bridge.fcu.personality == "px4"
-        stack.bus.publisher(AttitudeSetpoint).put(_setpoint(0.05, stack.now_ns(), frame_seq=1))
-        stack.run_for(0.2)
+        assert _command(stack, "offboard").ok                           # streams (idle) first: signed, accepted
         assert sim.autopilot.accepted_setpoints >= 10
         assert _command(stack, "arm").ok and sim.autopilot.armed
         assert _endpoint(stack).rejected_unsigned == 0
     with lockstep_sim_bridge("px4", cfg, sim_args=("--signing-key", KEY)) as (stack, sim, bridge):
-        stack.bus.publisher(AttitudeSetpoint).put(_setpoint(0.05, stack.now_ns(), frame_seq=1))
-        stack.run_for(0.2)
+        assert not _command(stack, "offboard").ok                       # never answered: unsigned
         assert _endpoint(stack).rejected_unsigned >= 10
         assert sim.autopilot.accepted_setpoints == 0
 
@@ -140,9 +140,12 @@ def test_px4_sim_over_udp_discovery_offboard_arm_and_a_setpoint():
         assert sim.autopilot.mode.name == "OFFBOARD"
         r = h.command("arm", timeout_s=10)
         assert r.ok and sim.autopilot.armed
+        token = declare_alive(h.session, h.vehicle, "mpc")                 # the producer: its setpoints go out
+        assert wait_until(lambda: h.node.failsafe.producer_alive, 10)
         h.bus.publisher(AttitudeSetpoint).put(_setpoint(0.1, time.monotonic_ns() + 40 * MS, 1, thrust_accel=0.3))
         assert wait_until(lambda: sim.autopilot.active is not None and sim.autopilot.active.q_wxyz[1]
                           == pytest.approx(math.sin(0.05), abs=1e-5), 10)
+        token.undeclare()
         assert wait_until(lambda: h.last_status().offboard and h.last_status().armed, 10)
 
 
@@ -165,6 +168,7 @@ def test_signed_sim_over_udp_accepts_the_signed_bridge(tmp_path):
         cfg = msgspec.structs.replace(bridge_config(url), link=LinkConfig(url=url, signing_key_file=str(key_file)))
         with running_bridge(cfg) as h:
             assert wait_until(lambda: h.node.fcu.personality == "px4", 10)
-            h.bus.publisher(AttitudeSetpoint).put(_setpoint(0.05, time.monotonic_ns(), 1))
+            r = h.command("offboard", timeout_s=15)                       # streams (idle) first, signed
+            assert r is not None and r.ok, r
             assert wait_until(lambda: sim.autopilot.accepted_setpoints >= 10, 10)
             assert ep.rejected_unsigned == 0

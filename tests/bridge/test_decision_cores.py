@@ -6,7 +6,7 @@ from __future__ import annotations
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from bridge.admission import SetpointAdmission
-from bridge.commands import MavCommand, refusal
+from bridge.commands import MavCommand, VerbFacts, refusal
 from bridge.config import AdmissionConfig, SetpointConfig
 from bridge.offboard import OffboardEntry, OffboardResult
 from bridge.param_sync import ParamRead, ParamSync, ParamWrite
@@ -74,25 +74,26 @@ def test_param_sync_reads_hover_thrust_and_retries_then_gives_up():
 def test_param_sync_sets_guid_options_and_checks_the_echo():
     cfg = SetpointConfig(ardupilot_thrust="thrust", ardupilot_set_guid_options=True, hover_thrust_from_autopilot=False)
     p = ParamSync(cfg, "ardupilot", timeout_s=1.0, retries=2)
-    assert p.start(0) == [ParamRead("GUID_OPTIONS")]
+    assert p.start(0) == [ParamRead("GUID_OPTIONS"), ParamRead("ATC_ANGLE_BOOST")]
     out = p.on_value("GUID_OPTIONS", 1.0, 10 * MS)                    # bit 3 clear: set it, other bits kept
     assert out == [ParamWrite("GUID_OPTIONS", 9.0, mav.MAV_PARAM_TYPE_INT32)]
     assert p.on_value("GUID_OPTIONS", 1.0, 20 * MS) == [ParamWrite("GUID_OPTIONS", 9.0, mav.MAV_PARAM_TYPE_INT32)]
     assert p.on_value("GUID_OPTIONS", 1.0, 30 * MS) == []             # the echo never matches: give up
-    assert p.failed == ["GUID_OPTIONS"] and p.setpoint_config().ardupilot_thrust == "climb_rate"   # as it is
+    assert p.failed == ["GUID_OPTIONS"] and p.blocked.startswith("pre-flight: GUID_OPTIONS = 1 ")  # refused
     ok = ParamSync(cfg, "ardupilot", timeout_s=1.0, retries=2)
     ok.start(0)
     ok.on_value("GUID_OPTIONS", 0.0, 10 * MS)
     assert ok.on_value("GUID_OPTIONS", 8.0, 20 * MS) == [] and ok.failed == []
-    assert ok.setpoint_config().ardupilot_thrust == "thrust"
+    assert ok.blocked == ""
 
 
-def test_param_sync_without_set_follows_the_autopilots_guid_options():
+def test_param_sync_without_set_refuses_a_guid_options_that_disagrees():
     p = ParamSync(SetpointConfig(ardupilot_thrust="climb_rate", hover_thrust_from_autopilot=False), "ardupilot",
                   timeout_s=1.0, retries=0)
     p.start(0)
+    assert p.blocked.startswith("pre-flight: GUID_OPTIONS not read yet")
     assert p.on_value("GUID_OPTIONS", 8.0, 0) == []                  # read only, never set
-    assert p.setpoint_config().ardupilot_thrust == "thrust"
+    assert "thrust field is a thrust, but ardupilot_thrust = 'climb_rate'" in p.blocked
 
 
 # ---- the stream rule ----------------------------------------------------------------------------
@@ -107,16 +108,20 @@ def test_stream_rule_in_order():
     mapper, s = SetpointMapper(cfg), SetpointStream(level_hover_max_s=2.0)
     sp = mapper.map(0.1, 0.0, 0.0, yaw_rad=0.3)
     assert s.choose(mapper, _inputs(), 0) is None                                     # 4. nothing
-    assert s.choose(mapper, _inputs(current=sp), 0) == sp                             # 2. the one in force
+    assert s.choose(mapper, _inputs(current=sp), 0) is None                           # disarmed: not even it
     idle = s.choose(mapper, _inputs(entering=True, armed=True), 0)                    # 3. no producer
-    assert idle is not None and idle.thrust == 0.0
-    hover = s.choose(mapper, _inputs(attitude_mode=True, armed=True, producer_alive=True), 0)
-    assert hover is not None and hover.thrust == 0.4
+    assert idle is not None and idle.thrust == 0.0 and s.armed_since_ns == 0
+    old = s.choose(mapper, _inputs(current=sp, current_applied_ns=-1, attitude_mode=True, armed=True,
+                                   producer_alive=True), 0)
+    assert old is not None and old.thrust == 0.0                                      # applied before the arm
+    assert s.choose(mapper, _inputs(current=sp, attitude_mode=True, armed=True, producer_alive=True), 0) == sp
     disarmed = s.choose(mapper, _inputs(entering=True, producer_alive=True), 0)
-    assert disarmed is not None and disarmed.thrust == 0.0
+    assert disarmed is not None and disarmed.thrust == 0.0 and s.armed_since_ns is None
+    s.choose(mapper, _inputs(current=sp, attitude_mode=True, armed=True, producer_alive=True), 0)   # flown
     fs = _inputs(current=sp, failsafe_since_ns=0, attitude_mode=True, armed=True)     # 1. failsafe
     level = s.choose(mapper, fs, 2000 * MS)
     assert level is not None and level.thrust == 0.4 and level.q_wxyz[1:3] == (0.0, 0.0) and level.yaw_rad == 0.3
+    assert s.choose(mapper, _inputs(current=sp, attitude_mode=True, blocked="pre-flight: x"), 0) is None   # 0.
     assert s.choose(mapper, fs, 2001 * MS) is None                                    # bounded
     assert s.choose(mapper, _inputs(current=sp, failsafe_since_ns=0), 0) is None      # not in the attitude mode
 
@@ -147,11 +152,22 @@ def test_admission_window_edges_and_frame_seq_order():
     assert a.admit(now, 0, now) == ""                               # after a producer restart
 
 
+def _facts(failsafe: str, armed: bool, producer_alive: bool, **kw: object) -> VerbFacts:
+    base: dict = dict(personality="px4", failsafe=failsafe, armed=armed, attitude_mode=False,
+                      producer_alive=producer_alive, producer="mpc")
+    return VerbFacts(**{**base, **kw})
+
+
 def test_refusals():
-    assert refusal("arm", "stale_setpoint", False, True, "mpc").startswith("arm refused: failsafe stale_setpoint")
-    assert refusal("offboard", "dead:mpc", False, True, "mpc").startswith("offboard refused: failsafe")
-    assert refusal("offboard", "", True, False, "mpc") == \
+    assert refusal("arm", _facts("stale_setpoint", False, True)).startswith("arm refused: failsafe stale_setpoint")
+    assert refusal("offboard", _facts("dead:mpc", False, True)).startswith("offboard refused: failsafe")
+    assert refusal("offboard", _facts("", True, False)) == \
         "offboard refused: armed and the setpoint producer 'mpc' is not alive"
-    assert refusal("offboard", "", False, False, "mpc") == ""      # disarmed: idle stream, no lift
-    assert refusal("disarm", "stale_setpoint", True, False, "mpc") == ""
-    assert refusal("land", "stale_setpoint", True, False, "mpc") == ""
+    assert refusal("offboard", _facts("", False, False)) == ""      # disarmed: idle stream, no lift
+    assert refusal("disarm", _facts("stale_setpoint", True, False)) == ""
+    assert refusal("land", _facts("stale_setpoint", True, False)) == ""
+    assert refusal("arm", _facts("", False, True, blocked="pre-flight: GUID_OPTIONS = 8 ...")) == \
+        "arm refused: pre-flight: GUID_OPTIONS = 8 ..."
+    assert refusal("arm", _facts("", False, True, personality="")).startswith("no autopilot discovered yet")
+    assert refusal("takeoff", _facts("", True, True, attitude_mode=True)) == ""
+    assert refusal("start", _facts("", True, True)).startswith("start refused: needs the vehicle armed")

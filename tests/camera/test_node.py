@@ -8,12 +8,11 @@ from __future__ import annotations
 import time
 
 import cv2
-import numpy as np
 import pytest
 import tomli_w
 
 from schemas.image import frame_to_image
-from schemas.messages import CameraFrame, CameraInfo, Health, Message, TopicStats
+from schemas.messages import CameraFrame, CameraInfo
 from services.camera.video_source import next_file_frame_s
 from services.sim.camera_render import GroundCamera
 from tests.bus_probe import BusProbe, wait_running
@@ -22,23 +21,18 @@ from tests.procs import spawn, stop
 LEVEL_Q = (1.0, 0.0, 0.0, 0.0)
 
 
-def _topics(h: Message) -> list[TopicStats]:
-    assert isinstance(h, Health)
-    return h.topics
-
-
-def _source_stats(health, source: str) -> TopicStats:
-    return next(t for t in _topics(health.messages()[-1]) if t.key == f"source:{source}")
+def _source_stats(health, source: str):
+    h = health.messages()[-1]
+    return next(t for t in h.topics if t.key == f"source:{source}")
 
 
 def test_camera_node_publishes_a_video_file_as_stamped_mono8_frames_with_camera_info(tmp_path):
     camera = GroundCamera()
     video = tmp_path / "flight.avi"
     n, fps = 30, 20.0
-    writer = cv2.VideoWriter(str(video), cv2.VideoWriter.fourcc(*"MJPG"), fps, (640, 480))
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), fps, (640, 480))
     for k in range(n):
-        image = camera.render(np.array((0.02 * k, 0.0, -1.0)), np.array(LEVEL_Q))
-        writer.write(cv2.cvtColor(image, cv2.COLOR_GRAY2BGR))
+        writer.write(cv2.cvtColor(camera.render((0.02 * k, 0.0, -1.0), LEVEL_Q), cv2.COLOR_GRAY2BGR))
     writer.release()
     cfg = tmp_path / "camera.toml"
     cfg.write_text(tomli_w.dumps({"source": str(video), "latency_s": 0.01, "width_px": 320}))
@@ -48,7 +42,7 @@ def test_camera_node_publishes_a_video_file_as_stamped_mono8_frames_with_camera_
         proc = spawn("camera", "--config", str(cfg), "--vehicle", "vcam", "--connect", probe.endpoint)
         try:
             wait_running(health, proc)  # the reader may start before the probe hears it: count from Health
-            assert health.wait_for(lambda h: any(t.key == f"source:{video}" and t.count >= n for t in _topics(h[-1])),
+            assert health.wait_for(lambda h: any(t.key == f"source:{video}" and t.count >= n for t in h[-1].topics),
                                    15.0), health.messages()[-1]
             time.sleep(1.2)  # one more Health after the last frame
             assert proc.poll() is None
@@ -60,14 +54,12 @@ def test_camera_node_publishes_a_video_file_as_stamped_mono8_frames_with_camera_
     assert src.count == n
     assert len(got) <= src.count - src.drops
     assert len(got) >= 1, f"none of {n} frames published, {src.drops} dropped"
-    f = got[-1][1]
-    assert isinstance(f, CameraFrame)
+    f: CameraFrame = got[-1][1]
     assert (f.width, f.height, f.step, f.encoding, len(f.data)) == (320, 240, 320, "mono8", 320 * 240)
     stamps = [m.stamp_ns for _, m in got]
-    assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
+    assert all(b > a for a, b in zip(stamps, stamps[1:]))
     assert all(m.stamp_ns <= t for t, m in got), "exposure stamp after arrival"
-    info = infos.messages()[-1]
-    assert isinstance(info, CameraInfo)
+    info: CameraInfo = infos.messages()[-1]
     assert (info.width, info.height, info.rectified) == (320, 240, True)
     assert info.k[0] == 320.0  # no calibration: pinhole f = native width 640, halved by the downsize
     img = frame_to_image(f)
@@ -98,23 +90,22 @@ def test_camera_node_on_the_sim_topic_counts_frames_without_info_and_late_frames
         proc = spawn("camera", "--config", str(cfg), "--vehicle", "vsim", "--connect", probe.endpoint)
         try:
             wait_running(health, proc)
-            image = camera.render(np.array((0.0, 0.0, -1.0)), np.array(LEVEL_Q))
-
-            sent = [0]  # sim frames put so far
+            image = camera.render((0.0, 0.0, -1.0), LEVEL_Q)
 
             def handled(count: int) -> bool:  # the node's own count of sim frames (Health, 1 Hz)
                 return health.wait_for(lambda h: any(t.key == "source:sim" and t.count == count
-                                                     for t in _topics(h[-1])), 30.0)
+                                                     for t in h[-1].topics), 30.0)
 
             def put(stamp_ns: int, published: int | None = None) -> None:
                 """One sim frame; then wait until it is published (or, if dropped, counted)."""
                 frame_pub.put(CameraFrame(stamp_ns=stamp_ns, width=640, height=480, step=640, data=image.tobytes()))
-                sent[0] += 1
+                put.sent += 1
                 if published is None:
-                    assert handled(sent[0])
+                    assert handled(put.sent)
                 else:
                     assert frames.wait_for(lambda m: len(m) == published, 30.0), published
 
+            put.sent = 0
             put(1_000)  # before any CameraInfo: dropped
             info_pub.put(camera.camera_info())
             assert infos.wait_for(lambda m: len(m) >= 1, 30.0)
@@ -135,5 +126,4 @@ def test_camera_node_on_the_sim_topic_counts_frames_without_info_and_late_frames
     stamps = [m.stamp_ns for m in frames.messages()]
     assert stamps == [t0 + k * 50_000_000 for k in range(15)]
     assert len(infos.messages()) >= 2
-    last = infos.messages()[-1]
-    assert isinstance(last, CameraInfo) and last.k == camera.camera_info().k
+    assert infos.messages()[-1].k == camera.camera_info().k
