@@ -8,6 +8,9 @@ reconnect: a new link epoch (TCP reconnect, re-lock), a HEARTBEAT back after
 connection_timeout_s, or the autopilot's clock going back (a reboot). Then: telemetry messages become bus
 messages (bridge/telemetry.py), COMMAND_ACKs resolve commands (bridge/commands.py), the
 offboard entry runs (bridge/offboard.py), and the failsafe's safe-mode request goes out.
+With ``fcu_estimate`` the autopilot's LOCAL_POSITION_NED / ODOMETRY becomes a VoEstimate
+(bridge/fcu_estimate.py); with ``vision_out`` the stack's estimate goes to the autopilot as
+ODOMETRY (bridge/vision_out.py, ``on_estimate``).
 Deferred command answers go to ``reply(request, ok, text)``.
 """
 from __future__ import annotations
@@ -19,19 +22,25 @@ from typing import Any
 from bridge import commands as cmds
 from bridge.clock_offset import ClockOffset
 from bridge.config import BridgeConfig, SetpointConfig
-from bridge.link import MavLink
+from bridge.fcu_estimate import FcuEstimator
+from bridge.link import MavLink, mavlink
 from bridge.offboard import OffboardEntry, OffboardResult
 from bridge.param_sync import ParamOut, ParamSync
 from bridge.setpoint_map import SetpointMapper
 from bridge.telemetry import AutopilotState, TelemetryDecoder
-from schemas.messages import AttitudeSample, ImuSample, RangeSample
+from bridge.vision_out import VisionOut
+from schemas.messages import AttitudeSample, ImuSample, RangeSample, StateEstimate, VoEstimate
 
 log = logging.getLogger(__name__)
 
 Reply = Callable[[Any, bool, str], None]
 #: message types the session handles (the link only counts the others)
 WANTED = frozenset({"HEARTBEAT", "SYS_STATUS", "HIGHRES_IMU", "ATTITUDE_QUATERNION", "DISTANCE_SENSOR",
-                    "COMMAND_ACK", "TIMESYNC", "STATUSTEXT", "PARAM_VALUE"})
+                    "COMMAND_ACK", "TIMESYNC", "STATUSTEXT", "PARAM_VALUE", "LOCAL_POSITION_NED", "ODOMETRY"})
+#: the message id of each autopilot-estimate message (bridge/fcu_estimate.py)
+ESTIMATE_MSG_ID = {"local_position_ned": mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                   "odometry": mavlink.MAVLINK_MSG_ID_ODOMETRY}
+Telemetry = ImuSample | AttitudeSample | RangeSample | VoEstimate
 
 
 class AutopilotSession:
@@ -51,17 +60,26 @@ class AutopilotSession:
         self._epoch = self._resets = 0
         self.streaming = False
         link.flying = self.stack_flies
+        self.fcu_estimate = (FcuEstimator(cfg.fcu_estimate, self.decoder.stamp) if cfg.fcu_estimate.enabled
+                             else None)
+        self.vision = VisionOut(cfg.vision_out, mavlink) if cfg.vision_out.enabled else None
+        self.attitude: AttitudeSample | None = None   # the autopilot's latest, for vision_out
         self.now_ns = 0  # stack time of the call being served [ns]
 
     # ---- received ---------------------------------------------------------------------------
-    def on_message(self, m: Any, arrival_ns: int) -> ImuSample | AttitudeSample | RangeSample | None:
+    def on_message(self, m: Any, arrival_ns: int) -> Telemetry | None:
         """Handle one message of the discovered autopilot; telemetry comes back for the bus."""
         self.now_ns = arrival_ns
         ap = self.link.autopilot
         if ap is None or m.get_srcSystem() != ap.system_id:
             return None
-        kind, msg = m.get_type(), self.decoder.decode(m, arrival_ns)
-        if msg is not None:
+        kind = m.get_type()
+        msg: Telemetry | None = self.decoder.decode(m, arrival_ns)
+        if isinstance(msg, AttitudeSample):
+            self.attitude = msg
+        if msg is None and self.fcu_estimate is not None:
+            msg = self.fcu_estimate.decode(m, arrival_ns)
+        if msg is not None or kind in ("LOCAL_POSITION_NED", "ODOMETRY"):
             return msg
         if kind == "COMMAND_ACK":
             self._send_commands(self.tracker.on_ack(m.command, m.result, arrival_ns))
@@ -104,6 +122,9 @@ class AutopilotSession:
         self._remap(self.cfg.setpoint)
         for mc in cmds.stream_rate_commands(self.cfg.telemetry):
             self.command(mc, now_ns, _log_result)
+        fe = self.cfg.fcu_estimate
+        if fe.enabled:
+            self.command(cmds.message_interval_command(ESTIMATE_MSG_ID[fe.message], fe.rate_hz), now_ns, _log_result)
         self.params = ParamSync(self.cfg.setpoint, self.personality, self.cfg.command_timeout_s,
                                 self.cfg.command_retries)
         self._send_params(self.params.start(now_ns))
@@ -124,6 +145,15 @@ class AutopilotSession:
         if self.params is not None:
             self._send_params(self.params.due(now_ns))
         self._offboard(self.offboard.step(now_ns, streaming_since_ns, self.ap.mode), now_ns)
+
+    def on_estimate(self, est: StateEstimate) -> None:
+        """The companion's fused state to the autopilot (bridge/vision_out.py)."""
+        if self.vision is None or self.link.autopilot is None:
+            return
+        q = self.attitude.q_wxyz if self.attitude is not None else None
+        out = self.vision.build(est, q, self.personality)
+        if out is not None:
+            self.link.send(out)
 
     def stack_flies(self) -> bool:
         """The vehicle armed, in its attitude mode, or the bridge streaming setpoints (the

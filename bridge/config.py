@@ -11,6 +11,9 @@ from typing import Annotated, Literal
 import msgspec
 from msgspec import Meta
 
+from bridge.fcu_estimate import FcuEstimateConfig
+from bridge.vision_out import VisionOutConfig
+
 PosFloat = Annotated[float, Meta(gt=0.0)]
 Fraction = Annotated[float, Meta(ge=0.0, le=1.0)]
 
@@ -184,6 +187,8 @@ class BridgeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """
 
     link: LinkConfig = msgspec.field(default_factory=LinkConfig)
+    fcu_estimate: FcuEstimateConfig = msgspec.field(default_factory=FcuEstimateConfig)
+    vision_out: VisionOutConfig = msgspec.field(default_factory=VisionOutConfig)
     setpoint: SetpointConfig = msgspec.field(default_factory=SetpointConfig)
     failsafe: FailsafeConfig = msgspec.field(default_factory=FailsafeConfig)
     telemetry: TelemetryConfig = msgspec.field(default_factory=TelemetryConfig)

@@ -21,6 +21,8 @@ from bridge.setpoint_map import RejectedSetpoint
 from bridge.stream import SETPOINT, SetpointStream, StreamInputs
 from schemas.messages import (AttitudeSample, AttitudeSetpoint, Command, CommandReply, ImuSample, RangeSample,
                               StateEstimate, VehicleStatus)
+from schemas.messages import VoEstimate
+from schemas.topics import topic_for
 from services.runtime.node import DEFERRED, Node
 
 
@@ -46,6 +48,10 @@ class BridgeNode(Node):
         self.subscribe(StateEstimate, self.learner.on_estimate)
         self.link = MavLink(cfg.link, self.on_mavlink, self.clock, WANTED)
         self.fcu = AutopilotSession(cfg, self.link, self.reply)
+        if cfg.fcu_estimate.enabled:                        # the autopilot's EKF as a position source
+            self.pubs[VoEstimate] = self.publisher(VoEstimate)
+        if cfg.vision_out.enabled:                          # our estimate to the autopilot
+            self.subscribe(topic_for(cfg.vision_out.topic), self.fcu.on_estimate, latest=True)
         self.verbs = cmds.Verbs(cfg, self.fcu, self.publisher(Command, service=cfg.failsafe.producer_service).put,
                                 self.reply)
         self.subscribe(CommandReply, self.verbs.on_relay_reply, service=cfg.failsafe.producer_service)

@@ -17,6 +17,7 @@ Two kinds of functions:
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -115,19 +116,30 @@ def quat_to_matrix(q_wxyz: np.ndarray | Q) -> np.ndarray:
             [s * (x * y + w * z), 1.0 - s * (x * x + z * z), s * (y * z - w * x)],
             [s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)],
         ])
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    s = 2.0 / np.einsum("...i,...i->...", q, q)
+    return _quats_to_matrices(q)
+
+
+def _quats_to_matrices(q: np.ndarray) -> np.ndarray:
+    """quat_to_matrix of a batch (..., 4) -> (..., 3, 3)."""
+    qw, qx, qy, qz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    s_n = 2.0 / np.einsum("...i,...i->...", q, q)
     out = np.empty(q.shape[:-1] + (3, 3))
-    out[..., 0, 0] = 1.0 - s * (y * y + z * z)
-    out[..., 0, 1] = s * (x * y - w * z)
-    out[..., 0, 2] = s * (x * z + w * y)
-    out[..., 1, 0] = s * (x * y + w * z)
-    out[..., 1, 1] = 1.0 - s * (x * x + z * z)
-    out[..., 1, 2] = s * (y * z - w * x)
-    out[..., 2, 0] = s * (x * z - w * y)
-    out[..., 2, 1] = s * (y * z + w * x)
-    out[..., 2, 2] = 1.0 - s * (x * x + y * y)
+    out[..., 0, 0] = 1.0 - s_n * (qy * qy + qz * qz)
+    out[..., 0, 1] = s_n * (qx * qy - qw * qz)
+    out[..., 0, 2] = s_n * (qx * qz + qw * qy)
+    out[..., 1, 0] = s_n * (qx * qy + qw * qz)
+    out[..., 1, 1] = 1.0 - s_n * (qx * qx + qz * qz)
+    out[..., 1, 2] = s_n * (qy * qz - qw * qx)
+    out[..., 2, 0] = s_n * (qx * qz - qw * qy)
+    out[..., 2, 1] = s_n * (qy * qz + qw * qx)
+    out[..., 2, 2] = 1.0 - s_n * (qx * qx + qy * qy)
     return out
+
+
+def vec3(values: Iterable[float]) -> V:
+    """A 3-vector as the messages carry it (a tuple of 3 floats) from any 3 numbers."""
+    x, y, z = (float(v) for v in values)
+    return (x, y, z)
 
 
 def euler_of_quats(q_wxyz: np.ndarray) -> np.ndarray:

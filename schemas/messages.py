@@ -130,7 +130,8 @@ class VoEstimate(Message, kw_only=True):
     deadline_s: the mode's delta [s]; deadline_met: compute_time_s <= deadline_s.
     quality: 0 ok, 1 degraded (few features, early stop), 2 lost (do not fuse).
     n_features: corners tracked / inliers used.
-    source: "vo" for the visual odometry, "injected" for the truth-injected estimator.
+    source: "vo" for the visual odometry, "injected" for the truth-injected estimator,
+    "autopilot" for the autopilot's own EKF through the bridge (bridge/fcu_estimate.py).
     """
 
     frame_seq: NonNegInt
@@ -144,7 +145,7 @@ class VoEstimate(Message, kw_only=True):
     quality: Quality = QUALITY_OK
     n_features: NonNegInt = 0
     has_velocity: bool = True
-    source: Literal["vo", "injected"] = "vo"
+    source: Literal["vo", "injected", "autopilot"] = "vo"
 
 
 class StateEstimate(Message, kw_only=True):

@@ -49,6 +49,13 @@ def package_of(module: str) -> str | None:
     return parts[0] if parts[0] in SOURCE_TOPS else None
 
 
+def source_package(path: Path) -> str:
+    """The layering package of a source file of the project."""
+    pkg = package_of(module_name(path))
+    assert pkg is not None, path
+    return pkg
+
+
 def _resolve(node: ast.ImportFrom, module: str, is_package: bool) -> str:
     if node.level == 0:
         return node.module or ""
@@ -87,7 +94,7 @@ def edges() -> list[tuple[Path, int, str, str, str]]:
     """(file, line, importing package, imported package, imported module) for project imports."""
     out = []
     for path in source_files():
-        src = package_of(module_name(path))
+        src = source_package(path)
         for line, target in imports_of(path):
             dst = package_of(target)
             if dst is not None and dst != src:
@@ -113,7 +120,7 @@ def test_the_walker_sees_relative_nested_and_dynamic_imports(tmp_path, monkeypat
 
 
 def test_every_package_has_a_layer():
-    unknown = {package_of(module_name(p)) for p in source_files()} - set(LAYERS)
+    unknown = {source_package(p) for p in source_files()} - set(LAYERS)
     assert not unknown, f"give these packages a layer in LAYERS: {sorted(unknown)}"
 
 
@@ -180,5 +187,5 @@ def test_zenoh_is_imported_only_by_the_runtime_and_node_files():
     bad = [f"{_where(p, line)}: imports {target}"
            for p in source_files() for line, target in imports_of(p)
            if target.split(".")[0] == "zenoh"
-           and package_of(module_name(p)) not in ZENOH_ALLOWED_PACKAGES and p.name != ZENOH_ALLOWED_FILE]
+           and source_package(p) not in ZENOH_ALLOWED_PACKAGES and p.name != ZENOH_ALLOWED_FILE]
     assert not bad, "zenoh outside services/runtime/* and */node.py:\n" + "\n".join(bad)

@@ -37,7 +37,7 @@ def _from_yaml(path: Path) -> CameraInfo:
     if K is None or K.shape != (3, 3) or w <= 0 or h <= 0:
         raise CalibrationError(f"{path}: needs camera_matrix (3x3), image_width, image_height")
     d = [] if D is None else [float(v) for v in D.ravel()]
-    return CameraInfo(width=w, height=h, k=tuple(float(v) for v in K.ravel()), d=d,
+    return CameraInfo(width=w, height=h, k=_k_tuple(K), d=d,
                       distortion_model="plumb_bob" if d else "none")
 
 
@@ -67,6 +67,12 @@ def save_calibration(info: CameraInfo, path: str | Path, rms_px: float | None = 
     Path(path).write_text(tomli_w.dumps(data))
 
 
+def _k_tuple(K: np.ndarray) -> tuple[float, float, float, float, float, float, float, float, float]:
+    """CameraInfo.k: a 3x3 camera matrix row-major."""
+    a, b, c, d, e, f, g, h, i = (float(v) for v in np.asarray(K).ravel())
+    return (a, b, c, d, e, f, g, h, i)
+
+
 def calibrate_chessboard(images: list[np.ndarray], inner_corners: tuple[int, int],
                          square_m: float) -> tuple[CameraInfo, float, int]:
     """(CameraInfo, rms reprojection error [px], images used) from chessboard views.
@@ -76,11 +82,13 @@ def calibrate_chessboard(images: list[np.ndarray], inner_corners: tuple[int, int
     cols, rows = inner_corners
     board = np.zeros((cols * rows, 3), np.float32)
     board[:, :2] = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2) * square_m
-    obj, img_pts, size = [], [], None
+    obj: list[np.ndarray] = []
+    img_pts: list[np.ndarray] = []
+    size: tuple[int, int] | None = None
     criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-3)
     for image in images:
         gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-        size = gray.shape[::-1]
+        size = (int(gray.shape[1]), int(gray.shape[0]))
         found, corners = cv2.findChessboardCorners(gray, (cols, rows))
         if not found:
             continue
@@ -89,7 +97,8 @@ def calibrate_chessboard(images: list[np.ndarray], inner_corners: tuple[int, int
         img_pts.append(corners)
     if len(obj) < 3:
         raise CalibrationError(f"chessboard {cols}x{rows} found in {len(obj)} of {len(images)} images; need >= 3")
+    assert size is not None  # >= 3 images were read
     rms, K, D, _, _ = cv2.calibrateCamera(obj, img_pts, size, None, None)
-    info = CameraInfo(width=size[0], height=size[1], k=tuple(float(v) for v in K.ravel()),
+    info = CameraInfo(width=size[0], height=size[1], k=_k_tuple(K),
                       d=[float(v) for v in D.ravel()], distortion_model="plumb_bob")
     return info, float(rms), len(obj)

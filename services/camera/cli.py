@@ -7,6 +7,7 @@ import argparse
 import sys
 
 import cv2
+import numpy as np
 
 from services.camera.calibration import CalibrationError, calibrate_chessboard, save_calibration
 
@@ -21,12 +22,12 @@ def calibrate_main(argv: list[str]) -> int:
     args = p.parse_args(argv)
     cols, rows = (int(v) for v in args.board.lower().split("x"))
     images = [cv2.imread(path, cv2.IMREAD_GRAYSCALE) for path in args.images]
-    missing = [path for path, img in zip(args.images, images) if img is None]
+    missing = [path for path, img in zip(args.images, images, strict=True) if img is None]
     if missing:
         print(f"cannot read: {', '.join(missing)}", file=sys.stderr)
         return 2
     try:
-        info, rms, used = calibrate_chessboard(images, (cols, rows), args.square)
+        info, rms, used = calibrate_chessboard([np.asarray(img) for img in images], (cols, rows), args.square)
     except CalibrationError as e:
         print(f"calibration failed: {e}", file=sys.stderr)
         return 1

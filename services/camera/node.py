@@ -12,7 +12,6 @@ from __future__ import annotations
 import threading
 import time
 
-
 from schemas.image import frame_to_image
 from schemas.messages import CameraFrame, CameraInfo
 from services.camera.calibration import load_calibration
@@ -34,7 +33,7 @@ class CameraNode(Node):
         self.ingest: FrameIngest | None = None
         self.seq = 0
         self.frames = self.stats.counter(f"source:{c.source}", "in")
-        self._last_stamp = None
+        self._last_stamp: int | None = None
         if c.calibration:
             self._start_ingest(load_calibration(c.calibration))
         self.every(1.0, lambda now: self.ingest and self.info_pub.put(self.ingest.info))
@@ -78,8 +77,8 @@ class CameraNode(Node):
         image, device_ns, arrival_ns = slot
         if self.ingest is None:
             h, w = image.shape[:2]
-            self._start_ingest(CameraInfo(width=w, height=h, k=(float(w), 0, (w - 1) / 2, 0, float(w), (h - 1) / 2, 0, 0, 1),
-                                          q_body_cam=self.config.q_body_cam, rectified=True))
+            k = (float(w), 0, (w - 1) / 2, 0, float(w), (h - 1) / 2, 0, 0, 1)  # pinhole, f = width
+            self._start_ingest(CameraInfo(width=w, height=h, k=k, q_body_cam=self.config.q_body_cam, rectified=True))
         self._publish(image, exposure_stamp_ns(arrival_ns, self.config.latency_s, device_ns))
 
     def on_sim_info(self, info: CameraInfo) -> None:
@@ -109,6 +108,7 @@ class CameraNode(Node):
         if c.max_rate_hz > 0 and self._last_stamp is not None and stamp_ns - self._last_stamp < 1e9 / c.max_rate_hz:
             self.frames.drops += 1
             return
+        assert self.ingest is not None  # callers drop frames until there is a CameraInfo
         try:
             msg = self.ingest.process(image, stamp_ns, self.seq)
         except ValueError as e:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from typing import Literal
 
 import msgspec
 import numpy as np
@@ -170,7 +171,7 @@ class FusionCore:
             self.nis.clear()  # the filter restarted; the VO honesty record stays
         out = []
         for m in fresh:
-            if m.kind != "vo" or m.x_post is None:
+            if m.kind != "vo" or m.x_post is None or m.p_post is None:
                 continue
             if not m.initialiser:
                 self._monitor(m)
@@ -195,8 +196,8 @@ class FusionCore:
                 self.honesty.clear()
 
     @staticmethod
-    def _estimate(t_ns: int, x: np.ndarray, p: np.ndarray, kind: str, nis: float, quality: int,
-                  frame_seq: int = 0, mode_id: int = 0) -> StateEstimate:
+    def _estimate(t_ns: int, x: np.ndarray, p: np.ndarray, kind: Literal["frame", "current"], nis: float,
+                  quality: int, frame_seq: int = 0, mode_id: int = 0) -> StateEstimate:
         return StateEstimate(
             stamp_ns=int(t_ns), position_ned_m=tuple(x[0:3].tolist()),
             velocity_ned_mps=tuple(x[3:6].tolist()), covariance=p[:6, :6].ravel().tolist(),

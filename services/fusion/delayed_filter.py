@@ -112,7 +112,7 @@ class DelayedFilter:
         if i == 0:
             return self.base
         m = self.meas[i - 1]
-        return None if m.x_post is None else (m.t_ns, m.x_post, m.p_post)
+        return None if m.x_post is None or m.p_post is None else (m.t_ns, m.x_post, m.p_post)
 
     def _predict(self, s: State, t_ns: int) -> None:
         self.ukf.set_state(s[1], s[2])

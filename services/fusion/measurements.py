@@ -102,6 +102,7 @@ def vo_measurement(msg: VoEstimate, profile: ContractProfile, cfg: FusionConfig,
         cfg.vo.use_vo_covariance and trust_own and msg.quality < QUALITY_DEGRADED
         and bool(np.all(np.diag(own) <= np.diag(contract)))))
     r = own if use_own else contract
+    assert r is not None  # one of the two exists (checked above)
     if msg.quality == QUALITY_DEGRADED and not use_own:
         r = r * cfg.vo.degraded_sigma_scale**2
     with_vel = msg.has_velocity and cfg.vo.fuse_velocity

@@ -15,7 +15,7 @@ Reference: R. Labbe, "Kalman and Bayesian Filters in Python", ch. 10 (UKF).
 """
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter, unscented_transform

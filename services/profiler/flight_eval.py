@@ -50,7 +50,7 @@ class _Run:
         self.rows.append((pe, ve, est.compute_time_s, cpu, est.quality, est.deadline_met, est.n_features, est.mode_id))
 
     def result(self) -> FlightResult:
-        cols = list(zip(*self.rows))
+        cols = list(zip(*self.rows, strict=True))
         return FlightResult(pos_err=np.array(cols[0]), vel_err=np.array(cols[1]), compute_s=np.array(cols[2]),
                             cpu_s=np.array(cols[3]), quality=np.array(cols[4]), deadline_met=np.array(cols[5]),
                             n_features=np.array(cols[6]), mode_id=np.array(cols[7]))

@@ -23,7 +23,7 @@ def plot_error_delay(profile: ContractProfile, path: str | Path) -> Path:
     ax.plot(d, [m.epsilon_m for m in modes], "o-", color="k", label="epsilon (p90, inf-norm)")
     for axis, name in enumerate("xyz"):
         ax.plot(d, [m.sigma_m[axis] for m in modes], "s--", ms=4, label=f"sigma {name}")
-    for i, (m, x) in enumerate(zip(modes, d)):
+    for i, (m, x) in enumerate(zip(modes, d, strict=True)):
         ax.annotate(f"{m.id}" + (" (dom.)" if m.dominated else ""), (x, m.epsilon_m),
                     textcoords="offset points", xytext=(-3, 8 if i % 2 == 0 else -14), fontsize=8)
     period_ms = profile.frame_period_s * 1e3

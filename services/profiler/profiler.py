@@ -12,11 +12,13 @@ from __future__ import annotations
 
 import datetime
 import platform
-from typing import Callable, Literal
+from collections.abc import Callable
+from typing import Literal
 
 import msgspec
 import numpy as np
 
+from schemas.frames import vec3
 from schemas.profile import ContractProfile, Knobs, Measurement, Mode, validate_profile
 from services.profiler.flight_eval import FlightResult, run_modes_interleaved
 from services.profiler.flight_replay import Flight
@@ -75,9 +77,9 @@ def summarise(run: ModeRun, mode_id: int, watts_per_core_w: float) -> Mode:
     return Mode(
         id=mode_id, knobs=run.knobs, delta_s=delta,
         epsilon_m=float(np.max(_p90_abs(run.pos_err))),
-        sigma_m=tuple(float(v) for v in np.nanstd(run.pos_err, axis=0)),
+        sigma_m=vec3(np.nanstd(run.pos_err, axis=0)),
         epsilon_vel_mps=float(np.max(_p90_abs(run.vel_err))),
-        sigma_vel_mps=tuple(float(v) for v in np.nanstd(run.vel_err, axis=0)),
+        sigma_vel_mps=vec3(np.nanstd(run.vel_err, axis=0)),
         power_w=energy / delta, energy_per_frame_j=energy)
 
 

@@ -3,10 +3,13 @@ from the bus into a data set file (services/profiler/dataset.py) that `contractf
 replays."""
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import msgspec
 
-from services.runtime.node import Node, run_node
+from schemas.messages import Message
 from services.profiler.dataset import DatasetWriter
+from services.runtime.node import Node, run_node
 
 RECORDED = ("sim/camera", "sim/camera_info", "camera/frame", "camera/info", "fcu/imu",
             "fcu/attitude", "fcu/range", "sim/truth")
@@ -36,11 +39,14 @@ class RecordNode(Node):
         duration = getattr(self.args, "duration", None) or self.config.duration_s
         self.writer = DatasetWriter(out)
         for topic in self.config.topics:
-            self.subscribe(topic, lambda msg, t=topic: self.writer.write(t, msg), maxlen=256)
+            self.subscribe(topic, self._writer_of(topic), maxlen=256)
         self.every(1.0, lambda now: self.writer.flush())
         if duration > 0:
             self.at(self.clock.now_ns() + int(duration * 1e9), lambda now: self.stop())
         self.log.info("recording %s to %s", ", ".join(self.config.topics), out)
+
+    def _writer_of(self, topic: str) -> Callable[[Message], None]:
+        return lambda msg: self.writer.write(topic, msg)
 
     def teardown(self) -> None:
         self.writer.close()

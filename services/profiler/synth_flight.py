@@ -10,11 +10,12 @@ import msgspec
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from schemas.frames import vec3
 from schemas.image import image_to_frame
 from schemas.messages import AttitudeSample, GroundTruth, ImuSample, RangeSample
-from services.sim.camera_render import CameraRenderConfig, GroundCamera
 from services.profiler.dataset import DatasetWriter
 from services.profiler.trajectory import SmoothTrajectory, TrajectoryConfig
+from services.sim.camera_render import CameraRenderConfig, GroundCamera
 
 
 class SynthFlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
@@ -30,10 +31,6 @@ class SynthFlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True
     attitude_noise_tau_s: float = 1.0
     trajectory: TrajectoryConfig = msgspec.field(default_factory=TrajectoryConfig)
     camera: CameraRenderConfig = msgspec.field(default_factory=lambda: CameraRenderConfig(blur_sigma_px=0.6))
-
-
-def _vec(v) -> tuple[float, ...]:
-    return tuple(float(x) for x in v)
 
 
 def _q_tuple(rot: Rotation) -> tuple[float, float, float, float]:
@@ -58,17 +55,17 @@ def record_synthetic_flight(path: str | Path, config: SynthFlightConfig, seed: i
             for j in range(config.imu_per_frame):
                 ti = t + j * T / config.imu_per_frame
                 w.write("fcu/imu", ImuSample(seq=k * config.imu_per_frame + j, stamp_ns=int(round(ti * 1e9)),
-                                             accel_mps2=_vec(traj.specific_force_body(ti)),
-                                             gyro_radps=_vec(traj.body_rates(ti))))
+                                             accel_mps2=vec3(traj.specific_force_body(ti)),
+                                             gyro_radps=vec3(traj.body_rates(ti))))
             rot, p = traj.rotation(t), traj.position(t)
             att_err = phi * att_err + math.sqrt(1 - phi ** 2) * rng.normal(0, config.attitude_noise_std_rad, 3)
-            w.write("sim/truth", GroundTruth(seq=k, stamp_ns=stamp, position_ned_m=_vec(p),
-                                             velocity_ned_mps=_vec(traj.velocity(t)), q_wxyz=_q_tuple(rot)))
+            w.write("sim/truth", GroundTruth(seq=k, stamp_ns=stamp, position_ned_m=vec3(p),
+                                             velocity_ned_mps=vec3(traj.velocity(t)), q_wxyz=_q_tuple(rot)))
             w.write("fcu/attitude", AttitudeSample(seq=k, stamp_ns=stamp,
                                                    q_wxyz=_q_tuple(rot * Rotation.from_rotvec(att_err))))
             true_range = -p[2] / rot.as_matrix()[2, 2]
             w.write("fcu/range", RangeSample(seq=k, stamp_ns=stamp,
                                              distance_m=float(true_range + rng.normal(0, config.range_noise_std_m))))
-            img = camera.render(p, _q_tuple(rot), rng)
+            img = camera.render(p, np.array(_q_tuple(rot)), rng)
             w.write("sim/camera", image_to_frame(img, seq=k, stamp_ns=stamp))
     return n_frames

@@ -29,8 +29,8 @@ class SmoothTrajectory:
     def __init__(self, config: TrajectoryConfig, rng: np.random.Generator) -> None:
         self.config = config
         n = config.n_terms
-        self.amp = rng.uniform(0.3, 1.0, (4, n)) * np.array(
-            [config.horizontal_amp_m, config.horizontal_amp_m, config.vertical_amp_m, config.yaw_amp_rad])[:, None] / n ** 0.5
+        scale = np.array([config.horizontal_amp_m, config.horizontal_amp_m, config.vertical_amp_m, config.yaw_amp_rad])
+        self.amp = rng.uniform(0.3, 1.0, (4, n)) * scale[:, None] / n ** 0.5
         self.omega = 2 * np.pi * rng.uniform(*config.freq_hz, (4, n))
         self.phase = rng.uniform(0, 2 * np.pi, (4, n))
         self.offset = np.array([0.0, 0.0, -config.altitude_m, 0.0])

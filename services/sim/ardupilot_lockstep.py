@@ -55,7 +55,9 @@ class ArduPilotJsonConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=Tr
 
 
 class JsonLockstep:
-    """``on_datagram(bytes) -> reply or None``; counters: frames, resends, restarts, rejected."""
+    """``on_input(datagram) -> reply or None`` (firmware_links.LockstepCore; ArduPilot paces
+    itself, so nothing happens between its frames); counters: frames, resends, restarts,
+    rejected, skipped."""
 
     def __init__(self, sim: Simulator, cfg: ArduPilotJsonConfig | None = None) -> None:
         self.sim, self.cfg = sim, cfg or ArduPilotJsonConfig()
@@ -64,7 +66,19 @@ class JsonLockstep:
         self.last_reply: bytes | None = None
         self.frames = self.resends = self.restarts = self.rejected = self.skipped = 0
 
-    def on_datagram(self, data: bytes) -> bytes | None:
+    def on_connect(self) -> None:   # UDP: a restart shows in frame_count instead
+        return None
+
+    def on_disconnect(self) -> None:
+        return None
+
+    def on_idle(self, now_s: float) -> None:
+        return None
+
+    def wake_in_s(self, now_s: float) -> None:
+        return None
+
+    def on_input(self, data: bytes) -> bytes | None:
         """The state to send back for one datagram of the firmware (None: not a servo packet)."""
         pkt = parse_servo_packet(data)
         if pkt is None:

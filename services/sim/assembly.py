@@ -3,19 +3,20 @@ Zenoh node and the standalone command)."""
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from services.runtime import mavlink_pipe
 from services.sim.ardupilot_lockstep import JsonLockstep
 from services.sim.config import SimConfig
-from services.sim.firmware_links import JsonUdpServer
-from services.sim.firmware_process import FirmwareProcess, ardupilot_command, default_binary, run_folder
+from services.sim.firmware_links import HilTcpServer, JsonUdpServer
+from services.sim.firmware_process import FirmwareProcess, ardupilot_command, default_binary, px4_command, run_folder
 from services.sim.mavlink_endpoint import MavlinkEndpoint
 from services.sim.mavlink_links import InprocLink, TcpServerLink, UdpLink
+from services.sim.px4_airframe import px4_rootfs
+from services.sim.px4_lockstep import HilLockstep
 from services.sim.simulator import SimOptions, Simulator
-from services.sim.vehicle import DEFAULT_VEHICLE_FILE, load_vehicle
+from services.sim.vehicle import DEFAULT_VEHICLE_FILE, VehicleConfig, load_vehicle
 
 log = logging.getLogger(__name__)
 
@@ -28,18 +29,23 @@ def build_simulator(cfg: SimConfig) -> Simulator:
                                          motors="autopilot" if cfg.backend == "builtin" else "external"))
 
 
-def build_firmware_link(cfg: SimConfig, sim: Simulator) -> tuple[Any, Callable[[bytes], bytes | None], Any]:
-    """(socket server, its handler, the lockstep core) of a firmware backend."""
+def build_firmware_link(cfg: SimConfig, sim: Simulator) -> tuple[Any, Any]:
+    """(socket server, lockstep core) of a firmware backend (firmware_links.serve runs them)."""
+    host = cfg.links.host
     if cfg.backend == "ardupilot-json":
-        core = JsonLockstep(sim, cfg.ardupilot_json)
-        server = JsonUdpServer(cfg.ardupilot_json.port, cfg.links.host)
+        server: Any = JsonUdpServer(cfg.ardupilot_json.port, host)
         log.info("ArduPilot JSON physics on udp %s:%d (arducopter --model JSON:%s --sim-port-out %d)",
-                 *server.local_address, cfg.links.host, server.local_address[1])
-        return server, core.on_datagram, core
+                 *server.local_address, host, server.local_address[1])
+        return server, JsonLockstep(sim, cfg.ardupilot_json)
+    if cfg.backend == "px4-hil":
+        server = HilTcpServer(cfg.px4_hil.port, host)
+        log.info("PX4 simulator port on tcp %s:%d (PX4 SITL instance %d connects)", *server.local_address,
+                 server.local_address[1] - 4560)
+        return server, HilLockstep(sim, cfg.px4_hil)
     raise ValueError(f"backend {cfg.backend!r} has no firmware link")
 
 
-def start_firmware(cfg: SimConfig, server: Any) -> FirmwareProcess | None:
+def start_firmware(cfg: SimConfig, server: Any, vehicle: VehicleConfig) -> FirmwareProcess | None:
     """Start cfg.firmware.binary against ``server`` (None when no binary is configured)."""
     fc = cfg.firmware
     if not fc.binary:
@@ -49,6 +55,11 @@ def start_firmware(cfg: SimConfig, server: Any) -> FirmwareProcess | None:
     if cfg.backend == "ardupilot-json":
         argv = ardupilot_command(binary, fc, server.local_address[1], cfg.links.host)
         return FirmwareProcess(argv, run_dir, owns_dir=owns)
+    if cfg.backend == "px4-hil":
+        work = run_dir / "work"
+        work.mkdir(exist_ok=True)
+        argv, env = px4_command(binary, fc, px4_rootfs(binary, run_dir, vehicle), work)
+        return FirmwareProcess(argv, run_dir, env=env, owns_dir=owns)
     raise ValueError(f"backend {cfg.backend!r} cannot start a firmware")
 
 

@@ -37,12 +37,12 @@ def run_standalone(cfg: SimConfig) -> int:
         sim.drain_frames()
 
     if cfg.backend != "builtin":
-        server, handler, _ = build_firmware_link(cfg, sim)
+        server, core = build_firmware_link(cfg, sim)
         log.info("sim physics for %s firmware (no bus); Ctrl-C stops", cfg.backend)
         firmware = None
         try:
-            firmware = start_firmware(cfg, server)
-            serve(server, handler, stop, discard_frames)
+            firmware = start_firmware(cfg, server, sim.vehicle)
+            serve(server, core, stop, discard_frames)
         finally:
             if firmware is not None:
                 log.info("firmware stopped (exit %s)", firmware.stop())

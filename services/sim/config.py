@@ -29,6 +29,7 @@ from services.sim.ardupilot_lockstep import ArduPilotJsonConfig
 from services.sim.camera_render import CameraRenderConfig
 from services.sim.firmware_process import FirmwareProcessConfig
 from services.sim.mavlink_endpoint import EndpointConfig
+from services.sim.px4_lockstep import Px4HilConfig
 
 Port = Annotated[int, Meta(ge=0, le=65535)]
 
@@ -65,4 +66,5 @@ class SimConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     mavlink: EndpointConfig = msgspec.field(default_factory=EndpointConfig)
     backend: Literal["builtin", "ardupilot-json", "px4-hil"] = "builtin"
     ardupilot_json: ArduPilotJsonConfig = msgspec.field(default_factory=ArduPilotJsonConfig)
+    px4_hil: Px4HilConfig = msgspec.field(default_factory=Px4HilConfig)
     firmware: FirmwareProcessConfig = msgspec.field(default_factory=FirmwareProcessConfig)

@@ -6,11 +6,13 @@
 - ``HilTcpServer(port)``: PX4's simulator MAVLink port (simulator_mavlink connects as a
   TCP client to 4560 + instance). One firmware at a time; a new connection replaces the old.
 
-``serve(server, handler, stop, on_frame)`` is the real-time loop: it waits for the firmware
-(select, 0.1 s so a stop is seen), passes its bytes to ``handler`` (the pure lockstep
-core, which returns what to send back) and calls ``on_frame`` after each answer (the node
-publishes there). The firmware paces the world: nothing moves while it sends nothing. A
-handler that raises is counted in ``server.errors`` and logged; the loop goes on.
+``serve(server, core, stop, on_frame)`` is the real-time loop. The lockstep core (pure,
+ardupilot_lockstep.JsonLockstep or px4_lockstep.HilLockstep) answers the firmware's bytes
+(``on_input``), a new connection (``on_connect``) and, when it paces the world itself,
+its own wake-ups (``wake_in_s`` / ``on_idle``); the loop sends what it returns and calls
+``on_frame`` after each (the node publishes there). It waits in select() at most 0.1 s so
+a stop is seen. A core call that raises is counted in ``server.errors`` and logged; the
+loop goes on.
 """
 from __future__ import annotations
 
@@ -18,7 +20,9 @@ import logging
 import select
 import socket
 import threading
+import time
 from collections.abc import Callable
+from typing import Protocol
 
 from services.runtime.ratelog import RateLimitedLog
 from services.sim.mavlink_links import recv_ready
@@ -26,6 +30,15 @@ from services.sim.mavlink_links import recv_ready
 log = logging.getLogger(__name__)
 _rlog = RateLimitedLog(log, 2.0)
 MAX_DATAGRAM = 65535
+MAX_WAIT_S = 0.1
+
+
+class LockstepCore(Protocol):
+    def on_input(self, data: bytes) -> bytes | None: ...
+    def on_connect(self) -> bytes | None: ...
+    def on_disconnect(self) -> None: ...
+    def on_idle(self, now_s: float) -> bytes | None: ...
+    def wake_in_s(self, now_s: float) -> float | None: ...
 
 
 class JsonUdpServer:
@@ -42,10 +55,10 @@ class JsonUdpServer:
     def local_address(self) -> tuple[str, int]:
         return self.sock.getsockname()
 
-    def fileno(self) -> int:
-        return self.sock.fileno()
+    def filenos(self) -> list[int]:
+        return [self.sock.fileno()]
 
-    def exchange(self, handler: Callable[[bytes], bytes | None], on_frame: Callable[[], None]) -> None:
+    def exchange(self, core: LockstepCore, on_frame: Callable[[], None]) -> None:
         """Answer every datagram waiting now."""
         while True:
             try:
@@ -58,10 +71,12 @@ class JsonUdpServer:
             if addr != self.firmware_address:
                 log.info("ArduPilot JSON frames from %s:%d", *addr)
                 self.firmware_address = addr
-            reply = handler(data)
-            if reply is not None:
-                self.sock.sendto(reply, addr)
-                on_frame()
+            self.send(core.on_input(data), on_frame)
+
+    def send(self, data: bytes | None, on_frame: Callable[[], None]) -> None:
+        if data and self.firmware_address is not None:
+            self.sock.sendto(data, self.firmware_address)
+            on_frame()
 
     def close(self) -> None:
         self.sock.close()
@@ -84,9 +99,6 @@ class HilTcpServer:
     def local_address(self) -> tuple[str, int]:
         return self.server.getsockname()
 
-    def fileno(self) -> int:
-        return self.conn.fileno() if self.conn is not None else self.server.fileno()
-
     def filenos(self) -> list[int]:
         return [self.server.fileno()] + ([self.conn.fileno()] if self.conn is not None else [])
 
@@ -97,31 +109,27 @@ class HilTcpServer:
             return False
         if self.conn is not None:
             self.conn.close()
-        conn.setblocking(False)
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        conn.setblocking(False)
         self.conn = conn
         self.connections += 1
         log.info("PX4 simulator link from %s:%d (connection %d)", *addr, self.connections)
         return True
 
-    def exchange(self, handler: Callable[[bytes], bytes | None], on_frame: Callable[[], None]) -> None:
-        """Accept a (re)connecting firmware, then handle every byte waiting now. The
-        handler is called with b"" once per new connection (a firmware (re)start)."""
+    def exchange(self, core: LockstepCore, on_frame: Callable[[], None]) -> None:
+        """Accept a (re)connecting firmware, then hand every byte waiting now to the core."""
         if self._accept():
-            self._send(handler(b""))
-        conn = self.conn
-        while conn is not None and (data := recv_ready(conn)) is not None:
+            self.send(core.on_connect(), on_frame)
+        while self.conn is not None and (data := recv_ready(self.conn)) is not None:
             if not data:
                 log.info("PX4 simulator link closed")
-                conn.close()
+                self.conn.close()
                 self.conn = None
+                core.on_disconnect()
                 return
-            reply = handler(data)
-            if reply:
-                self._send(reply)
-                on_frame()
+            self.send(core.on_input(data), on_frame)
 
-    def _send(self, data: bytes | None) -> None:
+    def send(self, data: bytes | None, on_frame: Callable[[], None]) -> None:
         if not data or self.conn is None:
             return
         try:
@@ -129,9 +137,11 @@ class HilTcpServer:
             self.conn.sendall(data)
         except OSError as e:
             _rlog.warning("send", "PX4 simulator link: %s", e)
+            return
         finally:
             if self.conn is not None:
                 self.conn.setblocking(False)
+        on_frame()
 
     def close(self) -> None:
         if self.conn is not None:
@@ -139,16 +149,18 @@ class HilTcpServer:
         self.server.close()
 
 
-def serve(server, handler: Callable[[bytes], bytes | None], stop: threading.Event,
-          on_frame: Callable[[], None], wait_s: float = 0.1) -> None:
+def serve(server, core: LockstepCore, stop: threading.Event, on_frame: Callable[[], None],
+          wall_s: Callable[[], float] = time.monotonic) -> None:
     """The real-time loop (module doc) until ``stop`` is set."""
     while not stop.is_set():
-        fds = server.filenos() if hasattr(server, "filenos") else [server.fileno()]
-        ready, _, _ = select.select(fds, [], [], wait_s)
-        if not ready:
-            continue
+        wake = core.wake_in_s(wall_s())
+        timeout = MAX_WAIT_S if wake is None else min(MAX_WAIT_S, wake)
+        ready, _, _ = select.select(server.filenos(), [], [], timeout)
         try:
-            server.exchange(handler, on_frame)
+            if ready:
+                server.exchange(core, on_frame)
+            else:
+                server.send(core.on_idle(wall_s()), on_frame)
         except Exception as e:  # the physics thread outlives any one failure; counted
             server.errors += 1
             _rlog.error("frame", "firmware frame failed (%d so far): %r", server.errors, e)

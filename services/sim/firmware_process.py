@@ -8,9 +8,10 @@ ArduCopter SITL (``ardupilot_command``):
   -I N adds 10 N to its ports: MAVLink TCP 5760 + 10 N (SERIAL0), 5762/5763 + 10 N
   (SERIAL1/2), RC input UDP 5501 + 10 N. --wipe: parameters come from the defaults files
   every boot (no eeprom.bin left from an earlier run).
-PX4 SITL (``px4_command``): bin/px4 -i N -d ETC_DIR/etc -s etc/init.d-posix/rcS, in a run
-  folder, environment PX4_SIM_MODEL (the airframe) and PX4_SIMULATOR=none (simulator_mavlink
-  then connects to TCP 4560 + N); see px4_lockstep.py.
+PX4 SITL (``px4_command``): bin/px4 -d ROOTFS/etc -w WORK -i N with bin/ on PATH (rcS sources
+  px4-alias.sh) and PX4_SIM_MODEL = our airframe (px4_airframe.py; not SIH, not gazebo), so
+  rcS starts simulator_mavlink, which connects to TCP 4560 + N (px4_lockstep.py); MAVLink:
+  UDP 18570 + N -> 14550 (GCS), 14580 + N -> 14540 + N (offboard API).
 
 ``binary`` "default" finds the build scripts' install: $CF_ARDUPILOT_SITL (the arducopter
 file) / $CF_PX4_SITL (the install folder), else $CF_FIRMWARE_DIR (~/.cache/contractflight)
@@ -50,7 +51,7 @@ class FirmwareProcessConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=
     run_dir: where it runs and logs ("" = a fresh temporary folder, removed at stop).
     home: ArduPilot --home "lat,lon,alt,heading" [deg, deg, m AMSL, deg].
     params: extra parameter files for ArduPilot, loaded after ours.
-    px4_model: PX4_SIM_MODEL (the airframe; px4_lockstep.py says which fit our vehicle).
+    px4_model: PX4_SIM_MODEL, the airframe (default ours, written from the vehicle file).
     speedup: ArduPilot --speedup / PX4_SIM_SPEED_FACTOR (sim s per wall s).
     """
 
@@ -59,7 +60,7 @@ class FirmwareProcessConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=
     run_dir: str = ""
     home: str = DEFAULT_HOME
     params: list[str] = []
-    px4_model: str = "none_iris"
+    px4_model: str = "cf_hexa_x"
     speedup: Annotated[float, Meta(gt=0.0, le=100.0)] = 1.0
 
 
@@ -83,10 +84,13 @@ def ardupilot_command(binary: Path, cfg: FirmwareProcessConfig, json_port: int, 
             "--defaults", ",".join(str(f) for f in files)]
 
 
-def px4_command(install: Path, cfg: FirmwareProcessConfig, etc_dir: Path) -> list[str]:
-    """PX4's command line (module doc); etc_dir holds etc/ (ours: px4_lockstep.px4_etc)."""
-    return [str(install / "bin" / "px4"), "-i", str(cfg.instance), "-d", str(etc_dir / "etc"),
-            "-s", "etc/init.d-posix/rcS"]
+def px4_command(install: Path, cfg: FirmwareProcessConfig, rootfs: Path, work_dir: Path) -> tuple[list[str], dict]:
+    """PX4's command line and environment (module doc); rootfs holds etc/ (px4_airframe.px4_rootfs)."""
+    argv = [str(install / "bin" / "px4"), "-d", str(rootfs / "etc"), "-w", str(work_dir), "-i", str(cfg.instance)]
+    env = {"PX4_SIM_MODEL": cfg.px4_model, "PATH": f"{install / 'bin'}:{os.environ.get('PATH', '')}"}
+    if cfg.speedup != 1.0:
+        env["PX4_SIM_SPEED_FACTOR"] = f"{cfg.speedup:g}"
+    return argv, env
 
 
 class FirmwareProcess:
@@ -101,6 +105,7 @@ class FirmwareProcess:
         self.proc = subprocess.Popen(argv, cwd=run_dir, stdout=self._log, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL, env={**os.environ, **(env or {})},
                                      start_new_session=True)
+        log.info("firmware pid %d", self.proc.pid)
 
     @property
     def pid(self) -> int:

@@ -89,12 +89,11 @@ class SimNode(Node):
         if self.lockstep:
             raise ValueError(f"backend {self.cfg.backend} runs real firmware in real time, not in a lockstep stack")
         self._publishers()
-        self.firmware_server, handler, self.firmware_core = build_firmware_link(self.cfg, self.sim)
-        self._runner_thread = threading.Thread(target=serve, args=(self.firmware_server, handler, self.stop_event,
-                                                                   self._publish_firmware_frame),
-                                               name="sim-firmware", daemon=True)
+        self.firmware_server, self.firmware_core = build_firmware_link(self.cfg, self.sim)
+        args = (self.firmware_server, self.firmware_core, self.stop_event, self._publish_firmware_frame)
+        self._runner_thread = threading.Thread(target=serve, args=args, name="sim-firmware", daemon=True)
         self._runner_thread.start()
-        self.firmware_process = start_firmware(self.cfg, self.firmware_server)
+        self.firmware_process = start_firmware(self.cfg, self.firmware_server, self.sim.vehicle)
         self.log.info("sim physics for %s firmware, camera %s", self.cfg.backend,
                       "on" if self.cfg.camera_enabled else "off")
 

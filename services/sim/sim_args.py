@@ -17,6 +17,8 @@ def add_sim_arguments(parser: argparse.ArgumentParser) -> None:
                         "SITL on its JSON port), px4-hil (real PX4 SITL on its simulator TCP port)")
     g.add_argument("--json-port", type=int, metavar="PORT",
                    help="ArduPilot JSON UDP port we listen on (its --sim-port-out; 9032 = 9002 + 10 x -I3)")
+    g.add_argument("--hil-port", type=int, metavar="PORT",
+                   help="PX4 simulator TCP port we listen on (4560 + PX4 instance; default 4563)")
     g.add_argument("--firmware", metavar="PATH",
                    help="start this firmware with the physics: the arducopter binary / PX4 install folder, "
                         "or 'default' ($CF_ARDUPILOT_SITL / $CF_PX4_SITL, else ~/.cache/contractflight/...)")
@@ -52,6 +54,8 @@ def apply_sim_arguments(cfg: SimConfig, args: argparse.Namespace) -> SimConfig:
         cfg = rep(cfg, backend=args.backend)
     if get("json_port") is not None:
         cfg = rep(cfg, ardupilot_json=rep(cfg.ardupilot_json, port=args.json_port))
+    if get("hil_port") is not None:
+        cfg = rep(cfg, px4_hil=rep(cfg.px4_hil, port=args.hil_port))
     if get("firmware"):
         cfg = rep(cfg, firmware=rep(cfg.firmware, binary=args.firmware))
     if get("firmware_instance") is not None:

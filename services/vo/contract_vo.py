@@ -29,7 +29,7 @@ import cv2
 import msgspec
 import numpy as np
 
-from schemas.frames import quat_to_matrix
+from schemas.frames import quat_to_matrix, vec3
 from schemas.messages import QUALITY_DEGRADED, QUALITY_LOST, QUALITY_OK, CameraInfo, VoEstimate
 from services.vo.contract_switch import ContractSwitch
 from services.vo.corner_detect import detect_corners
@@ -195,7 +195,7 @@ class ContractVo:
             winSize=win, maxLevel=levels, criteria=criteria, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
         self.clock.charge("klt", len(tr))
         self._klt_cost.update(self.clock.now_s() - t0, len(tr))
-        nxt = nxt.reshape(-1, 2)
+        nxt = np.asarray(nxt, np.float32).reshape(-1, 2)
         b = self.config.border_px
         inside = ((nxt[:, 0] >= b) & (nxt[:, 0] < self.model.width - b)
                   & (nxt[:, 1] >= b) & (nxt[:, 1] < self.model.height - b))
@@ -344,8 +344,8 @@ class ContractVo:
         self.stats.deadline_missed += 0 if met else 1
         return VoEstimate(
             stamp_ns=frame.stamp_ns, frame_seq=frame.frame_seq,
-            position_ned_m=tuple(float(v) for v in self.position),
-            velocity_ned_mps=tuple(float(v) for v in (self.velocity if has_velocity else np.zeros(3))),
+            position_ned_m=vec3(self.position),
+            velocity_ned_mps=vec3(self.velocity if has_velocity else np.zeros(3)),
             covariance=cov, mode_id=self.mode.mode_id, compute_time_s=compute_s,
             deadline_s=self.mode.deadline_s, deadline_met=met, quality=quality,
             n_features=int(n), has_velocity=has_velocity, source="vo")

@@ -3,7 +3,7 @@ the fewest tracked corners first, until #C is reached or the frame budget runs o
 from __future__ import annotations
 
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import cv2
 import numpy as np

@@ -12,6 +12,7 @@ from __future__ import annotations
 import msgspec
 import numpy as np
 
+from schemas.frames import vec3
 from schemas.messages import GroundTruth, VoEstimate
 from schemas.profile import ContractProfile, Mode
 from services.vo.contract_switch import ContractSwitch
@@ -79,8 +80,8 @@ class InjectedEstimator:
         cov = np.diag(np.concatenate((sp, sv)) ** 2).ravel().tolist()
         return VoEstimate(
             stamp_ns=truth.stamp_ns, frame_seq=self.frame_seq,
-            position_ned_m=tuple(float(v) for v in np.asarray(truth.position_ned_m) + ep),
-            velocity_ned_mps=tuple(float(v) for v in np.asarray(truth.velocity_ned_mps) + ev),
+            position_ned_m=vec3(np.asarray(truth.position_ned_m) + ep),
+            velocity_ned_mps=vec3(np.asarray(truth.velocity_ned_mps) + ev),
             covariance=cov, mode_id=m.id, compute_time_s=m.delta_s, deadline_s=m.delta_s,
             deadline_met=True, n_features=m.knobs.n_corners, source="injected")
 

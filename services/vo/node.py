@@ -7,8 +7,8 @@ import math
 from typing import Annotated, Literal
 
 import msgspec
-from msgspec import Meta
 import numpy as np
+from msgspec import Meta
 
 from schemas.image import frame_to_image
 from schemas.messages import AttitudeSample, CameraFrame, CameraInfo, Contract, GroundTruth, RangeSample, VoEstimate
@@ -111,11 +111,13 @@ class VoNode(Node):
         self.health.flag("deadline_missed", not est.deadline_met)
 
     def on_truth(self, truth: GroundTruth) -> None:
+        assert self.injected is not None  # subscribed only for the injected estimator
         est = self.injected.on_truth(truth)
         if est is not None:  # its own release time: the queue head may be older (delta > T)
             self.at(est.stamp_ns + int(round(est.deadline_s * 1e9)) - self._budget_ns, self.release)
 
     def release(self, now_ns: int) -> None:
+        assert self.injected is not None
         for est in self.injected.due(now_ns + self._budget_ns):
             self.pub.put(est)
 

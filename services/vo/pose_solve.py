@@ -9,7 +9,8 @@ corners the attitude stays the autopilot's, with many the image refines it.
 """
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 from scipy.spatial.transform import Rotation

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import msgspec
 
+from schemas.frames import vec3
 from schemas.profile import ContractProfile, Knobs
 from services.vo.deadline import CostModel
 from services.vo.frame_quality import FrameCheckConfig
@@ -80,6 +81,6 @@ def modes_from_profile(profile: ContractProfile) -> dict[int, VoMode]:
     """The VO modes of a contract profile, by mode id (dominated ones included)."""
     return {
         m.id: VoMode(mode_id=m.id, knobs=m.knobs, deadline_s=m.delta_s,
-                     sigma_m=tuple(m.sigma_m), sigma_vel_mps=tuple(m.sigma_vel_mps))
+                     sigma_m=vec3(m.sigma_m), sigma_vel_mps=vec3(m.sigma_vel_mps))
         for m in profile.modes
     }

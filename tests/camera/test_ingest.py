@@ -7,9 +7,8 @@ import numpy as np
 import pytest
 
 from schemas.image import frame_to_image
-from schemas.messages import CameraInfo
-from services.camera.calibration import (CalibrationError, calibrate_chessboard, load_calibration,
-                                         save_calibration)
+from schemas.messages import CameraFrame, CameraInfo
+from services.camera.calibration import CalibrationError, calibrate_chessboard, load_calibration, save_calibration
 from services.camera.ingest import FrameIngest, exposure_stamp_ns
 from services.camera.video_source import VideoSource
 
@@ -96,7 +95,7 @@ def test_opencv_yaml_calibration_is_read(tmp_path):
 
 def test_video_file_frames_are_ingested_as_downsized_mono8(tmp_path):
     path = str(tmp_path / "clip.avi")
-    writer = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*"MJPG"), 20.0, (640, 480))
+    writer = cv2.VideoWriter(path, cv2.VideoWriter.fourcc(*"MJPG"), 20.0, (640, 480))
     assert writer.isOpened()
     rng = np.random.default_rng(0)
     for k in range(10):
@@ -108,7 +107,7 @@ def test_video_file_frames_are_ingested_as_downsized_mono8(tmp_path):
     source = VideoSource(path)
     info = CameraInfo(width=640, height=480, k=(400.0, 0, 319.5, 0, 400.0, 239.5, 0, 0, 1), rectified=True)
     ingest = FrameIngest(info, width_px=320)
-    frames = []
+    frames: list[CameraFrame] = []
     while (got := source.read()) is not None:
         image, _ = got
         frames.append(ingest.process(image, exposure_stamp_ns(1_000_000_000 + len(frames) * 50_000_000, 0.01),

@@ -8,11 +8,12 @@ from __future__ import annotations
 import time
 
 import cv2
+import numpy as np
 import pytest
 import tomli_w
 
 from schemas.image import frame_to_image
-from schemas.messages import CameraFrame, CameraInfo
+from schemas.messages import CameraFrame, CameraInfo, Health, Message, TopicStats
 from services.camera.video_source import next_file_frame_s
 from services.sim.camera_render import GroundCamera
 from tests.bus_probe import BusProbe, wait_running
@@ -21,18 +22,23 @@ from tests.procs import spawn, stop
 LEVEL_Q = (1.0, 0.0, 0.0, 0.0)
 
 
-def _source_stats(health, source: str):
-    h = health.messages()[-1]
-    return next(t for t in h.topics if t.key == f"source:{source}")
+def _topics(h: Message) -> list[TopicStats]:
+    assert isinstance(h, Health)
+    return h.topics
+
+
+def _source_stats(health, source: str) -> TopicStats:
+    return next(t for t in _topics(health.messages()[-1]) if t.key == f"source:{source}")
 
 
 def test_camera_node_publishes_a_video_file_as_stamped_mono8_frames_with_camera_info(tmp_path):
     camera = GroundCamera()
     video = tmp_path / "flight.avi"
     n, fps = 30, 20.0
-    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), fps, (640, 480))
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter.fourcc(*"MJPG"), fps, (640, 480))
     for k in range(n):
-        writer.write(cv2.cvtColor(camera.render((0.02 * k, 0.0, -1.0), LEVEL_Q), cv2.COLOR_GRAY2BGR))
+        image = camera.render(np.array((0.02 * k, 0.0, -1.0)), np.array(LEVEL_Q))
+        writer.write(cv2.cvtColor(image, cv2.COLOR_GRAY2BGR))
     writer.release()
     cfg = tmp_path / "camera.toml"
     cfg.write_text(tomli_w.dumps({"source": str(video), "latency_s": 0.01, "width_px": 320}))
@@ -42,7 +48,7 @@ def test_camera_node_publishes_a_video_file_as_stamped_mono8_frames_with_camera_
         proc = spawn("camera", "--config", str(cfg), "--vehicle", "vcam", "--connect", probe.endpoint)
         try:
             wait_running(health, proc)  # the reader may start before the probe hears it: count from Health
-            assert health.wait_for(lambda h: any(t.key == f"source:{video}" and t.count >= n for t in h[-1].topics),
+            assert health.wait_for(lambda h: any(t.key == f"source:{video}" and t.count >= n for t in _topics(h[-1])),
                                    15.0), health.messages()[-1]
             time.sleep(1.2)  # one more Health after the last frame
             assert proc.poll() is None
@@ -54,12 +60,14 @@ def test_camera_node_publishes_a_video_file_as_stamped_mono8_frames_with_camera_
     assert src.count == n
     assert len(got) <= src.count - src.drops
     assert len(got) >= 1, f"none of {n} frames published, {src.drops} dropped"
-    f: CameraFrame = got[-1][1]
+    f = got[-1][1]
+    assert isinstance(f, CameraFrame)
     assert (f.width, f.height, f.step, f.encoding, len(f.data)) == (320, 240, 320, "mono8", 320 * 240)
     stamps = [m.stamp_ns for _, m in got]
-    assert all(b > a for a, b in zip(stamps, stamps[1:]))
+    assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
     assert all(m.stamp_ns <= t for t, m in got), "exposure stamp after arrival"
-    info: CameraInfo = infos.messages()[-1]
+    info = infos.messages()[-1]
+    assert isinstance(info, CameraInfo)
     assert (info.width, info.height, info.rectified) == (320, 240, True)
     assert info.k[0] == 320.0  # no calibration: pinhole f = native width 640, halved by the downsize
     img = frame_to_image(f)
@@ -90,22 +98,23 @@ def test_camera_node_on_the_sim_topic_counts_frames_without_info_and_late_frames
         proc = spawn("camera", "--config", str(cfg), "--vehicle", "vsim", "--connect", probe.endpoint)
         try:
             wait_running(health, proc)
-            image = camera.render((0.0, 0.0, -1.0), LEVEL_Q)
+            image = camera.render(np.array((0.0, 0.0, -1.0)), np.array(LEVEL_Q))
+
+            sent = [0]  # sim frames put so far
 
             def handled(count: int) -> bool:  # the node's own count of sim frames (Health, 1 Hz)
                 return health.wait_for(lambda h: any(t.key == "source:sim" and t.count == count
-                                                     for t in h[-1].topics), 30.0)
+                                                     for t in _topics(h[-1])), 30.0)
 
             def put(stamp_ns: int, published: int | None = None) -> None:
                 """One sim frame; then wait until it is published (or, if dropped, counted)."""
                 frame_pub.put(CameraFrame(stamp_ns=stamp_ns, width=640, height=480, step=640, data=image.tobytes()))
-                put.sent += 1
+                sent[0] += 1
                 if published is None:
-                    assert handled(put.sent)
+                    assert handled(sent[0])
                 else:
                     assert frames.wait_for(lambda m: len(m) == published, 30.0), published
 
-            put.sent = 0
             put(1_000)  # before any CameraInfo: dropped
             info_pub.put(camera.camera_info())
             assert infos.wait_for(lambda m: len(m) >= 1, 30.0)
@@ -126,4 +135,5 @@ def test_camera_node_on_the_sim_topic_counts_frames_without_info_and_late_frames
     stamps = [m.stamp_ns for m in frames.messages()]
     assert stamps == [t0 + k * 50_000_000 for k in range(15)]
     assert len(infos.messages()) >= 2
-    assert infos.messages()[-1].k == camera.camera_info().k
+    last = infos.messages()[-1]
+    assert isinstance(last, CameraInfo) and last.k == camera.camera_info().k

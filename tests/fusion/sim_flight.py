@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from schemas import AttitudeSample, GroundTruth, ImuSample, RangeSample, VoEstimate
+from schemas import AttitudeSample, GroundTruth, ImuSample, RangeSample, StateEstimate, VoEstimate
 from schemas.profile import ContractProfile
 from services.sim.simulator import SimOptions, Simulator
 from services.sim.vehicle import VehicleConfig
@@ -143,8 +143,8 @@ class Run:
     (t_ns, current estimate or None, status flags)."""
 
     def __init__(self) -> None:
-        self.frames = []
-        self.ticks = []
+        self.frames: list[StateEstimate] = []
+        self.ticks: list[tuple[int, StateEstimate | None, list[str]]] = []
 
 
 def feed(core, flight: Flight, arrivals, control_period_ns: int = 20_000_000) -> Run:

@@ -50,7 +50,7 @@ def test_one_preintegrated_step_equals_sample_by_sample_propagation():
     one = propagate_sigmas(x, h.preintegrate(t_a, t_b))
     cuts = [t_a, 8_000_000, 9_500_000, 40_000_000, 77_777_777, 120_000_000, t_b]
     step = x
-    for lo, hi in zip(cuts[:-1], cuts[1:]):
+    for lo, hi in zip(cuts[:-1], cuts[1:], strict=True):
         step = propagate_sigmas(step, h.preintegrate(lo, hi))
     np.testing.assert_allclose(one, step, atol=1e-12)
 

@@ -4,8 +4,7 @@ import pytest
 
 from services.fusion.config import FusionConfig
 from services.fusion.core import FusionCore
-from tests.fusion.kinematic import PROFILE, SIGMA_M, SIGMA_V, ACCEL_BIAS, delayed, replay, sensor_stream, truth
-
+from tests.fusion.kinematic import ACCEL_BIAS, PROFILE, SIGMA_M, SIGMA_V, delayed, replay, sensor_stream, truth
 
 
 @pytest.fixture(scope="module")
@@ -26,7 +25,9 @@ def test_frames_track_truth_and_learn_the_accel_bias(stream):
     p90 = np.percentile(np.linalg.norm(err, axis=1), 90)
     raw = [np.subtract(m.position_ned_m, truth(m.stamp_ns * 1e-9)[0]) for m in vo[40:]]
     assert p90 < np.percentile(np.linalg.norm(raw, axis=1), 90)
-    bias = core.filter.latest()[1][6:9]
+    latest = core.filter.latest()
+    assert latest is not None
+    bias = latest[1][6:9]
     np.testing.assert_allclose(bias, ACCEL_BIAS, atol=0.03)
 
 
@@ -49,7 +50,7 @@ def test_reordered_and_duplicated_estimates_give_the_same_final_state(stream):
     dup_idx = rng.choice(len(arrivals), size=len(arrivals) // 5, replace=False)
     arrivals = sorted(arrivals + [(arrivals[i][0] + 30_000_000, arrivals[i][1]) for i in dup_idx],
                       key=lambda a: a[0])
-    assert any(b[1].stamp_ns < a[1].stamp_ns for a, b in zip(arrivals, arrivals[1:]))
+    assert any(b[1].stamp_ns < a[1].stamp_ns for a, b in zip(arrivals, arrivals[1:], strict=False))
     shuffled = FusionCore(FusionConfig(), PROFILE)
     replay(shuffled, imu, arrivals)
     counts = shuffled.status(imu[-1][0]).counts
@@ -57,6 +58,7 @@ def test_reordered_and_duplicated_estimates_give_the_same_final_state(stream):
     assert counts["rolled_back"] > 0
     t_end = imu[-1][0]
     a, b = ref.current(t_end), shuffled.current(t_end)
+    assert a is not None and b is not None
     np.testing.assert_allclose(b.position_ned_m, a.position_ned_m, atol=1e-9)
     np.testing.assert_allclose(b.covariance, a.covariance, atol=1e-12)
 
@@ -69,6 +71,7 @@ def test_estimate_older_than_the_history_is_dropped_and_counted(stream):
     core.on_vo(vo[50])  # stamped ~3.6 s before the newest IMU sample
     assert core.status(imu[1499][0]).counts["too_old"] == 1
     after = core.current(imu[1499][0])
+    assert after is not None and before is not None
     assert after.position_ned_m == before.position_ned_m
 
 

@@ -23,7 +23,9 @@ def _shift(msg, t0: int):
 def test_node_fuses_bus_messages_and_publishes_frame_and_current_estimates():
     imu, vo = sensor_stream(3.0, SIGMA_M, SIGMA_V, seed=5)
     ep = free_endpoint()
-    frames, current, health = [], [], []
+    frames: list[StateEstimate] = []
+    current: list[StateEstimate] = []
+    health: list[Health] = []
     with open_session(ZenohConfig(listen=[ep])) as session:
         bus = Bus(session, VEHICLE)
         watcher = LivelinessWatcher(session, VEHICLE)

@@ -18,7 +18,6 @@ from services.fusion.measurements import range_measurement
 from tests.fusion.kinematic import PROFILE, SIGMA_M, SIGMA_V, delayed, replay, sensor_stream
 
 
-
 @pytest.fixture(scope="module")
 def stream():
     return sensor_stream(8.0, SIGMA_M, SIGMA_V, seed=3)
@@ -71,7 +70,9 @@ def test_vo_jump_raises_nis_flag_then_reinitialises_on_the_new_position(stream):
     restarted = [f for f in frames if f.stamp_ns > vo[100 + n + 1].stamp_ns]
     assert restarted and all(f.quality == QUALITY_OK for f in restarted)
     assert "nis_high" not in status.flags
-    final = np.array(core.current(t_end).position_ned_m)
+    now = core.current(t_end)
+    assert now is not None
+    final = np.array(now.position_ned_m)
     true_final = np.array(jumped[-1].position_ned_m)
     assert np.linalg.norm(final - true_final) < 0.2
 
@@ -91,6 +92,7 @@ def test_range_height_is_tilt_compensated():
     q = (math.cos(tilt / 2), math.sin(tilt / 2), 0.0, 0.0)  # roll by 0.3 rad
     m = range_measurement(RangeSample(stamp_ns=1, distance_m=2.0), quat_to_matrix(np.array(q)),
                           FusionConfig(), gate=10.0)
+    assert not isinstance(m, str), m
     assert m.z[0] == pytest.approx(2.0 * math.cos(tilt))
     steep = (math.cos(0.5), math.sin(0.5), 0.0, 0.0)  # 1 rad > max_tilt_rad
     assert range_measurement(RangeSample(stamp_ns=1, distance_m=2.0), quat_to_matrix(np.array(steep)),

@@ -103,7 +103,9 @@ def test_one_second_vo_outage_stays_bounded_and_raises_the_gap_flag(flight, arri
     kept = [(a, m) for a, m in arrivals if not t_out <= m.stamp_ns < t_out + 1_000_000_000]
     assert len(arrivals) - len(kept) == 20
     run = feed(FusionCore(sim_tuned_config(), PROFILE), flight, kept)
-    gap = [(t, est, flags) for t, est, flags in run.ticks if t_out + 300_000_000 <= t < t_out + 1_000_000_000]
+    window = [tick for tick in run.ticks if t_out + 300_000_000 <= tick[0] < t_out + 1_000_000_000]
+    gap = [(t, est, flags) for t, est, flags in window if est is not None]
+    assert len(gap) == len(window), "a current estimate at every control tick of the outage"
     err = [np.subtract(est.position_ned_m, flight.truth_at(t)[0]) for t, est, _ in gap]
     sd = [np.sqrt(np.trace(np.asarray(est.covariance).reshape(6, 6)[:3, :3])) for _, est, _ in gap]
     print(f"1 s outage: position error p90 {_p90(err):.4f} m, position std {sd[0]:.4f} -> {sd[-1]:.4f} m")
@@ -121,7 +123,7 @@ def test_shuffled_and_duplicated_estimates_do_not_change_the_result(flight, arri
     shuffled = [(a + int(rng.integers(0, 150_000_000)), m) for a, m in arrivals]
     dups = [shuffled[i] for i in rng.choice(len(shuffled), len(shuffled) // 4, replace=False)]
     shuffled = sorted(shuffled + [(a + 20_000_000, m) for a, m in dups], key=lambda a: a[0])
-    assert any(b[1].stamp_ns < a[1].stamp_ns for a, b in zip(shuffled, shuffled[1:]))
+    assert any(b[1].stamp_ns < a[1].stamp_ns for a, b in zip(shuffled, shuffled[1:], strict=False))
     core = FusionCore(sim_tuned_config(), PROFILE)
     run = feed(core, flight, shuffled)
     t_end = int(flight.truth_t_ns[-1])
@@ -129,6 +131,7 @@ def test_shuffled_and_duplicated_estimates_do_not_change_the_result(flight, arri
     assert counts["duplicate"] == len(dups) and counts["rolled_back"] > 100
     assert sorted(f.frame_seq for f in run.frames) == sorted(f.frame_seq for f in ref.frames)
     a, b = ref_core.current(t_end), core.current(t_end)
+    assert a is not None and b is not None
     np.testing.assert_allclose(b.position_ned_m, a.position_ned_m, atol=1e-9)
     np.testing.assert_allclose(b.velocity_ned_mps, a.velocity_ned_mps, atol=1e-9)
     np.testing.assert_allclose(b.covariance, a.covariance, atol=1e-12)

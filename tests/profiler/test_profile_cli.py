@@ -6,6 +6,7 @@ measurement of this machine's load; the measured profile is `make profile`'s job
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from schemas.profile import Knobs, load_profile
 from services.profiler.flight_eval import run_modes_interleaved
@@ -15,9 +16,10 @@ from services.profiler.profiler import ProfilerConfig
 from services.vo.vo_config import VoMode
 
 
+@pytest.mark.slow
 def test_profile_cli_on_a_sim_data_set_writes_a_loadable_profile_and_plots(tmp_path):
-    import tomli_w
     import msgspec
+    import tomli_w
 
     cfg = ProfilerConfig(knobs=[Knobs(n_corners=20), Knobs(n_corners=80), Knobs(n_corners=200)],
                          compute_clock="model")

@@ -11,7 +11,7 @@ import numpy as np
 
 from schemas.codec import codec_for
 from schemas.image import frame_to_image, image_to_frame
-from schemas.messages import AttitudeSample, GroundTruth, Health, ImuSample, RangeSample
+from schemas.messages import AttitudeSample, CameraFrame, GroundTruth, Health, ImuSample, Message, RangeSample
 from schemas.stack import StackConfig
 from schemas.topics import topic_for
 from services.profiler.dataset import read_records
@@ -31,9 +31,9 @@ def _camera() -> GroundCamera:
     return GroundCamera(CameraRenderConfig(width_px=320, height_px=240, cx_px=159.5, cy_px=119.5))
 
 
-def _flight(camera: GroundCamera, t0_ns: int) -> list[tuple[str, object]]:
+def _flight(camera: GroundCamera, t0_ns: int) -> list[tuple[str, Message]]:
     """(topic, message) of a 1.5 s flight north at 0.2 m/s, in publication order."""
-    out: list[tuple[str, object]] = [("sim/camera_info", camera.camera_info())]
+    out: list[tuple[str, Message]] = [("sim/camera_info", camera.camera_info())]
     for k in range(N_FRAMES):
         stamp, p = t0_ns + k * 50_000_000, (0.01 * k, 0.0, -1.0)
         out += [("fcu/imu", ImuSample(stamp_ns=stamp + j, accel_mps2=(0.0, 0.0, -9.81), gyro_radps=(0.0, 0.0, 0.0)))
@@ -42,7 +42,7 @@ def _flight(camera: GroundCamera, t0_ns: int) -> list[tuple[str, object]]:
                 ("fcu/range", RangeSample(stamp_ns=stamp, distance_m=1.0)),
                 ("sim/truth", GroundTruth(stamp_ns=stamp, position_ned_m=p, velocity_ned_mps=(0.2, 0.0, 0.0),
                                           q_wxyz=LEVEL_Q)),
-                ("sim/camera", image_to_frame(camera.render(p, LEVEL_Q), seq=k, stamp_ns=stamp))]
+                ("sim/camera", image_to_frame(camera.render(np.array(p), np.array(LEVEL_Q)), seq=k, stamp_ns=stamp))]
     return out
 
 
@@ -71,12 +71,13 @@ def test_record_node_in_lockstep_writes_every_message_and_flight_replay_reads_it
     f = replay.frames[7]
     assert f.range_m == 1.0 and f.q_wxyz == LEVEL_Q
     np.testing.assert_allclose(f.truth_position_ned_m, (0.07, 0.0, -1.0))
-    sent_frames = [m for t, m in flight if t == "sim/camera"]
+    sent_frames = [m for _, m in flight if isinstance(m, CameraFrame)]
     np.testing.assert_array_equal(f.image, frame_to_image(sent_frames[7]))
 
 
-def _received(h: Health) -> dict[str, int]:
-    """Messages the recorder reports received, per recorded topic."""
+def _received(h: Message) -> dict[str, int]:
+    """Messages the recorder reports received (its Health), per recorded topic."""
+    assert isinstance(h, Health)
     return {t.key.split("/", 2)[2]: t.count for t in h.topics
             if t.direction == "in" and t.key.split("/", 2)[2] in TOPICS}
 
@@ -97,11 +98,11 @@ def test_record_process_writes_what_reaches_it_and_closes_the_file_on_sigterm(tm
                 pubs[topic].put(msg)
             # done once two Health reports after the sending show the same counts
             assert health.wait_for(lambda hs: len(hs) >= n_health + 2 and _received(hs[-1]) == _received(hs[-2])
-                                   and sum(_received(hs[-1]).values()) > 0, 60.0), health.messages()[-1:]
+                                   and any(_received(hs[-1]).values()), 60.0), health.messages()[-1:]
             reported = _received(health.messages()[-1])
         finally:
             rc, _ = stop(proc)
-    assert rc == 0, proc.stdout.read()
+    assert rc == 0, proc.stdout.read() if proc.stdout else rc
     sent = {(t, _encoded(t, m)) for t, m in flight}
     written = [(t, _encoded(t, m)) for t, m in read_records(out_file)]  # a torn file raises here
     assert set(written) <= sent, "only what was sent, each message whole"

@@ -14,9 +14,11 @@ from services.profiler.flight_eval import run_modes_interleaved
 from services.profiler.flight_replay import load_flight
 from services.profiler.profiler import default_knob_grid
 from services.profiler.sitl_flight import SitlFlightConfig, record_sitl_flight
+from services.vo.deadline import CostModel
 from services.vo.vo_config import VoMode
 
 PERIOD_NS = 50_000_000
+pytestmark = pytest.mark.slow  # a closed-loop lockstep flight is recorded first
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +45,7 @@ def test_sitl_recording_loads_in_the_profiler_and_the_vo_tracks_its_truth(sitl_p
     assert len(flight.frames) > 100 and flight.camera.width > 0
     assert all(np.isfinite(f.range_m) for f in flight.frames)
     knobs = default_knob_grid()[-2]
-    [res] = run_modes_interleaved(flight, [VoMode(mode_id=0, knobs=knobs, deadline_s=0.045)])
+    [res] = run_modes_interleaved(flight, [VoMode(mode_id=0, knobs=knobs, deadline_s=0.045)], cost_model=CostModel())
     p90 = np.nanpercentile(np.abs(res.pos_err[3:]), 90, axis=0)
     assert np.all(p90 < 0.03), p90
     # the truth belongs to the frame's instant: against the next frame's truth the error grows

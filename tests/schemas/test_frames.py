@@ -11,8 +11,19 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from schemas.frames import (euler_of_quats, from_euler, level_with_yaw, qconj, qmul, qnormalize,
-                            quat_to_matrix, rotate, rotate_inverse, to_euler, yaw_of)
+from schemas.frames import (
+    euler_of_quats,
+    from_euler,
+    level_with_yaw,
+    qconj,
+    qmul,
+    qnormalize,
+    quat_to_matrix,
+    rotate,
+    rotate_inverse,
+    to_euler,
+    yaw_of,
+)
 
 angle = st.floats(-math.pi, math.pi)
 tilt = st.floats(-1.5, 1.5)  # away from the pitch = +-90 deg gimbal lock
@@ -50,7 +61,7 @@ def test_matrix_equals_scipy_and_needs_no_unit_quaternion(q):
 def test_batched_matrices_equal_one_at_a_time(qs):
     batch = quat_to_matrix(np.array(qs))
     assert batch.shape == (len(qs), 3, 3)
-    for q, m in zip(qs, batch):
+    for q, m in zip(qs, batch, strict=True):
         np.testing.assert_allclose(m, quat_to_matrix(q), atol=1e-14)
 
 

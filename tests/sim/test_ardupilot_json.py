@@ -128,32 +128,32 @@ def frame(count: int, pwm: int = 1000, rate: int = 400) -> bytes:
 def test_lockstep_steps_one_frame_per_packet_and_resends_without_stepping() -> None:
     sim = external_sim()
     core = JsonLockstep(sim)
-    first = sim_json_parse(core.on_datagram(frame(0)))
+    first = sim_json_parse(core.on_input(frame(0)))
     assert first["timestamp"] == 0.0 and sim.now_ns == 0
     for k in range(1, 401):
-        reply = core.on_datagram(frame(k, rate=400))
+        reply = core.on_input(frame(k, rate=400))
     assert sim.now_ns == 400 * 2_500_000
     assert sim_json_parse(reply)["timestamp"] == pytest.approx(1.0, abs=1e-9)
-    again = core.on_datagram(frame(400))
+    again = core.on_input(frame(400))
     assert again == reply and sim.now_ns == 1_000_000_000 and core.resends == 1
-    core.on_datagram(frame(401, rate=1200))
+    core.on_input(frame(401, rate=1200))
     assert sim.now_ns == 1_000_000_000 + 833_333
-    core.on_datagram(frame(405, rate=1200))
+    core.on_input(frame(405, rate=1200))
     assert core.skipped == 3
-    assert core.on_datagram(b"not a servo packet") is None and core.rejected == 1
+    assert core.on_input(b"not a servo packet") is None and core.rejected == 1
 
 
 def test_lockstep_restart_keeps_the_world_and_restarts_the_firmware_clock() -> None:
     sim = external_sim()
     core = JsonLockstep(sim)
     for k in range(0, 801):
-        core.on_datagram(frame(k, pwm=1900))
+        core.on_input(frame(k, pwm=1900))
     flying = sim.state()
     assert flying.position_ned_m[2] < -0.5   # full-ish throttle climbs
-    reply = sim_json_parse(core.on_datagram(frame(0)))   # firmware rebooted
+    reply = sim_json_parse(core.on_input(frame(0)))   # firmware rebooted
     assert core.restarts == 1 and reply["timestamp"] == 0.0
     assert sim.state().position_ned_m == flying.position_ned_m
-    reply = sim_json_parse(core.on_datagram(frame(1)))
+    reply = sim_json_parse(core.on_input(frame(1)))
     assert reply["timestamp"] == pytest.approx(0.0025, abs=1e-9)
 
 

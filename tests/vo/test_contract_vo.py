@@ -47,6 +47,7 @@ def test_best_mode_p90_position_error_within_5cm_over_20s_flight_at_1m(flight_20
     assert np.count_nonzero(result.quality == QUALITY_OK) >= 0.95 * len(result.quality)
 
 
+@pytest.mark.slow
 def test_accuracy_improves_with_corner_count(flight_20s):
     corners = (10, 25, 200)
     results = {c: _run(flight_20s, _modes(c), 0) for c in corners}
@@ -64,7 +65,7 @@ def test_the_scene_runs_out_of_corners_before_a_cap_of_1500(flight_short):
 def _frames_of(trace: list[Charge]) -> list[list[Charge]]:
     """The trace cut at each frame's first charge."""
     cuts = [i for i, c in enumerate(trace) if c.stage == "frame"] + [len(trace)]
-    return [trace[a:b] for a, b in zip(cuts, cuts[1:])]
+    return [trace[a:b] for a, b in zip(cuts, cuts[1:], strict=False)]
 
 
 def _rebuilt_maps(flight, result) -> set[int]:
@@ -89,7 +90,7 @@ def test_the_anytime_cut_off_runs_a_stage_only_when_its_cost_fits_the_deadline(f
     """From the charge trace of the cost-model clock: every refinement iteration and every
     detection cell of a map that is being kept started with its cost inside the frame's
     budget, and KLT tracked exactly what fitted (never fewer than min_inliers)."""
-    cfg, trace = VoConfig(), []
+    cfg, trace = VoConfig(), list[Charge]()
     deadline = 0.0015
     vo = _vo(flight_short, _modes(400, deadline_s=deadline), trace)
     tracked, rebuilt = [], {0}

@@ -3,8 +3,15 @@ from __future__ import annotations
 
 import pytest
 
-from services.vo.deadline import (Charge, CostModel, FrameBudget, ModelComputeClock, StageCost,
-                                  StageCostModel, WallComputeClock)
+from services.vo.deadline import (
+    Charge,
+    CostModel,
+    FrameBudget,
+    ModelComputeClock,
+    StageCost,
+    StageCostModel,
+    WallComputeClock,
+)
 
 
 def test_the_model_clock_advances_only_by_charged_work():

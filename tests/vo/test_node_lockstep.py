@@ -95,7 +95,7 @@ def _fly_vo(tmp_path: Path, images: list[np.ndarray], truth: list[np.ndarray],
         stack.run_for(0.1)
         info_pub.put(camera.camera_info())
         t0 = stack.now_ns() + 100 * MS
-        for k, (image, p) in enumerate(zip(images, truth)):
+        for k, (image, p) in enumerate(zip(images, truth, strict=True)):
             t = t0 + k * 50 * MS
             stack.run_until(t)
             att_pub.put(AttitudeSample(stamp_ns=t, q_wxyz=LEVEL_Q))
@@ -109,7 +109,7 @@ def _fly_vo(tmp_path: Path, images: list[np.ndarray], truth: list[np.ndarray],
 def test_vo_node_tracks_rendered_frames_honours_an_early_contract_and_repeats_bit_for_bit(tmp_path):
     camera = GroundCamera(CameraRenderConfig(blur_sigma_px=0.6))
     truth = [np.add((0.0, 0.0, -1.0), np.multiply((0.2, 0.2, 0.0), max(k - 10, 0) * 0.05)) for k in range(40)]
-    images = [camera.render(p, LEVEL_Q) for p in truth]
+    images = [camera.render(p, np.array(LEVEL_Q)) for p in truth]
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()
     first = _fly_vo(tmp_path / "a", images, truth, camera)

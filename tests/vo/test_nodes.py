@@ -14,7 +14,7 @@ import numpy as np
 import tomli_w
 
 from schemas.image import image_to_frame
-from schemas.messages import (AttitudeSample, CameraFrame, Contract, GroundTruth, RangeSample, VoEstimate)
+from schemas.messages import AttitudeSample, CameraFrame, Contract, GroundTruth, Health, RangeSample, VoEstimate
 from schemas.profile import load_profile, save_profile
 from services.sim.camera_render import CameraRenderConfig, GroundCamera
 from services.vo.node import VoNodeConfig
@@ -26,6 +26,10 @@ PAPER_PROFILE = ROOT / "deploy/profiles/paper-odroid-svo.toml"
 SIM_PROFILE = ROOT / "deploy/profiles/sim-vo.toml"
 HOVER_NED_M = (1.0, 2.0, -1.0)
 LEVEL_Q = (1.0, 0.0, 0.0, 0.0)
+
+
+def _estimates(items: list) -> list[VoEstimate]:
+    return [m for m in items if isinstance(m, VoEstimate)]
 
 
 def _write_toml(path: Path, data: dict) -> str:
@@ -61,10 +65,10 @@ def test_injected_estimator_releases_truth_delta_late_within_epsilon_and_switche
         proc = spawn("vo", "--config", cfg, "--vehicle", "vinj", "--connect", probe.endpoint)
         try:
             wait_running(health, proc)
-            switch = {}
+            switch: dict[str, int] = {}
 
             def maybe_switch() -> None:  # once 20 estimates are out: mode 0 from 10 frames on
-                msgs = out.messages()
+                msgs = _estimates(out.messages())
                 if not switch and len(msgs) >= 20:
                     switch["from"] = msgs[-1].frame_seq + 10
                     m0 = profile.mode(0)
@@ -77,7 +81,7 @@ def test_injected_estimator_releases_truth_delta_late_within_epsilon_and_switche
         finally:
             rc, _ = stop(proc)
     assert rc == 0
-    got = out.snapshot()
+    got = [(t, m) for t, m in out.snapshot() if isinstance(m, VoEstimate)]
     ests = [m for _, m in got]
     assert all(e.source == "injected" and e.deadline_met for e in ests)
     assert all(e.stamp_ns in set(truth_ns) for e in ests), "frame instants are truth samples"
@@ -96,7 +100,8 @@ def test_injected_estimator_releases_truth_delta_late_within_epsilon_and_switche
     assert {e.mode_id for e in ests if e.frame_seq < switch["from"]} == {3}
     assert {e.mode_id for e in ests if e.frame_seq >= switch["from"]} == {0}
     err = np.array([np.subtract(e.position_ned_m, HOVER_NED_M) for e in ests if e.mode_id == 3])
-    print(f"injected: {len(ests)} estimates, release after stamp+delta-{lead_s * 1e3:.0f}ms p50 {np.median(late_s) * 1e3:.2f} ms "
+    print(f"injected: {len(ests)} estimates, release after stamp+delta-{lead_s * 1e3:.0f}ms "
+          f"p50 {np.median(late_s) * 1e3:.2f} ms "
           f"max {late_s.max() * 1e3:.2f} ms; mode 3 error std {err.std(0)} (profile {profile.mode(3).sigma_m})")
 
 
@@ -118,7 +123,7 @@ def _fly_frames(pubs: tuple, out, camera: GroundCamera, start_ned_m, velocity_ne
     """Render and publish n frames (+ level attitude and range) along a straight line at
     constant velocity, each once the estimate of the one before is out (paced by the VO, so
     a loaded machine drops no frame); returns the true position per CameraFrame seq."""
-    frame_pub, att_pub, range_pub = pubs
+    frame_pub, att_pub, range_pub, info_pub = pubs
     truth: dict[int, np.ndarray] = {}
     for k in range(n):
         p = np.add(start_ned_m, np.multiply(velocity_ned_mps, k * period_s))
@@ -127,9 +132,15 @@ def _fly_frames(pubs: tuple, out, camera: GroundCamera, start_ned_m, velocity_ne
         range_pub.put(RangeSample(stamp_ns=stamp, distance_m=float(-p[2])))
         seq = frame_pub.seq
         truth[seq] = p
-        frame_pub.put(_frame_msg(camera.render(p, LEVEL_Q), stamp))
-        assert out.wait_for(lambda ests, seq=seq: any(e.frame_seq == seq for e in ests), 30.0), f"frame {seq}"
+        info_pub.put(camera.camera_info())  # re-sent with every frame, as the camera node does each second
+        frame_pub.put(_frame_msg(camera.render(p, np.array(LEVEL_Q)), stamp))
+        assert out.wait_for(lambda ms, seq=seq: any(e.frame_seq == seq for e in _estimates(ms)), 30.0), seq
     return truth
+
+
+def _decode_errors(h) -> int:
+    assert isinstance(h, Health)
+    return h.decode_errors
 
 
 def test_vo_node_tracks_rendered_frames_honours_an_early_contract_and_survives_garbage_frames(tmp_path):
@@ -143,7 +154,7 @@ def test_vo_node_tracks_rendered_frames_honours_an_early_contract_and_survives_g
         out = probe.collect(VoEstimate)
         info_pub = probe.publisher("camera/info")
         pubs = (probe.publisher("camera/frame"), probe.publisher(AttitudeSample),
-                          probe.publisher(RangeSample))
+                probe.publisher(RangeSample), info_pub)
         proc = spawn("vo", "--config", cfg, "--vehicle", "vvo", "--connect", probe.endpoint)
         try:
             wait_running(health, proc)
@@ -161,14 +172,13 @@ def test_vo_node_tracks_rendered_frames_honours_an_early_contract_and_survives_g
                 probe.put_raw("camera/frame", rng.bytes(int(rng.integers(0, 3000))))
             last = truth[max(truth)]
             truth |= _fly_frames(pubs, out, camera, tuple(last + (0.01, 0.01, 0.0)), (0.2, 0.2, 0.0), 10)
-            assert health.wait_for(lambda h: h and h[-1].decode_errors >= 50, 5.0)
+            assert health.wait_for(lambda h: bool(h) and _decode_errors(h[-1]) >= 50, 30.0)
             assert proc.poll() is None, "the node died"
         finally:
             rc, _ = stop(proc)
     assert rc == 0
-    ests = out.messages()
-    h = health.messages()[-1]
-    assert h.decode_errors == 50, h
+    ests = _estimates(out.messages())
+    assert _decode_errors(health.messages()[-1]) == 50, health.messages()[-1]
     assert len(ests) - n_before == 10, "estimates after the garbage"
     assert sorted(e.frame_seq for e in ests) == sorted(truth), "an estimate for every frame"
     assert all(e.source == "vo" and e.mode_id == 4 for e in ests)

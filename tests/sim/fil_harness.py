@@ -1,0 +1,168 @@
+"""Firmware in the loop for the tests: ``contractflight sim --backend ...`` with the bus (its
+GroundTruth collected over Zenoh) starting real firmware itself, plus a pymavlink link to that
+firmware, and the attitude comparison between our physics' truth and the firmware's ATTITUDE.
+
+Used by tests/autopilot/test_fil_*.py; the firmware binaries come from its conftest fixtures.
+"""
+from __future__ import annotations
+
+import bisect
+import math
+import re
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+
+from pymavlink import mavutil
+
+from schemas.codec import codec_for
+from schemas.frames import from_euler, qconj, qmul, to_euler
+from schemas.messages import GroundTruth
+from schemas.topics import key_for
+from tests.procs import free_endpoint, spawn, stop
+
+mavlink = mavutil.mavlink
+VEHICLE = "fil"
+
+
+@dataclass
+class Truth:
+    """GroundTruth samples as they arrive (stamps: the stack's monotonic clock) [ns]."""
+
+    stamps: list[int] = field(default_factory=list)
+    samples: list[GroundTruth] = field(default_factory=list)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def add(self, t: GroundTruth) -> None:
+        with self.lock:
+            self.stamps.append(t.stamp_ns)
+            self.samples.append(t)
+
+    def at(self, t_ns: int) -> GroundTruth | None:
+        """The latest sample stamped at or before t_ns."""
+        with self.lock:
+            i = bisect.bisect_right(self.stamps, t_ns) - 1
+            return self.samples[i] if i >= 0 else None
+
+    def latest(self) -> GroundTruth | None:
+        with self.lock:
+            return self.samples[-1] if self.samples else None
+
+
+@dataclass
+class AttitudePair:
+    """The firmware's ATTITUDE at its arrival (monotonic ns) and our truth then: angles [deg]."""
+
+    t_ns: int
+    tilt_err_deg: float
+    yaw_err_deg: float
+    truth_z_m: float
+
+
+def attitude_error_deg(q_truth, roll: float, pitch: float, yaw: float) -> tuple[float, float]:
+    """(tilt error, yaw error) [deg] between the truth quaternion and the firmware's Euler angles:
+    the rotation q_truth^-1 q_fw split into its roll/pitch part (angle between the body z axes)
+    and the yaw difference."""
+    q_fw = from_euler(roll, pitch, yaw)
+    d = qmul(qconj(tuple(q_truth)), q_fw)
+    w, x, y, _ = d
+    tilt = 2.0 * math.degrees(math.asin(min(1.0, math.sqrt(x * x + y * y))))
+    dyaw = (yaw - to_euler(tuple(q_truth))[2] + math.pi) % (2 * math.pi) - math.pi
+    return tilt, abs(math.degrees(dyaw))
+
+
+@dataclass
+class FilRun:
+    proc: object
+    truth: Truth
+    conn: mavutil.mavfile
+    target_system: int
+    pairs: list[AttitudePair] = field(default_factory=list)
+
+    def recv(self, types: list[str] | str | None = None, timeout_s: float = 1.0):
+        """The next MAVLink message (of types), pairing every ATTITUDE with our truth on the way."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            msg = self.conn.recv_match(blocking=True, timeout=max(0.01, end - time.monotonic()))
+            if msg is None:
+                return None
+            if msg.get_srcSystem() != self.target_system:
+                continue
+            if msg.get_type() == "ATTITUDE":
+                self._pair(msg)
+            if types is None or msg.get_type() in ([types] if isinstance(types, str) else types):
+                return msg
+        return None
+
+    def _pair(self, msg) -> None:
+        now = time.monotonic_ns()
+        t = self.truth.at(now)
+        if t is None or now - t.stamp_ns > 100_000_000:
+            return
+        tilt, yaw = attitude_error_deg(t.q_wxyz, msg.roll, msg.pitch, msg.yaw)
+        self.pairs.append(AttitudePair(now, tilt, yaw, t.position_ned_m[2]))
+
+    def command(self, cmd: int, *params: float, timeout_s: float = 3.0):
+        """COMMAND_LONG to the autopilot; its COMMAND_ACK (None if none came)."""
+        p = list(params) + [0.0] * (7 - len(params))
+        self.conn.mav.command_long_send(self.target_system, mavlink.MAV_COMP_ID_AUTOPILOT1, cmd, 0, *p)
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            ack = self.recv("COMMAND_ACK", end - time.monotonic())
+            if ack is not None and ack.command == cmd:
+                return ack
+        return None
+
+    def message_interval(self, msg_id: int, rate_hz: float) -> None:
+        self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz, timeout_s=1.0)
+
+    def attitude_target(self, roll: float, pitch: float, yaw: float, thrust: float) -> None:
+        """SET_ATTITUDE_TARGET: attitude + thrust, body rates ignored (type_mask 0b111)."""
+        self.conn.mav.set_attitude_target_send(0, self.target_system, mavlink.MAV_COMP_ID_AUTOPILOT1, 0b00000111,
+                                               list(from_euler(roll, pitch, yaw)), 0.0, 0.0, 0.0, thrust)
+
+
+def firmware_pid(log_text: str) -> int | None:
+    m = re.search(r"firmware pid (\d+)", log_text)
+    return int(m.group(1)) if m else None
+
+
+@contextmanager
+def fil_sim(args: list[str], mav_url: str, target_system: int, log_lines: list[str]) -> Iterator[FilRun]:
+    """The sim (with the bus, truth collected) and a MAVLink link to its firmware at mav_url.
+    Stops the sim (which stops the firmware) on exit; its output lands in log_lines."""
+    from schemas.stack import ZenohConfig
+    from services.runtime.session import open_session
+
+    endpoint = free_endpoint()
+    proc = spawn("sim", "--listen", endpoint, "--vehicle", VEHICLE, "--no-camera", *args)
+    reader = threading.Thread(target=lambda: log_lines.extend(line.rstrip() for line in proc.stdout), daemon=True)
+    reader.start()
+    truth = Truth()
+    conn = None
+    try:
+        with open_session(ZenohConfig(connect=[endpoint])) as s:
+            dec = codec_for(GroundTruth)
+            sub = s.declare_subscriber(key_for(GroundTruth, VEHICLE),
+                                       lambda smp: truth.add(dec.decode(smp.payload.to_bytes())))
+            conn = mavutil.mavlink_connection(mav_url, source_system=245, retries=60,
+                                              source_component=mavlink.MAV_COMP_ID_ONBOARD_COMPUTER)
+            try:
+                yield FilRun(proc, truth, conn, target_system)
+            finally:
+                sub.undeclare()
+    finally:
+        if conn is not None:
+            conn.close()
+        stop(proc, timeout_s=20.0)
+        reader.join(timeout=5.0)
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
