@@ -136,11 +136,11 @@ class HilLockstep:
         t_us = (sim.now_ns - self.epoch_ns) // 1000
         out = [hil_sensor(t_us, state, imu.accel_mps2, imu.gyro_radps, self.cfg.home, self._field)]
         if sim.now_ns >= self._next_gps:
-            self._next_gps += self._gps_ns
+            self._next_gps = _next_instant(self._next_gps, self._gps_ns, sim.now_ns)
             out.append(hil_gps(t_us, UTC_EPOCH_US + sim.now_ns // 1000, state, self.cfg.home))
         rng = sim.range()
         if rng is not None and sim.now_ns >= self._next_range:
-            self._next_range += self._range_ns
+            self._next_range = _next_instant(self._next_range, self._range_ns, sim.now_ns)
             out.append(distance_sensor(t_us // 1000, rng.distance_m, rng.min_m, rng.max_m))
         return b"".join(self._pack(m) for m in out)
 
@@ -148,3 +148,9 @@ class HilLockstep:
         data = msg.pack(self._mav)
         self._mav.seq = (self._mav.seq + 1) % 256
         return data
+
+
+def _next_instant(due_ns: int, period_ns: int, now_ns: int) -> int:
+    """The next instant of a periodic message on its cadence; after a gap, one period from now."""
+    due_ns += period_ns
+    return due_ns if due_ns > now_ns else now_ns + period_ns
