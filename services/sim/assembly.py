@@ -51,6 +51,10 @@ def start_firmware(cfg: SimConfig, server: Any, vehicle: VehicleConfig) -> Firmw
     if not fc.binary:
         return None
     binary = default_binary(cfg.backend) if fc.binary == "default" else Path(fc.binary).expanduser()
+    if not binary.exists():
+        script = "build-ardupilot.sh" if cfg.backend == "ardupilot-json" else "build-px4.sh"
+        raise FileNotFoundError(f"{cfg.backend} firmware not found at {binary}: build it with deploy/sitl/{script} "
+                                "SOURCE_DIR, or give --firmware PATH")
     run_dir, owns = run_folder(fc)
     if cfg.backend == "ardupilot-json":
         argv = ardupilot_command(binary, fc, server.local_address[1], cfg.links.host)
