@@ -169,6 +169,8 @@ class Verbs:
                ) -> tuple[bool, str] | str | None:
         """(False, why) refused; LATER (answered through ``reply``); None: not a verb of ours.
         failsafe: the bridge.failsafe.Failsafe; blocked: the pre-flight check's failure."""
+        if cmd.verb == "reset_failsafe":
+            return failsafe.reset(force=cmd.argument == "force")
         ap = self.fcu.ap
         facts = VerbFacts(personality=self.fcu.personality, failsafe=failsafe.reason, armed=ap.armed,
                           attitude_mode=ap.offboard, producer_alive=failsafe.producer_alive, producer=self.producer,

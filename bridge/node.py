@@ -17,11 +17,9 @@ from bridge.fcu_status import vehicle_status
 from bridge.hover_thrust import HoverLearner
 from bridge.let_scheduler import Applied, LetScheduler
 from bridge.link import MavLink
-from bridge.setpoint_map import RejectedSetpoint
 from bridge.stream import SETPOINT, SetpointStream, StreamInputs
 from schemas.messages import (AttitudeSample, AttitudeSetpoint, Command, CommandReply, ImuSample, RangeSample,
-                              StateEstimate, VehicleStatus)
-from schemas.messages import VoEstimate
+                              StateEstimate, VehicleStatus, VoEstimate)
 from schemas.topics import topic_for
 from services.runtime.node import DEFERRED, Node
 
@@ -66,10 +64,7 @@ class BridgeNode(Node):
     def on_setpoint(self, sp: AttitudeSetpoint) -> None:
         now = self.clock.now_ns()
         why = self.admission.admit(sp.apply_at_ns, sp.frame_seq, now)
-        try:
-            ms = self.fcu.mapper.map(sp.roll_rad, sp.pitch_rad, sp.thrust_accel_mps2, sp.yaw_rad) if not why else None
-        except RejectedSetpoint as e:
-            ms, why = None, str(e)
+        ms, why = (None, why) if why else self.fcu.mapper.checked(sp)
         if ms is None:
             self.health.error(f"setpoint {sp.seq} dropped: {why}")
             return
@@ -99,8 +94,7 @@ class BridgeNode(Node):
     def _stream(self, now_ns: int) -> None:
         cur, ap, mapper = self.sched.current, self.fcu.ap, self.fcu.mapper
         mapper.hover_scale = self.learner.scale
-        s = StreamInputs(current=cur.value if cur else None, current_applied_ns=cur.applied_ns if cur else 0,
-                         failsafe_since_ns=self.failsafe.since_ns, attitude_mode=ap.offboard,
+        s = StreamInputs(current=cur, failsafe_since_ns=self.failsafe.since_ns, attitude_mode=ap.offboard,
                          entering=self.fcu.offboard.entering, armed=ap.armed, producer_alive=self.failsafe.producer_alive,
                          brake_rp=self.brake.tilt(now_ns, self.failsafe.since_ns, cur.value.yaw_rad if cur else 0.0),
                          blocked=self._blocked())
@@ -124,6 +118,9 @@ class BridgeNode(Node):
             self.log.warning("FAILSAFE %s: level attitude, hover thrust, brake", self.failsafe.reason)
             self.sched.clear()
             self.fcu.cancel_offboard(f"failsafe {self.failsafe.reason}")
+        else:                                               # cleared: the old setpoint never comes back,
+            self.sched.reset()                              # and the producer's frames start afresh
+            self.admission.reset()
         self.publish_status(now_ns)
         return self.failsafe.active
 
@@ -136,14 +133,8 @@ class BridgeNode(Node):
 
     def on_command(self, cmd: Command) -> Any:
         now = self.clock.now_ns()
-        if cmd.verb == "reset_failsafe":
-            ok, text = self.failsafe.reset(force=cmd.argument == "force")
-            if ok:
-                self.sched.reset()
-                self.admission.reset()
-            self._failsafe_step(now)
-            return ok, text
         answer = self.verbs.handle(cmd, self.failsafe, self._blocked(), now, self.stream.since_ns)
+        self._failsafe_step(now)                            # a reset_failsafe acts at once
         return DEFERRED if answer == cmds.LATER else answer
 
     def on_mavlink(self, m: Any, arrival_ns: int) -> None:

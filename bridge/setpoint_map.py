@@ -44,6 +44,7 @@ import msgspec
 from bridge.config import SetpointConfig
 from schemas.frames import from_euler
 from schemas.mavlink_protocol import TYPE_MASK_ATTITUDE_THRUST
+from schemas.messages import AttitudeSetpoint
 
 
 class MavSetpoint(msgspec.Struct, frozen=True, kw_only=True):
@@ -113,6 +114,13 @@ class SetpointMapper:
             self.clamped += 1
         return MavSetpoint(q_wxyz=from_euler(r, p, yaw_rad), thrust=thrust, roll_rad=r,
                            pitch_rad=p, yaw_rad=float(yaw_rad), thrust_accel_mps2=a)
+
+    def checked(self, sp: AttitudeSetpoint) -> tuple[MavSetpoint | None, str]:
+        """``map`` of an MPC setpoint, with a rejection as (None, why) instead of an exception."""
+        try:
+            return self.map(sp.roll_rad, sp.pitch_rad, sp.thrust_accel_mps2, sp.yaw_rad), ""
+        except RejectedSetpoint as e:
+            return None, str(e)
 
     def _thrust(self, r: float, p: float, a: float) -> tuple[float, bool]:
         c = self.cfg

@@ -24,18 +24,19 @@ from __future__ import annotations
 
 import msgspec
 
+from bridge.let_scheduler import Applied
 from bridge.setpoint_map import MavSetpoint, SetpointMapper
 
 SETPOINT, HOVER, IDLE, NOTHING = "setpoint", "hover", "idle", ""
 
 
 class StreamInputs(msgspec.Struct, frozen=True, kw_only=True):
-    """The facts rules 0-4 decide on. failsafe_since_ns: None when no failsafe is latched;
-    current_applied_ns: when the setpoint in force took effect; brake_rp: the brake's
-    (roll, pitch) [rad]; blocked: why a pre-flight check fails ("" = none)."""
+    """The facts rules 0-4 decide on. current: the LET's setpoint in force (a
+    bridge.let_scheduler.Applied: ``value``, ``applied_ns``); failsafe_since_ns: None when no
+    failsafe is latched; brake_rp: the brake's (roll, pitch) [rad]; blocked: why a pre-flight
+    check fails ("" = none)."""
 
-    current: MavSetpoint | None
-    current_applied_ns: int = 0
+    current: Applied | None
     failsafe_since_ns: int | None
     attitude_mode: bool
     entering: bool
@@ -66,7 +67,8 @@ class SetpointStream:
         return sp
 
     def _rule(self, mapper: SetpointMapper, s: StreamInputs, now_ns: int) -> tuple[MavSetpoint | None, str]:
-        yaw = s.current.yaw_rad if s.current is not None else 0.0
+        cur = s.current.value if s.current is not None else None
+        yaw = cur.yaw_rad if cur is not None else 0.0
         if s.blocked:
             return None, NOTHING
         if s.failsafe_since_ns is not None:
@@ -74,8 +76,8 @@ class SetpointStream:
                 return None, NOTHING
             return (mapper.hover(*s.brake_rp, yaw), HOVER) if s.armed and self.flown else (mapper.idle(yaw), IDLE)
         since = self.armed_since_ns
-        if s.current is not None and s.producer_alive and since is not None and s.current_applied_ns >= since:
-            return s.current, SETPOINT
+        if s.current is not None and s.producer_alive and since is not None and s.current.applied_ns >= since:
+            return s.current.value, SETPOINT
         if s.entering or s.attitude_mode:
             return mapper.idle(yaw), IDLE
         return None, NOTHING

@@ -8,6 +8,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from bridge.admission import SetpointAdmission
 from bridge.commands import MavCommand, VerbFacts, refusal
 from bridge.config import AdmissionConfig, SetpointConfig
+from bridge.let_scheduler import Applied
 from bridge.offboard import OffboardEntry, OffboardResult
 from bridge.param_sync import ParamRead, ParamSync, ParamWrite
 from bridge.setpoint_map import SetpointMapper
@@ -107,23 +108,24 @@ def test_stream_rule_in_order():
     cfg = SetpointConfig(hover_thrust=0.4)
     mapper, s = SetpointMapper(cfg), SetpointStream(level_hover_max_s=2.0)
     sp = mapper.map(0.1, 0.0, 0.0, yaw_rad=0.3)
+    cur = Applied(value=sp, apply_at_ns=0, received_ns=0, applied_ns=0)
     assert s.choose(mapper, _inputs(), 0) is None                                     # 4. nothing
-    assert s.choose(mapper, _inputs(current=sp), 0) is None                           # disarmed: not even it
+    assert s.choose(mapper, _inputs(current=cur), 0) is None                          # disarmed: not even it
     idle = s.choose(mapper, _inputs(entering=True, armed=True), 0)                    # 3. no producer
     assert idle is not None and idle.thrust == 0.0 and s.armed_since_ns == 0
-    old = s.choose(mapper, _inputs(current=sp, current_applied_ns=-1, attitude_mode=True, armed=True,
-                                   producer_alive=True), 0)
+    before = Applied(value=sp, apply_at_ns=0, received_ns=0, applied_ns=-1)
+    old = s.choose(mapper, _inputs(current=before, attitude_mode=True, armed=True, producer_alive=True), 0)
     assert old is not None and old.thrust == 0.0                                      # applied before the arm
-    assert s.choose(mapper, _inputs(current=sp, attitude_mode=True, armed=True, producer_alive=True), 0) == sp
+    assert s.choose(mapper, _inputs(current=cur, attitude_mode=True, armed=True, producer_alive=True), 0) == sp
     disarmed = s.choose(mapper, _inputs(entering=True, producer_alive=True), 0)
     assert disarmed is not None and disarmed.thrust == 0.0 and s.armed_since_ns is None
-    s.choose(mapper, _inputs(current=sp, attitude_mode=True, armed=True, producer_alive=True), 0)   # flown
-    fs = _inputs(current=sp, failsafe_since_ns=0, attitude_mode=True, armed=True)     # 1. failsafe
+    s.choose(mapper, _inputs(current=cur, attitude_mode=True, armed=True, producer_alive=True), 0)   # flown
+    fs = _inputs(current=cur, failsafe_since_ns=0, attitude_mode=True, armed=True)     # 1. failsafe
     level = s.choose(mapper, fs, 2000 * MS)
     assert level is not None and level.thrust == 0.4 and level.q_wxyz[1:3] == (0.0, 0.0) and level.yaw_rad == 0.3
-    assert s.choose(mapper, _inputs(current=sp, attitude_mode=True, blocked="pre-flight: x"), 0) is None   # 0.
+    assert s.choose(mapper, _inputs(current=cur, attitude_mode=True, blocked="pre-flight: x"), 0) is None   # 0.
     assert s.choose(mapper, fs, 2001 * MS) is None                                    # bounded
-    assert s.choose(mapper, _inputs(current=sp, failsafe_since_ns=0), 0) is None      # not in the attitude mode
+    assert s.choose(mapper, _inputs(current=cur, failsafe_since_ns=0), 0) is None      # not in the attitude mode
 
 
 def test_stream_since_restarts_after_a_gap():
