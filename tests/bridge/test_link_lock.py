@@ -12,7 +12,20 @@ import time
 from bridge.link import mavlink
 from tests.bridge.harness import PeerAutopilot, bridge_config, free_udp_port, running_bridge, wait_until
 
-N_SPOOFERS = 300
+N_SPOOFERS = 3000
+BATCH = 500
+
+
+def _drain(s: socket.socket) -> int:
+    """Datagrams waiting on a non-blocking socket; closes it."""
+    n = 0
+    try:
+        while s.recv(4096):
+            n += 1
+    except BlockingIOError:
+        pass
+    s.close()
+    return n
 
 
 def _frame(msg, system: int = 1, component: int = 1) -> bytes:
@@ -42,24 +55,21 @@ def test_a_udpin_link_sends_nothing_before_an_autopilot_and_then_only_to_it():
         assert h.node.link.autopilot is None and h.node.link.transport.unaddressed > 0
         with PeerAutopilot(port) as peer:
             assert wait_until(lambda: h.node.fcu.personality == "px4" and peer.messages("HEARTBEAT"), 10)
-            spoofers = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(N_SPOOFERS)]
-            for s in spoofers:
-                s.bind(("127.0.0.1", 0))
-                s.setblocking(False)
-                s.sendto(_frame(_armed_px4_heartbeat()), addr)   # the autopilot's ids, another address
-                s.sendto(_frame(_spoofed_imu()), addr)
-            assert wait_until(lambda: h.node.link.foreign >= 2 * N_SPOOFERS, 10)
-            n_peer = len(peer.messages("HEARTBEAT"))
-            assert wait_until(lambda: len(peer.messages("HEARTBEAT")) > n_peer + 1, 10)   # the link still talks
             got = 0
-            for s in [*spoofers, noisy]:
-                try:
-                    while s.recv(4096):
-                        got += 1
-                except BlockingIOError:
-                    pass
-                s.close()
-            assert got == 0                                     # nothing went to any other sender
+            for batch in range(N_SPOOFERS // BATCH):                # 3000 source ports, 500 open at a time
+                spoofers = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(BATCH)]
+                for i, s in enumerate(spoofers):
+                    s.bind(("127.0.0.1", 0))
+                    s.setblocking(False)
+                    s.sendto(_frame(_armed_px4_heartbeat()), addr)   # the autopilot's ids, another address
+                    s.sendto(_frame(_spoofed_imu()), addr)
+                    if i % 100 == 99:                                # bursts the socket buffer holds
+                        done = 2 * (BATCH * batch + i + 1)
+                        assert wait_until(lambda d=done: h.node.link.foreign >= d, 20)
+                n_peer = len(peer.messages("HEARTBEAT"))
+                assert wait_until(lambda n=n_peer: len(peer.messages("HEARTBEAT")) > n, 10)  # the link still talks
+                got += sum(_drain(s) for s in spoofers)
+            assert got + _drain(noisy) == 0                          # nothing went to any other sender
             assert not h.node.fcu.ap.armed and h.last_status().connected
 
 
