@@ -11,7 +11,7 @@ right after `key":` (so no blank after the colon) with atof / sscanf("[%f, %f, %
 timestamp is the physics time of the state [s] (its differences set ArduPilot's clock);
 gyro [rad/s] and accel_body (specific force, level at rest (0, 0, -g)) [m/s^2] are body
 FRD; position [m] (from home) and velocity [m/s] NED; quaternion body FRD -> NED;
-rng_1 [m] is read by RNGFND1_TYPE = 100 ("nan" = no return).
+rng_1 [m] is read by RNGFND1_TYPE = 100 ("NaN" = no return: atof reads it, as Python's json does).
 
 Motors: ArduCopter HEXA / X (AP_MotorsMatrix::setup_hexa_matrix, FRAME_CLASS 2, FRAME_TYPE
 1) drives SERVOn = motor n, at angles (clockwise from forward) and spins
@@ -86,7 +86,7 @@ def _vec(v) -> str:
 
 def state_line(timestamp_s: float, state: BodyState, imu: ImuSample, range_m: float | None) -> bytes:
     """The JSON state ArduPilot reads (module doc), framed by newlines."""
-    rng = "" if range_m is None else f',"rng_1":{"nan" if math.isnan(range_m) else f"{range_m:.6g}"}'
+    rng = "" if range_m is None else f',"rng_1":{"NaN" if math.isnan(range_m) else f"{range_m:.6g}"}'
     return ("\n{" f'"timestamp":{timestamp_s:.9f},'
             f'"imu":{{"gyro":{_vec(imu.gyro_radps)},"accel_body":{_vec(imu.accel_mps2)}}},'
             f'"position":{_vec(state.position_ned_m)},"velocity":{_vec(state.velocity_ned_mps)},'

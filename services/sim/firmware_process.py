@@ -72,12 +72,26 @@ def default_binary(backend: str) -> Path:
     return Path(os.environ.get("CF_PX4_SITL", fw / "px4")).expanduser()
 
 
+def ardupilot_defaults(binary: Path) -> list[Path] | None:
+    """copter.parm and copter-hexa.parm of ``binary``: beside it (the build script's install),
+    else in the ArduPilot tree it was built in (build/sitl/bin/arducopter ->
+    Tools/autotest/default_params); None when neither has both."""
+    places = [binary.parent]
+    if len(binary.parents) > 3:
+        places.append(binary.parents[3] / "Tools" / "autotest" / "default_params")
+    for d in places:
+        files = [d / name for name in ARDUPILOT_DEFAULTS]
+        if all(f.is_file() for f in files):
+            return files
+    return None
+
+
 def ardupilot_command(binary: Path, cfg: FirmwareProcessConfig, json_port: int, host: str = "127.0.0.1") -> list[str]:
     """arducopter's command line for our JSON physics (module doc)."""
-    files = [binary.parent / f for f in ARDUPILOT_DEFAULTS]
-    missing = [str(f) for f in files if not f.is_file()]
-    if missing:
-        raise FileNotFoundError(f"ArduCopter defaults missing beside {binary}: {missing}")
+    files = ardupilot_defaults(binary)
+    if files is None:
+        raise FileNotFoundError(f"ArduCopter defaults {ARDUPILOT_DEFAULTS} neither beside {binary} nor in its "
+                                "source tree's Tools/autotest/default_params")
     files += [resolve(ARDUPILOT_PROJECT_PARAMS), *(Path(p) for p in cfg.params)]
     return [str(binary), "-I", str(cfg.instance), "--model", f"JSON:{host}", "--sim-port-out", str(json_port),
             "--speedup", f"{cfg.speedup:g}", "--wipe", "--home", cfg.home,

@@ -27,7 +27,7 @@ from services.sim.vehicle import VehicleConfig
 #: SIM_JSON.h keytable: (section, key, kind)
 KEYTABLE = [("", "timestamp", "d"), ("imu", "gyro", "v3"), ("imu", "accel_body", "v3"), ("", "position", "v3"),
             ("", "quaternion", "v4"), ("", "velocity", "v3"), ("", "rng_1", "d")]
-NUM = r"([-+0-9.eEnaif]+)"
+NUM = r"([-+0-9.eEnNaif]+)"
 
 
 def sim_json_parse(buffer: bytes) -> dict[str, object]:
