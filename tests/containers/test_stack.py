@@ -53,7 +53,8 @@ def take_off(obs: Observer) -> None:
     for service, verb in (("bridge", "offboard"), ("bridge", "arm"), ("mpc", "takeoff")):
         reply = obs.command(service, verb)
         assert reply is not None and reply.ok, (service, verb, reply)
-    assert obs.wait_until(lambda: obs.altitude_m() > 0.9, 15.0), f"altitude {obs.altitude_m():.2f} m"
+    assert obs.wait_until(lambda: obs.altitude_m() > 0.9, 15.0), \
+        f"altitude {obs.altitude_m():.2f} m, {obs.last_status()}"
 
 
 def test_the_stack_flies_the_hourglass_as_containers_and_lands(stack: ComposeStack, capsys) -> None:
@@ -83,6 +84,10 @@ def test_the_stack_flies_the_hourglass_as_containers_and_lands(stack: ComposeSta
         reply = obs.command("bridge", "land")
         assert reply is not None and reply.ok, reply
         assert obs.wait_until(lambda: obs.altitude_m() < 0.1, 20.0), f"altitude {obs.altitude_m():.2f} m"
+        # landed means disarmed by the autopilot's land detector (PX4 COM_DISARM_LAND); a new
+        # arm before that would be disarmed by it on the ground
+        assert obs.wait_until(lambda: (st := obs.last_status()) is not None and not st.armed, 20.0), \
+            obs.last_status()
 
 
 def test_killing_the_mpc_container_in_flight_fails_safe(stack: ComposeStack) -> None:
