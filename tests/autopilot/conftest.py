@@ -16,10 +16,9 @@ from pathlib import Path
 
 import pytest
 
-HERE = Path(__file__).resolve().parent
+from services.sim.firmware_process import ARDUPILOT_DEFAULTS, ardupilot_defaults
 
-#: the default parameter files an ArduCopter SITL hexa boots with, in load order (later wins)
-ARDUPILOT_DEFAULTS = ("copter.parm", "copter-hexa.parm")
+HERE = Path(__file__).resolve().parent
 
 
 def firmware_dir() -> Path:
@@ -46,19 +45,6 @@ def find_ardupilot_sitl() -> tuple[Path | None, str]:
         return None, (f"ArduPilot SITL at {b} has no {' / '.join(ARDUPILOT_DEFAULTS)} beside it (nor in "
                       "its source tree's Tools/autotest/default_params); reinstall with deploy/sitl/build-ardupilot.sh")
     return b, ""
-
-
-def ardupilot_defaults(binary: Path) -> list[Path] | None:
-    """The default parameter files for `binary`: beside it (the install layout), else in the
-    ArduPilot tree it was built in (build/sitl/bin/arducopter -> Tools/autotest/default_params)."""
-    candidates = [binary.parent]
-    if len(binary.parents) > 3:
-        candidates.append(binary.parents[3] / "Tools" / "autotest" / "default_params")
-    for d in candidates:
-        files = [d / name for name in ARDUPILOT_DEFAULTS]
-        if all(f.is_file() for f in files):
-            return files
-    return None
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

@@ -15,16 +15,13 @@ import pytest
 from pymavlink import mavutil
 
 from tests.autopilot.test_firmware_boots import free_ardupilot_instance, port_free
-from tests.sim.fil_harness import FilRun, fil_sim, firmware_pid, pid_alive
+from tests.sim.fil_harness import FilRun, armed, check_flight, climb_hold_land, fil_sim
 
 mavlink = mavutil.mavlink
 GUIDED_NOGPS, LAND = 20, 9
 TARGET_D_M = -1.5
 GUID_OPTIONS_THRUST = 8          # bit 3: SetAttitudeTarget interprets thrust as thrust
 
-
-def armed(hb) -> bool:
-    return bool(hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
 
 
 def set_param(run: FilRun, name: str, value: float, timeout_s: float = 10.0) -> float:
@@ -58,24 +55,6 @@ def wait_armed_in_guided_nogps(run: FilRun, timeout_s: float, texts: list[str]) 
     pytest.fail(f"ArduCopter did not arm in GUIDED_NOGPS; its texts: {texts[-15:]}")
 
 
-def hold_altitude(run: FilRun, hover: float, target_d_m: float, seconds: float) -> list[float]:
-    """Altitude PD on ArduCopter's LOCAL_POSITION_NED at 50 Hz; the truth z [m] of each step."""
-    z, vz, out = 0.0, 0.0, []
-    end = time.monotonic() + seconds
-    next_t = time.monotonic()
-    while time.monotonic() < end:
-        msg = run.recv("LOCAL_POSITION_NED", max(0.0, next_t - time.monotonic()))
-        if msg is not None:
-            z, vz = msg.z, msg.vz
-        if time.monotonic() >= next_t:
-            next_t += 0.02
-            run.attitude_target(0.0, 0.0, 0.0, min(0.85, max(0.2, hover + 0.12 * (z - target_d_m) + 0.10 * vz)))
-            t = run.truth.latest()
-            if t is not None:
-                out.append(t.position_ned_m[2])
-    return out
-
-
 def test_arducopter_flies_our_physics_in_guided_nogps(ardupilot_sitl_bin: Path) -> None:
     n = free_ardupilot_instance()
     json_port = 9002 + 10 * n
@@ -91,27 +70,6 @@ def test_arducopter_flies_our_physics_in_guided_nogps(ardupilot_sitl_bin: Path) 
         assert set_param(run, "GUID_OPTIONS", GUID_OPTIONS_THRUST) == GUID_OPTIONS_THRUST
         hover = set_param(run, "MOT_THST_HOVER", 0.548)            # fil-ardupilot.parm's value, read back
         arm_s = wait_armed_in_guided_nogps(run, 45.0, texts)
-        hold_altitude(run, hover, TARGET_D_M, 6.0)                  # climb
-        n_climb = len(run.pairs)
-        held = hold_altitude(run, hover, TARGET_D_M, 6.0)
-        airborne = [p for p in run.pairs[n_climb:] if p.truth_z_m < -0.5]
-        run.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, LAND)
-        end = time.monotonic() + 25.0
-        hb = None
-        while time.monotonic() < end:
-            hb = run.recv("HEARTBEAT", 1.0)
-            if hb is not None and not armed(hb):
-                break
-        landed = run.truth.latest()
-        assert hb is not None and not armed(hb), "ArduCopter did not land and disarm"
-    pid = firmware_pid("\n".join(log))
-    assert pid is not None and not pid_alive(pid), "the sim left ArduCopter running"
-    assert airborne, "no ATTITUDE paired with truth in the air"
-    tilt = sorted(p.tilt_err_deg for p in airborne)
-    yaw = sorted(p.yaw_err_deg for p in airborne)
-    print(f"\nArduCopter FIL: armed after {arm_s:.1f} s; hold truth z {min(held):.3f}..{max(held):.3f} m; "
-          f"ATTITUDE vs truth over {len(tilt)} samples: tilt max {tilt[-1]:.2f} p50 {tilt[len(tilt) // 2]:.2f} deg, "
-          f"yaw max {yaw[-1]:.2f} deg; landed at z {landed.position_ned_m[2]:.3f} m")
-    assert tilt[-1] < 2.0
-    assert all(abs(z - TARGET_D_M) < 0.5 for z in held[len(held) // 2:])
-    assert landed.position_ned_m[2] > -0.05
+        flight = climb_hold_land(run, hover, TARGET_D_M, (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, LAND), arm_s)
+    print("\n" + flight.summary("ArduCopter"))
+    check_flight(flight, TARGET_D_M, log)
