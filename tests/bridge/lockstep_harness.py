@@ -51,7 +51,8 @@ class PeerNode(Node):
 
     ack_result: COMMAND_ACK result for every COMMAND_LONG (None: never answer).
     follow_modes: an accepted DO_SET_MODE changes the mode this peer's HEARTBEAT reports.
-    params: served by PARAM_REQUEST_READ and changed by PARAM_SET (echoed, as the protocol says)."""
+    params: served by PARAM_REQUEST_READ and changed by PARAM_SET (echoed, as the protocol says).
+    cut: the link is cut (nothing sent, nothing received) while True."""
 
     service = "peer"
 
@@ -65,6 +66,7 @@ class PeerNode(Node):
         self.params = dict(params or {})
         self.key = key
         self.armed = False
+        self.cut = False
         self.received: list[tuple[int, Any]] = []
         self.bad_data = 0
 
@@ -84,9 +86,12 @@ class PeerNode(Node):
                                                     self.custom_mode, mavlink.MAV_STATE_STANDBY, 3))
 
     def send(self, msg: Any) -> None:
-        self.mav.send(msg)
+        if not self.cut:
+            self.mav.send(msg)
 
     def _on_bytes(self, data: bytes) -> None:
+        if self.cut:
+            return
         for m in self.mav.parse_buffer(data) or []:
             if m.get_type() == "BAD_DATA":
                 self.bad_data += 1
