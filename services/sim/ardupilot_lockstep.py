@@ -78,6 +78,10 @@ class JsonLockstep:
     def wake_in_s(self, now_s: float) -> None:
         return None
 
+    def counters(self) -> str:
+        return (f"{self.frames} frames, {self.resends} resends, {self.restarts} restarts, {self.skipped} skipped, "
+                f"{self.rejected} rejected")
+
     def on_input(self, data: bytes) -> bytes | None:
         """The state to send back for one datagram of the firmware (None: not a servo packet)."""
         pkt = parse_servo_packet(data)

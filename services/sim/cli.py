@@ -47,6 +47,7 @@ def run_standalone(cfg: SimConfig) -> int:
             if firmware is not None:
                 log.info("firmware stopped (exit %s)", firmware.stop())
             server.close()
+            log.info("firmware lockstep: %s", core.counters())
         log.info("sim stopped at t=%.1f s", sim.now_ns / 1e9)
         return 0
     endpoint = build_endpoint(cfg, sim)

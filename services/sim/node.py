@@ -223,4 +223,6 @@ class SimNode(Node):
             code = self.firmware_process.stop()
             self.log.info("firmware stopped (exit %s)", code)
         if self.firmware_server is not None:
+            self.log.info("firmware lockstep at t=%.1f s: %s", self.sim.now_ns / 1e9, self.firmware_core.counters())
+        if self.firmware_server is not None:
             self.firmware_server.close()

@@ -114,6 +114,10 @@ class HilLockstep:
             return max(wait, self._sent_s + self.cfg.reply_timeout_s - now_s, 0.0)
         return wait
 
+    def counters(self) -> str:
+        return (f"{self.frames} frames, {self.answers} answers, {self.unanswered} unanswered, {self.slips} slips, "
+                f"{self.connections} connections")
+
     def on_disconnect(self) -> None:
         self.connected = False
 
