@@ -50,7 +50,8 @@ class PeerNode(Node):
     """A scripted autopilot on the autopilot end of the pipe (see the module doc).
 
     ack_result: COMMAND_ACK result for every COMMAND_LONG (None: never answer).
-    follow_modes: an accepted DO_SET_MODE changes the mode this peer's HEARTBEAT reports.
+    follow_modes: an accepted DO_SET_MODE (or NAV_LAND) changes the mode this peer's HEARTBEAT
+    reports; follow_arm: an accepted ARM_DISARM changes the armed state it reports.
     params: served by PARAM_REQUEST_READ and changed by PARAM_SET (echoed, as the protocol says).
     cut: the link is cut (nothing sent, nothing received) while True."""
 
@@ -58,9 +59,11 @@ class PeerNode(Node):
 
     def __init__(self, stack: StackConfig, clock: Any, autopilot: int = mavlink.MAV_AUTOPILOT_PX4,
                  ack_result: int | None = mavlink.MAV_RESULT_ACCEPTED, mode: str = "POSCTL",
-                 follow_modes: bool = True, params: dict[str, float] | None = None, key: str = "") -> None:
+                 follow_modes: bool = True, params: dict[str, float] | None = None, key: str = "",
+                 follow_arm: bool = True) -> None:
         super().__init__(stack, NoConfig(), clock=clock)
         self.autopilot, self.ack_result, self.follow_modes = autopilot, ack_result, follow_modes
+        self.follow_arm = follow_arm
         self.personality = PX4 if autopilot == mavlink.MAV_AUTOPILOT_PX4 else "ardupilot"
         self.custom_mode = custom_mode(self.personality, mode)
         self.params = dict(params or {})
@@ -108,7 +111,7 @@ class PeerNode(Node):
 
     def _on_command(self, m: Any) -> None:
         if self.ack_result == mavlink.MAV_RESULT_ACCEPTED:
-            if m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            if m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and self.follow_arm:
                 self.armed = m.param1 > 0.5
             elif m.command == mavlink.MAV_CMD_DO_SET_MODE and self.follow_modes:
                 self.custom_mode = (px4_custom_mode(m.param2, m.param3) if self.personality == PX4
