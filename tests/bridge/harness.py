@@ -157,7 +157,7 @@ def running_bridge(cfg: BridgeConfig, vehicle: str = "bt"):
 
 
 @contextlib.contextmanager
-def running_sim(personality: str = "px4", signing_key: str = ""):
+def running_sim(personality: str = "px4", signing_key: str = "", tcp_port: int = 0):
     """Yield (sim, endpoint, bridge_url): UDP like PX4 SITL (the sim sends to the
     bridge's udpin port), TCP like ArduPilot SITL (the bridge connects)."""
     from services.sim.mavlink_endpoint import EndpointConfig, MavlinkEndpoint
@@ -171,7 +171,7 @@ def running_sim(personality: str = "px4", signing_key: str = ""):
         link: Any = UdpLink(0, ("127.0.0.1", port))
         url = f"udpin:127.0.0.1:{port}"
     else:
-        link = TcpServerLink(0)
+        link = TcpServerLink(tcp_port)
         url = f"tcp:127.0.0.1:{link.local_address[1]}"
     ep = MavlinkEndpoint(sim, [link], EndpointConfig(signing_key=signing_key))
     stop = threading.Event()
