@@ -25,6 +25,9 @@ from services.sim.vehicle import HoldGains
 
 log = logging.getLogger(__name__)
 
+#: a take-off is complete within this of its height [m]
+TAKEOFF_DONE_M = 0.1
+
 
 class Setpoint(msgspec.Struct, kw_only=True):
     """An external attitude setpoint as the autopilot stores it.
@@ -74,6 +77,9 @@ class Personality(Protocol):
     legacy_data_streams: bool     # REQUEST_DATA_STREAM is honoured (ArduPilot)
     stream_gated_modes: frozenset[str]  # entered / armed in only with a setpoint stream (PX4 OFFBOARD)
     stream_warmup_s: float        # how long that stream must have run [s]
+    takeoff_mode: str | None      # MAV_CMD_NAV_TAKEOFF flies it (None: refused)
+    takeoff_alt_param: str        # its height above the take-off point [m]
+    loiter_mode: str              # where a completed take-off goes
 
     def param_specs(self, hover_thrust: float) -> list[ParamSpec]: ...
 
@@ -231,15 +237,22 @@ class Autopilot:
             return CommandResult(True)
         if self.armed:
             return CommandResult(True)
-        if self.mode.behaviour == "land":
-            return CommandResult(False, f"arming refused in {self.mode.name}")
-        if self.mode.name in self.p.stream_gated_modes and not self.setpoint_streaming(t_ns):
-            return CommandResult(False, "arming refused: no offboard signal")
+        refusal = self.arming_refusal(t_ns)
+        if refusal is not None:
+            return CommandResult(False, refusal)
         self.armed = True
         self.hold.reset()
         self._capture_hold()
         self.say("Armed by external command")
         return CommandResult(True)
+
+    def arming_refusal(self, t_ns: int) -> str | None:
+        """Why arming would be refused now (None: it would pass; SYS_STATUS's pre-arm bit)."""
+        if self.mode.behaviour == "land":
+            return f"arming refused in {self.mode.name}"
+        if self.mode.name in self.p.stream_gated_modes and not self.setpoint_streaming(t_ns):
+            return "arming refused: no offboard signal"
+        return None
 
     def set_mode(self, t_ns: int, custom_mode: int) -> CommandResult:
         """Switch to the mode with this custom_mode (DO_SET_MODE / SET_MODE)."""
@@ -268,6 +281,20 @@ class Autopilot:
         if mode is None:
             return CommandResult(False, f"unknown mode {name!r}", unsupported=True)
         return self.set_mode(t_ns, mode.custom_mode)
+
+    def takeoff(self, t_ns: int, height_m: float | None = None) -> CommandResult:
+        """MAV_CMD_NAV_TAKEOFF: armed, climb height_m (None: the personality's take-off height
+        parameter) over where the vehicle is, then loiter."""
+        if not self.armed:
+            return CommandResult(False, "takeoff refused: disarmed")
+        if self.p.takeoff_mode is None:
+            return CommandResult(False, "takeoff unsupported", unsupported=True)
+        h = self.params[self.p.takeoff_alt_param] if height_m is None else height_m
+        self.enter(self.mode_named(self.p.takeoff_mode))
+        if self._hold_d is not None:
+            self._hold_d -= h
+        self.say(f"Takeoff to {h:g} m")
+        return CommandResult(True)
 
     def land(self, t_ns: int) -> CommandResult:
         """MAV_CMD_NAV_LAND: switch to the personality's land mode."""
@@ -302,14 +329,18 @@ class Autopilot:
         b = self.mode.behaviour
         if b == "attitude":
             return self.p.offboard_demand(self, t_ns, state, dt_s)
-        if state.on_ground and b != "land" or b == "stabilize":
+        if b == "takeoff" and self._hold_d is not None and state.position_ned_m[2] <= self._hold_d + TAKEOFF_DONE_M:
+            self.say("Takeoff complete")
+            self.enter(self.mode_named(self.p.loiter_mode))
+            b = self.mode.behaviour
+        if state.on_ground and b not in ("land", "takeoff") or b == "stabilize":
             return self.level_idle()
         if b == "land":
             q, thr = self.hold.update(state, dt_s, self.hover_thrust, self._yaw_hold,
                                       target_ne=self._hold_ne, vd_sp=self.p.land_speed_mps(self))
         else:
             q, thr = self.hold.update(state, dt_s, self.hover_thrust, self._yaw_hold,
-                                      target_ne=self._hold_ne if b == "position" else None,
+                                      target_ne=self._hold_ne if b in ("position", "takeoff") else None,
                                       target_d=self._hold_d)
         return ControlDemand(armed=True, q_sp=q, thrust_norm=thr, landed=state.on_ground)
 

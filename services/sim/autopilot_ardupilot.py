@@ -42,6 +42,9 @@ class ArduPilot:
     legacy_data_streams = True
     stream_gated_modes: frozenset[str] = frozenset()
     stream_warmup_s = 0.0
+    takeoff_mode: str | None = None     # ArduCopter's GUIDED take-off is not modelled
+    takeoff_alt_param = ""
+    loiter_mode = "LOITER"
 
     def param_specs(self, hover_thrust: float) -> list[ParamSpec]:
         return ardupilot_params(hover_thrust)

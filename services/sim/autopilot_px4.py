@@ -8,6 +8,9 @@ behaviour):
 - In OFFBOARD, no setpoint for COM_OF_LOSS_T -> failsafe to COM_OBL_RC_ACT's mode
   (0 POSCTL hold, 1 ALTCTL, 4 AUTO.LAND, 5 AUTO.LOITER; anything else -> AUTO.LAND).
 - SET_ATTITUDE_TARGET thrust is normalised 0..1 (MPC_THR_HOVER = hover).
+- MAV_CMD_NAV_TAKEOFF (armed): AUTO.TAKEOFF climbs MIS_TAKEOFF_ALT over the take-off point
+  (param7, an altitude AMSL, is read as a height over the take-off point when finite: the
+  sim has no geodetic frame), then AUTO.LOITER, as navigator's takeoff does.
 - MANUAL, ACRO and STABILIZED need RC sticks: refused (the sim has no RC), as PX4 refuses them.
 - Auto-disarm COM_DISARM_LAND s after touchdown (< 0: never); AUTO.LAND descends at 0.7 m/s
   (MPC_LAND_SPEED's default).
@@ -49,6 +52,9 @@ class Px4:
     legacy_data_streams = False
     stream_gated_modes = frozenset({OFFBOARD_MODE[PX4]})
     stream_warmup_s = OFFBOARD_WARMUP_S
+    takeoff_mode: str | None = "AUTO.TAKEOFF"
+    takeoff_alt_param = "MIS_TAKEOFF_ALT"
+    loiter_mode = "AUTO.LOITER"
 
     def param_specs(self, hover_thrust: float) -> list[ParamSpec]:
         return px4_params(hover_thrust)

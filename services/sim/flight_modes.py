@@ -3,7 +3,8 @@
 
 Behaviours (what the autopilot core runs): "attitude" (external setpoints), "position"
 (hold position), "altitude" (level, hold altitude), "land", "stabilize" (level, no
-throttle input: there is no RC in the sim).
+throttle input: there is no RC in the sim), "takeoff" (climb to the take-off height over the
+take-off point, then the personality's loiter mode).
 """
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ def _table(personality: str, behaviours: dict[str, str]) -> tuple[FlightMode, ..
 
 
 PX4_MODES = _table(PX4, {"ALTCTL": "altitude", "POSCTL": "position", "AUTO.LOITER": "position",
-                         "AUTO.LAND": "land", "OFFBOARD": "attitude"})
+                         "AUTO.LAND": "land", "AUTO.TAKEOFF": "takeoff", "OFFBOARD": "attitude"})
 #: modes that need RC sticks, refused because the sim has no RC (as PX4 refuses them)
 PX4_RC_MODES = {custom_mode(PX4, name): name for name in ("MANUAL", "ACRO", "STABILIZED")}
 

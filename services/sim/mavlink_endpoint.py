@@ -216,6 +216,8 @@ class MavlinkEndpoint:
             res = ap.set_mode(now, ap.p.set_mode_custom(p[1], p[2]))
         elif cmd == mav.MAV_CMD_NAV_LAND:
             res = ap.land(now)
+        elif cmd == mav.MAV_CMD_NAV_TAKEOFF:
+            res = ap.takeoff(now, p[6] if math.isfinite(p[6]) and p[6] > 0 else None)
         elif cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
             return self._set_interval(lp[1], int(p[0]), p[1]), ""
         elif cmd == mav.MAV_CMD_GET_MESSAGE_INTERVAL:

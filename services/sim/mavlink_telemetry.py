@@ -9,6 +9,7 @@ import math
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from schemas.frames import to_euler
+from services.sim.sensors import isa_pressure_hpa
 from services.sim.simulator import Simulator
 
 #: default stream intervals [Hz] of each personality (PX4 "onboard"/ArduPilot SRx-like)
@@ -48,11 +49,15 @@ def heartbeat(sim: Simulator):
 
 
 def sys_status(sim: Simulator):
-    # geofence "healthy" (no breach) although none is present: ground stations read a
-    # missing health bit as a fence breach
+    """SYS_STATUS. Geofence "healthy" (no breach) although none is present: ground stations
+    read a missing health bit as a fence breach. The pre-arm bit is healthy while arming
+    would pass (MAVSDK's is_armable, as PX4's commander reports it)."""
+    ap = sim.autopilot
+    bits = SENSOR_BITS | mav.MAV_SYS_STATUS_PREARM_CHECK
     health = SENSOR_BITS | mav.MAV_SYS_STATUS_GEOFENCE
-    return mav.MAVLink_sys_status_message(SENSOR_BITS, SENSOR_BITS, health, 150, 16200, -1, 100,
-                                          0, 0, 0, 0, 0, 0)
+    if ap.armed or ap.arming_refusal(sim.now_ns) is None:
+        health |= mav.MAV_SYS_STATUS_PREARM_CHECK
+    return mav.MAVLink_sys_status_message(bits, bits, health, 150, 16200, -1, 100, 0, 0, 0, 0, 0, 0)
 
 
 def highres_imu(sim: Simulator):
@@ -61,7 +66,7 @@ def highres_imu(sim: Simulator):
         return None
     a, g = s.accel_mps2, s.gyro_radps
     alt = -sim.physics.p[2]
-    pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588   # ISA barometric formula
+    pressure_hpa = isa_pressure_hpa(alt)
     fields = 0b111111 | (1 << 9) | (1 << 11) | (1 << 12)             # acc, gyro, abs p, alt, temp
     return mav.MAVLink_highres_imu_message(s.stamp_ns // 1000, a[0], a[1], a[2], g[0], g[1], g[2],
                                            0.0, 0.0, 0.0, pressure_hpa, 0.0, alt, 25.0, fields, 0)

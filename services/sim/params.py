@@ -31,6 +31,7 @@ def px4_params(hover_thrust: float) -> list[ParamSpec]:
                   "offboard loss action: 0 position, 1 altitude, 4 land, 5 hold (others -> land)"),
         ParamSpec("COM_DISARM_LAND", 2.0, "float", -1.0, 20.0, "disarm after landing [s], <0 never"),
         ParamSpec("MAV_SYS_ID", 1, "int", 1, 250, "system id"),
+        ParamSpec("MIS_TAKEOFF_ALT", 2.5, "float", 0.0, 100.0, "AUTO.TAKEOFF height above the take-off point [m]"),
     ]
 
 

@@ -29,6 +29,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from schemas.frames import rotate_inverse
 from services.sim.physics import BodyState
+from services.sim.sensors import isa_pressure_hpa
 
 FIELDS_ACCEL, FIELDS_GYRO, FIELDS_MAG, FIELDS_BARO = 0b111, 0b111000, 0b111000000, 0b1101000000000
 EARTH_RADIUS_M = 6_378_137.0
@@ -55,11 +56,6 @@ def field_ned_gauss(home: HilHome) -> tuple[float, float, float]:
     d, i = math.radians(home.declination_deg), math.radians(home.inclination_deg)
     h = home.field_gauss * math.cos(i)
     return (h * math.cos(d), h * math.sin(d), home.field_gauss * math.sin(i))
-
-
-def isa_pressure_hpa(alt_amsl_m: float) -> float:
-    """International Standard Atmosphere (troposphere): p = 1013.25 (1 - 2.25577e-5 h)^5.25588."""
-    return 1013.25 * (1.0 - 2.25577e-5 * alt_amsl_m) ** 5.25588
 
 
 def hil_sensor(time_us: int, state: BodyState, accel: tuple, gyro: tuple, home: HilHome,

@@ -66,6 +66,11 @@ class ImuModel:
         return ImuSample(seq=self._seq, stamp_ns=t_ns, accel_mps2=accel, gyro_radps=gyro)
 
 
+def isa_pressure_hpa(alt_amsl_m: float) -> float:
+    """International Standard Atmosphere (troposphere): p = 1013.25 (1 - 2.25577e-5 h)^5.25588 [hPa]."""
+    return 1013.25 * (1.0 - 2.25577e-5 * alt_amsl_m) ** 5.25588
+
+
 def tilt_cosine(q_wxyz) -> float:
     """cos of the angle between body +z and world down: R(q)[2][2] = 1 - 2 (x^2 + y^2)."""
     _, x, y, _ = q_wxyz

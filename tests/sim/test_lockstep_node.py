@@ -243,3 +243,27 @@ def test_the_same_lockstep_flight_twice_sends_bit_identical_telemetry():
 
     first, second = fly(), fly()
     assert len(first) > 500 and first == second
+
+
+def test_px4_nav_takeoff_climbs_mis_takeoff_alt_then_loiters_as_real_px4():
+    """MAV_CMD_NAV_TAKEOFF with PX4's NaN altitude (MAVSDK's Action.takeoff): refused disarmed;
+    armed: AUTO.TAKEOFF to MIS_TAKEOFF_ALT over the take-off point, then AUTO.LOITER holds it.
+    SYS_STATUS's pre-arm bit says whether arming would pass."""
+    nan = float("nan")
+    prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+    with lockstep_sim("px4") as c:
+        c.run_for(1.0)
+        assert c.latest("SYS_STATUS").onboard_control_sensors_health & prearm
+        assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 6).result == ACCEPTED        # AUTO.LAND: no arming
+        c.run_for(1.0)
+        assert not c.latest("SYS_STATUS").onboard_control_sensors_health & prearm
+        assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 3).result == ACCEPTED        # AUTO.LOITER
+        assert c.command(mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, nan).result == DENIED
+        assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
+        assert c.command(mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, nan).result == ACCEPTED
+        assert c.sim.autopilot.mode.name == "AUTO.TAKEOFF"
+        c.run_for(8.0)
+        assert c.sim.autopilot.mode.name == "AUTO.LOITER"
+        assert any("Takeoff complete" in m.text for _, m in c.of("STATUSTEXT"))
+        c.run_for(4.0)
+        assert c.sim.state().position_ned_m[2] == pytest.approx(-2.5, abs=0.15)

@@ -19,10 +19,10 @@ from services.sim.px4_hil import (
     field_ned_gauss,
     hil_gps,
     hil_sensor,
-    isa_pressure_hpa,
     motor_commands,
 )
 from services.sim.px4_lockstep import HilLockstep, Px4HilConfig
+from services.sim.sensors import isa_pressure_hpa
 from services.sim.simulator import SimOptions, Simulator
 from services.sim.vehicle import VehicleConfig
 

@@ -1,6 +1,7 @@
 """The px4 personality against stock clients from PyPI, used as a new user would (issue 11,
 point 9): MAVSDK 4 (the native binding: libcmavsdk ships in the wheel, so it runs offline)
-arms, flies offboard attitude and lands; MAVProxy (a ground station on the GCS port, driven
+sees the vehicle armable, sets the take-off height, arms, takes off, flies offboard attitude
+and lands; MAVProxy (a ground station on the GCS port, driven
 through its stdin) arms, disarms, lists modes and fetches parameters. pymavlink is covered
 by test_mavlink_endpoint.py. A client that is not installed skips its test with the reason."""
 from __future__ import annotations
@@ -39,12 +40,12 @@ def wait_for(what: str, fn, timeout_s: float = 20.0, period_s: float = 0.1):
     pytest.fail(f"timed out waiting for {what}")
 
 
-def test_mavsdk_arms_flies_offboard_attitude_and_lands(px4_sim_ports) -> None:
+def test_mavsdk_arms_takes_off_flies_offboard_attitude_and_lands(px4_sim_ports) -> None:
     mavsdk = pytest.importorskip("mavsdk", reason="MAVSDK not installed (pip install mavsdk)")
     from mavsdk.plugins.action import Action
     from mavsdk.plugins.offboard import Attitude, Offboard
     from mavsdk.plugins.param import Param
-    from mavsdk.plugins.telemetry import Telemetry
+    from mavsdk.plugins.telemetry import FlightMode, Telemetry
 
     _, offboard_port = px4_sim_ports
     sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION))
@@ -53,12 +54,18 @@ def test_mavsdk_arms_flies_offboard_attitude_and_lands(px4_sim_ports) -> None:
     assert system is not None, "MAVSDK found no autopilot"
     action, offboard, tel, param = Action(system), Offboard(system), Telemetry(system), Param(system)
     assert param.get_param_float("MPC_THR_HOVER") == pytest.approx(0.49, abs=0.01)
+    wait_for("armable", lambda: tel.health().is_armable)      # SYS_STATUS pre-arm bit
+    action.set_takeoff_altitude(2.0)                          # MIS_TAKEOFF_ALT
+    assert action.get_takeoff_altitude() == pytest.approx(2.0)
     action.arm()                                    # NaN in unused params, as MAVSDK sends them
     wait_for("armed", tel.armed)
+    action.takeoff()                                # NAV_TAKEOFF: AUTO.TAKEOFF, then HOLD (AUTO.LOITER)
+    wait_for("the take-off height", lambda: tel.position_velocity_ned().position.down_m < -1.9)
+    wait_for("HOLD after take-off", lambda: tel.flight_mode() == FlightMode.HOLD)
     offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.6))   # above hover: climbs
     offboard.start()
     assert offboard.is_active()
-    wait_for("a 0.5 m climb", lambda: tel.position_velocity_ned().position.down_m < -0.5)
+    wait_for("a 0.5 m climb", lambda: tel.position_velocity_ned().position.down_m < -2.5)
     action.land()
     wait_for("landed and disarmed", lambda: not tel.armed(), timeout_s=30.0)
     assert tel.position_velocity_ned().position.down_m > -0.1
