@@ -23,6 +23,7 @@ from tests.containers.observer import Observer, tracking_error_m
 
 pytestmark = [
     pytest.mark.containers,
+    pytest.mark.slow,
     pytest.mark.skipif(bool(missing_tools()), reason=missing_tools() or "-"),
     pytest.mark.timeout(1800),
 ]
