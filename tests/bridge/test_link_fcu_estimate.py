@@ -72,3 +72,44 @@ def test_odometry_body_velocity_and_covariance_are_rotated_into_ned():
                                            unknown, unknown, 0, 3, 100)           # MAV_FRAME_BODY_NED: refused
     assert est.decode(_wire(bad), arrival_ns=299 * MS) is None and est.dropped == 1
     assert (v.frame_seq, v2.frame_seq) == (1, 2)
+
+
+def test_a_stack_without_a_camera_flies_the_hourglass_on_the_autopilots_estimate():
+    """sim + bridge (fcu_estimate) + fusion + MPC in lockstep, no camera and no VO: armed,
+    offboard, take-off to 1 m, then the reference (the hourglass, +-0.75 m north and east)."""
+    from pathlib import Path
+
+    from schemas.messages import GroundTruth, VehicleStatus
+    from schemas.stack import ServiceSpec, StackConfig, load_toml_struct
+    from services.runtime.lockstep import LockstepStack
+
+    deploy = Path(__file__).resolve().parents[2] / "deploy"
+    cfg = load_toml_struct(deploy / "bridge.toml", BridgeConfig)
+    cfg = msgspec.structs.replace(
+        cfg, fcu_estimate=FcuEstimateConfig(enabled=True, rate_hz=30.0, position_sigma_m=0.02, velocity_sigma_mps=0.05),
+        failsafe=msgspec.structs.replace(cfg.failsafe, critical_services=["mpc", "fusion"]))
+    services = [ServiceSpec(name="sim", command="sim", config=str(deploy / "sim-experiment.toml"),
+                            args=["--personality", "px4", "--no-camera", "--mavlink", "inproc:ae-fcu"]),
+                ServiceSpec(name="bridge", command="bridge", args=["--url", "inproc:ae-fcu"]),
+                ServiceSpec(name="fusion", command="fusion", config=str(deploy / "fusion.toml")),
+                ServiceSpec(name="mpc", command="mpc", config=str(deploy / "mpc.toml"), args=["run"])]
+    truth: list[GroundTruth] = []
+    status: list[VehicleStatus] = []
+    with LockstepStack(StackConfig(vehicle="ae", clock="lockstep", services=services),
+                       configs={"bridge": cfg}) as stack:
+        stack.tap(GroundTruth, truth.append)
+        stack.tap(VehicleStatus, status.append)
+        stack.run_for(1.0)
+        for service, verb in (("bridge", "arm"), ("bridge", "offboard"), ("mpc", "takeoff")):
+            reply = stack.command(service, verb, timeout_s=10.0)
+            assert reply is not None and reply.ok, (service, verb, reply)
+        stack.run_for(4.0)
+        assert stack.command("mpc", "start", timeout_s=10.0).ok
+        n0 = len(truth)
+        stack.run_for(12.0)
+        errors = stack.callback_errors()
+    p = np.array([t.position_ned_m for t in truth[n0:]])
+    assert errors == {"sim": 0, "bridge": 0, "fusion": 0, "mpc": 0}
+    assert all(s.failsafe == "" for s in status) and status[-1].armed and status[-1].mode == "OFFBOARD"
+    assert np.all(np.abs(p[:, 2] + 1.0) < 0.02)                          # 1 m up, held within 2 cm
+    assert np.all(np.ptp(p[:, :2], axis=0) > 1.4)                        # the hourglass flown north and east
