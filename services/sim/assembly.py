@@ -58,7 +58,7 @@ def start_firmware(cfg: SimConfig, server: Any, vehicle: VehicleConfig) -> Firmw
     run_dir, owns = run_folder(fc)
     if cfg.backend == "ardupilot-json":
         argv = ardupilot_command(binary, fc, server.local_address[1], cfg.links.host)
-        return FirmwareProcess(argv, run_dir, owns_dir=owns)
+        return FirmwareProcess(argv, run_dir, owns_dir=owns, reboot_argv=[a for a in argv if a != "--wipe"])
     if cfg.backend == "px4-hil":
         work = run_dir / "work"
         work.mkdir(exist_ok=True)

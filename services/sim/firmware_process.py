@@ -108,18 +108,33 @@ def px4_command(install: Path, cfg: FirmwareProcessConfig, rootfs: Path, work_di
 
 
 class FirmwareProcess:
-    """A started firmware: ``stop()`` ends it (SIGTERM, then SIGKILL) and its run folder."""
+    """A started firmware: ``reboot()`` restarts it, ``stop()`` ends it (SIGTERM, then
+    SIGKILL) and removes its run folder when the folder is ours."""
 
     def __init__(self, argv: list[str], run_dir: Path, env: dict[str, str] | None = None,
-                 owns_dir: bool = False) -> None:
-        self.argv, self.run_dir, self.owns_dir = argv, run_dir, owns_dir
+                 owns_dir: bool = False, reboot_argv: list[str] | None = None) -> None:
+        self.argv, self.run_dir, self.owns_dir, self.env = argv, run_dir, owns_dir, env
+        self.reboot_argv = reboot_argv or argv
         self.log_path = run_dir / "firmware.log"
-        self._log = open(self.log_path, "wb")  # noqa: SIM115 (kept open for the child's life)
+        self._log = open(self.log_path, "ab")  # noqa: SIM115 (kept open for the child's life)
+        self.restarts = 0
+        self._start(argv)
+
+    def _start(self, argv: list[str]) -> None:
         log.info("starting firmware: %s (log %s)", " ".join(argv), self.log_path)
-        self.proc = subprocess.Popen(argv, cwd=run_dir, stdout=self._log, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, env={**os.environ, **(env or {})},
+        self.proc = subprocess.Popen(argv, cwd=self.run_dir, stdout=self._log, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, env={**os.environ, **(self.env or {})},
                                      start_new_session=True)
         log.info("firmware pid %d", self.proc.pid)
+
+    def reboot(self) -> int | None:
+        """End the process and start it again in the same folder, keeping its stored
+        parameters (reboot_argv: e.g. without --wipe), as a flight controller reboots; the
+        old process's exit code."""
+        code = self._end()
+        self.restarts += 1
+        self._start(self.reboot_argv)
+        return code
 
     @property
     def pid(self) -> int:
@@ -129,7 +144,16 @@ class FirmwareProcess:
         return self.proc.poll() is None
 
     def stop(self, timeout_s: float = 5.0) -> int | None:
-        """End the firmware's process group; its exit code (None if it had to be killed)."""
+        """End the firmware's process group and close its log (and its run folder when it is
+        ours); its exit code (None if it had to be killed)."""
+        code = self._end(timeout_s)
+        self._log.close()
+        if self.owns_dir:
+            shutil.rmtree(self.run_dir, ignore_errors=True)
+        return code
+
+    def _end(self, timeout_s: float = 5.0) -> int | None:
+        """SIGTERM to the process group, SIGKILL after timeout_s; the exit code."""
         code = self.proc.poll()
         if code is None:
             for sig, wait in ((signal.SIGTERM, timeout_s), (signal.SIGKILL, 2.0)):
@@ -142,9 +166,6 @@ class FirmwareProcess:
                     break
                 except subprocess.TimeoutExpired:
                     continue
-        self._log.close()
-        if self.owns_dir:
-            shutil.rmtree(self.run_dir, ignore_errors=True)
         return code
 
 

@@ -94,8 +94,23 @@ class SimNode(Node):
         self._runner_thread = threading.Thread(target=serve, args=args, name="sim-firmware", daemon=True)
         self._runner_thread.start()
         self.firmware_process = start_firmware(self.cfg, self.firmware_server, self.sim.vehicle)
+        self.every(1.0, self._check_firmware)
         self.log.info("sim physics for %s firmware, camera %s", self.cfg.backend,
                       "on" if self.cfg.camera_enabled else "off")
+
+    def _reboot_firmware(self) -> tuple[bool, str]:
+        """``cmd sim firmware_reboot``: the firmware process ends and starts again (a flight
+        controller reboot; the world goes on). Done on its own thread: ending takes seconds."""
+        fw = self.firmware_process
+        if fw is None:
+            return False, "no firmware started by this sim (backend builtin or --firmware not given)"
+        old = fw.pid
+        threading.Thread(target=fw.reboot, name="firmware-reboot", daemon=True).start()
+        return True, f"rebooting firmware pid {old}"
+
+    def _check_firmware(self, _now_ns: int) -> None:
+        fw = self.firmware_process
+        self.health.flag("firmware_down", fw is not None and not fw.alive())
 
     def _publish_firmware_frame(self) -> None:
         self._stamp_offset_ns = self.clock.now_ns() - self.sim.now_ns
@@ -194,6 +209,8 @@ class SimNode(Node):
 
     # -- clock master over Zenoh ------------------------------------------------------------------
     def on_command(self, cmd: Command):
+        if cmd.verb == "firmware_reboot":
+            return self._reboot_firmware()
         if cmd.verb != "step":
             return None
         if self.lockstep or self.cfg.clock != "lockstep":

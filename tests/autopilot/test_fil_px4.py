@@ -6,6 +6,7 @@ LOCAL_POSITION_NED, then lands with AUTO.LAND until PX4 disarms itself. PX4's AT
 with our physics' truth to < 2 deg of tilt; the sim stops PX4 when it stops."""
 from __future__ import annotations
 
+import re
 import time
 from pathlib import Path
 
@@ -51,3 +52,31 @@ def test_px4_flies_our_physics_in_offboard(px4_sitl_dir: Path) -> None:
         flight = climb_hold_land(run, HOVER, TARGET_D_M, PX4_AUTO_LAND, wait_armed_in_offboard(run, 40.0))
     print("\n" + flight.summary("PX4"))
     check_flight(flight, TARGET_D_M, log)
+
+
+def test_px4_reboot_by_the_sim_reconnects_in_lockstep(px4_sitl_dir: Path) -> None:
+    """`cmd sim firmware_reboot`: PX4 ends and starts again, connects to the same simulator port
+    and its clock restarts (ATTITUDE.time_boot_ms from ~0) while our world goes on."""
+    n = free_px4_instance()
+    log: list[str] = []
+    args = ["--backend", "px4-hil", "--firmware", str(px4_sitl_dir), "--firmware-instance", str(n),
+            "--hil-port", str(4560 + n)]
+    with fil_sim(args, f"udpin:127.0.0.1:{14540 + n}", n + 1, log) as run:
+        first = run.recv("ATTITUDE", 60.0)
+        assert first is not None, "no ATTITUDE from PX4:\n" + "\n".join(log[-30:])
+        end = time.monotonic() + 5.0
+        while time.monotonic() < end:
+            before = run.recv("ATTITUDE", 1.0) or first
+        run.sim_command("firmware_reboot")
+        rebooted = None
+        end = time.monotonic() + 40.0
+        while rebooted is None and time.monotonic() < end:
+            msg = run.recv("ATTITUDE", 1.0)
+            if msg is not None and msg.time_boot_ms < before.time_boot_ms - 2000:
+                rebooted = msg
+        assert rebooted is not None, "PX4 did not come back:\n" + "\n".join(log[-30:])
+        t = run.truth.latest()
+    text = "\n".join(log)
+    assert "connection 2" in text and len(set(re.findall(r"firmware pid (\d+)", text))) == 2
+    assert t is not None and t.stamp_ns > 0
+    print(f"\nPX4 reboot: ATTITUDE time_boot_ms {before.time_boot_ms} -> {rebooted.time_boot_ms}")

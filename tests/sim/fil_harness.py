@@ -19,7 +19,7 @@ from pymavlink import mavutil
 
 from schemas.codec import codec_for
 from schemas.frames import from_euler, qconj, qmul, to_euler
-from schemas.messages import GroundTruth
+from schemas.messages import Command, GroundTruth
 from schemas.topics import key_for
 from tests.procs import free_endpoint, spawn, stop
 
@@ -79,7 +79,14 @@ class FilRun:
     truth: Truth
     conn: mavutil.mavfile
     target_system: int
+    session: object = None
     pairs: list[AttitudePair] = field(default_factory=list)
+
+    def sim_command(self, verb: str, value: float = 0.0) -> None:
+        """A Command to the sim on cmd/sim (as `contractflight cmd sim VERB` sends it)."""
+        pub = self.session.declare_publisher(key_for("cmd/{service}", VEHICLE, "sim"))
+        pub.put(codec_for(Command).encode(Command(target="sim", verb=verb, value=value)))
+        pub.undeclare()
 
     def recv(self, types: list[str] | str | None = None, timeout_s: float = 1.0):
         """The next MAVLink message (of types), pairing every ATTITUDE with our truth on the way."""
@@ -150,7 +157,7 @@ def fil_sim(args: list[str], mav_url: str, target_system: int, log_lines: list[s
             conn = mavutil.mavlink_connection(mav_url, source_system=245, retries=60,
                                               source_component=mavlink.MAV_COMP_ID_ONBOARD_COMPUTER)
             try:
-                yield FilRun(proc, truth, conn, target_system)
+                yield FilRun(proc, truth, conn, target_system, s)
             finally:
                 sub.undeclare()
     finally:
