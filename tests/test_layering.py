@@ -4,7 +4,10 @@
     schemas  <  runtime  <  {camera, vo, fusion, mpc, sim, bridge}  <  {profiler, experiment}
 
 - no module imports a package of a higher layer;
-- the packages' import graph has no cycle (same-layer imports are allowed, loops are not);
+- the services (layer 2) import none of each other: they talk over the bus only (so
+  services/vo imports neither services/sim nor the experiment or the profiler);
+- the packages' import graph has no cycle (same-layer imports of the top layer are allowed,
+  loops are not);
 - zenoh is imported only by services/runtime/* and a service's node.py (core/adapter split).
 
 An import is every ``import``/``from ... import`` statement anywhere in a module (in a
@@ -129,6 +132,16 @@ def test_no_module_imports_a_higher_layer(edges):
            for p, line, src, dst, target in edges
            if src in LAYERS and dst in LAYERS and LAYERS[dst] > LAYERS[src]]
     assert not bad, "upward imports:\n" + "\n".join(bad)
+
+
+SERVICE_LAYER = 2
+
+
+def test_no_service_imports_another_service(edges):
+    bad = [f"{_where(p, line)}: {src} imports {target}"
+           for p, line, src, dst, target in edges
+           if LAYERS.get(src) == SERVICE_LAYER and LAYERS.get(dst) == SERVICE_LAYER]
+    assert not bad, "services talk over the bus, not by import:\n" + "\n".join(bad)
 
 
 def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
