@@ -4,7 +4,8 @@ a local Debian base when no registry answers), deploy/compose.yaml starts router
 bridge, vo (truth-injected estimator), fusion and mpc each in its own container on an
 internal container network; the test reaches the router at its container address.
 
-In order, on one stack: it flies the hourglass (offboard, arm, take-off, the reference, land)
+In order, on one stack: it flies the hourglass (offboard, arm, take-off, the reference, land; the operator's
+verbs go to the bridge)
 and measures the tracking error; it flies again and kills the mpc container in flight (the
 bridge fails safe); it restarts the router container (every node comes back); and a container
 on another network cannot reach the bus while one on the stack's network can."""
@@ -48,12 +49,13 @@ def observe(stack: ComposeStack) -> Observer:
 
 
 def take_off(obs: Observer) -> None:
-    """offboard, arm, the MPC's take-off to the reference start; returns in the air."""
+    """offboard, arm, take-off to the reference start (relayed by the bridge to the MPC);
+    returns in the air."""
     assert obs.wait_until(lambda: (st := obs.last_status()) is not None and st.connected, 30.0), \
         "the bridge never reported the autopilot connected"
-    for service, verb in (("bridge", "offboard"), ("bridge", "arm"), ("mpc", "takeoff")):
-        reply = obs.command(service, verb)
-        assert reply is not None and reply.ok, (service, verb, reply)
+    for verb in ("offboard", "arm", "takeoff"):
+        reply = obs.command("bridge", verb)
+        assert reply is not None and reply.ok, (verb, reply)
     assert obs.wait_until(lambda: obs.altitude_m() > 0.9, 15.0), \
         f"altitude {obs.altitude_m():.2f} m, {obs.last_status()}"
 
@@ -67,7 +69,7 @@ def test_the_stack_flies_the_hourglass_as_containers_and_lands(stack: ComposeSta
         time.sleep(1.0)
         start_ns = obs.truth[-1].stamp_ns
         n = len(obs.truth)
-        reply = obs.command("mpc", "start")
+        reply = obs.command("bridge", "start")
         assert reply is not None and reply.ok, reply
         time.sleep(reference.duration_s + 1.0)
         t0_ns = obs.reference_start_ns(start_ns)
