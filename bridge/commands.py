@@ -16,7 +16,7 @@ Operator verbs (sent on ``cmd/bridge``; ``Verbs`` answers them):
 | offboard | bridge/offboard.py: stream, DO_SET_MODE OFFBOARD / GUIDED_NOGPS | when the mode is reported |
 | land | MAV_CMD_NAV_LAND | when the land mode (AUTO.LAND / LAND) is reported |
 | hold | DO_SET_MODE px4_hold_mode / ardupilot_hold_mode (the autopilot holds; the stack's setpoints are no longer followed) | when the mode is reported |
-| takeoff [value: climb time s] / start | relayed to the setpoint producer (the MPC: take-off to the reference's start, then the reference from ``start``) | with the producer's reply |
+| takeoff [--value climb time s] / start | relayed to the setpoint producer (the MPC: take-off to the reference's start height, then the reference from ``start``); a height argument is refused (the height is the trajectory's) | with the producer's reply |
 | reset_failsafe [force] | the node clears a latched failsafe | at once |
 
 The report is what counts, never the ACK alone (a mode set during ArduPilot's boot was
@@ -171,6 +171,9 @@ class Verbs:
         failsafe: the bridge.failsafe.Failsafe; blocked: the pre-flight check's failure."""
         if cmd.verb == "reset_failsafe":
             return failsafe.reset(force=cmd.argument == "force")
+        if cmd.verb == "takeoff" and cmd.argument:
+            return False, ("takeoff refused: it climbs to the reference's start (the MPC's trajectory, "
+                           "deploy/mpc.toml), not to a given height; --value is the climb time [s]")
         ap = self.fcu.ap
         facts = VerbFacts(personality=self.fcu.personality, failsafe=failsafe.reason, armed=ap.armed,
                           attitude_mode=ap.offboard, producer_alive=failsafe.producer_alive, producer=self.producer,

@@ -49,6 +49,8 @@ def test_relayed_verbs_need_an_armed_offboard_vehicle_with_a_producer():
     with lockstep_bridge() as h:
         r = h.command("takeoff")
         assert not r.ok and r.message.startswith("takeoff refused: needs the vehicle armed (is False)")
+        r = h.command("takeoff", "1.0")
+        assert not r.ok and "climbs to the reference's start" in r.message and "--value is the climb time" in r.message
         token = h.stack.bus.declare_alive("mpc")
         h.peer.custom_mode, h.peer.armed = custom_mode("px4", "OFFBOARD"), True
         h.peer.heartbeat()
