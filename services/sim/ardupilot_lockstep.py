@@ -103,7 +103,7 @@ class JsonLockstep:
                 self.restarts += 1
                 log.warning("ArduPilot restarted (frame %d after %d): its clock restarts at 0 s", pkt.frame_count, last)
             self.epoch_ns = sim.now_ns
-        elif pkt.frame_count > last + 1:
+        elif last is not None and pkt.frame_count > last + 1:
             self.skipped += pkt.frame_count - last - 1
         self.last_count = pkt.frame_count
         sim.set_motor_commands(motor_commands(pkt.pwm_us, c.pwm_min_us, c.pwm_max_us, c.motor_of_rotor))
