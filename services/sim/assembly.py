@@ -20,6 +20,9 @@ from services.sim.vehicle import DEFAULT_VEHICLE_FILE, VehicleConfig, load_vehic
 
 log = logging.getLogger(__name__)
 
+#: PX4 SITL instance N's simulator_mavlink connects to TCP 4560 + N (init.d-posix/px4-rc.mavlinksim)
+PX4_SIM_PORT_BASE = 4560
+
 
 def build_simulator(cfg: SimConfig) -> Simulator:
     vehicle = load_vehicle(cfg.vehicle_file or DEFAULT_VEHICLE_FILE)
@@ -38,9 +41,13 @@ def build_firmware_link(cfg: SimConfig, sim: Simulator) -> tuple[Any, Any]:
                  *server.local_address, host, server.local_address[1])
         return server, JsonLockstep(sim, cfg.ardupilot_json)
     if cfg.backend == "px4-hil":
+        want = PX4_SIM_PORT_BASE + cfg.firmware.instance
+        if cfg.firmware.binary and cfg.px4_hil.port != want:
+            raise ValueError(f"PX4 instance {cfg.firmware.instance} connects to TCP {want} (4560 + instance, "
+                             f"its rcS), not {cfg.px4_hil.port}: give --hil-port {want}")
         server = HilTcpServer(cfg.px4_hil.port, host)
         log.info("PX4 simulator port on tcp %s:%d (PX4 SITL instance %d connects)", *server.local_address,
-                 server.local_address[1] - 4560)
+                 server.local_address[1] - PX4_SIM_PORT_BASE)
         return server, HilLockstep(sim, cfg.px4_hil)
     raise ValueError(f"backend {cfg.backend!r} has no firmware link")
 
