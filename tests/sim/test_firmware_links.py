@@ -97,3 +97,46 @@ def test_sim_command_serves_the_json_backend() -> None:
         assert proc.poll() is None
     assert first["position"] == [0, 0, 0] and last["timestamp"] == 1.0
     assert last["position"][2] < -0.5 and last["imu"]["accel_body"][2] < -9.81   # full throttle climbs
+
+
+def test_sim_node_publishes_truth_stamped_on_the_stack_clock_as_the_firmware_steps_it() -> None:
+    """With the bus, the firmware's frames step the world: truth at truth_rate_hz of sim time,
+    stamped with the stack (monotonic) time at which it was computed."""
+    from schemas.codec import codec_for
+    from schemas.messages import GroundTruth
+    from schemas.stack import ZenohConfig
+    from schemas.topics import key_for
+    from services.runtime.session import open_session
+    from tests.procs import free_endpoint
+
+    port, endpoint, got = free_udp_port(), free_endpoint(), []
+    with running("sim", "--backend", "ardupilot-json", "--no-camera", "--json-port", str(port),
+                 "--listen", endpoint, "--vehicle", "fj"):
+        with open_session(ZenohConfig(connect=[endpoint])) as s:
+            dec = codec_for(GroundTruth)
+            sub = s.declare_subscriber(key_for(GroundTruth, "fj"), lambda smp: got.append(
+                (time.monotonic_ns(), dec.decode(smp.payload.to_bytes()))))
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as fw:
+                fw.settimeout(1.0)
+                k, end = 0, time.monotonic() + 30.0
+                while not got and time.monotonic() < end:   # until the node listens and truth arrives
+                    try:
+                        json_exchange(fw, port, k)
+                        k += 1
+                    except (TimeoutError, ConnectionRefusedError):
+                        continue
+                    time.sleep(0.005)
+                assert got, "no truth from the sim"
+                time.sleep(0.2)
+                n0 = len(got)
+                fw.settimeout(10.0)
+                for j in range(k, k + 400):   # 1 s of sim time at 400 Hz
+                    json_exchange(fw, port, j)
+            time.sleep(0.5)
+            sub.undeclare()
+    got = got[n0:]
+    assert len(got) == 50                                     # 50 Hz of the 1 s the firmware stepped
+    assert [t.seq for _, t in got] == list(range(got[0][1].seq, got[0][1].seq + 50))
+    stamps = [t.stamp_ns for _, t in got]
+    assert stamps == sorted(stamps)
+    assert all(0 <= arrival - t.stamp_ns < 1_000_000_000 for arrival, t in got)
