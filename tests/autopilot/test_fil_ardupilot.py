@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from tests.autopilot.test_firmware_boots import free_ardupilot_instance, port_free
+from tests.autopilot.test_firmware_boots import free_ardupilot_instance, port_free, read_param
 from tests.sim.fil_harness import FilRun, armed, check_flight, climb_hold_land, fil_sim
 
 mavlink = mavutil.mavlink
@@ -73,3 +73,39 @@ def test_arducopter_flies_our_physics_in_guided_nogps(ardupilot_sitl_bin: Path) 
         flight = climb_hold_land(run, hover, TARGET_D_M, (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, LAND), arm_s)
     print("\n" + flight.summary("ArduCopter"))
     check_flight(flight, TARGET_D_M, log)
+
+
+def test_arducopter_reboot_by_the_sim_restarts_its_clock_in_lockstep(ardupilot_sitl_bin: Path) -> None:
+    """`cmd sim firmware_reboot`: ArduCopter ends and starts again (its stored parameters kept);
+    its first servo frame (frame_count from 0) starts a new JSON epoch, so its time since boot
+    restarts at 0 s while our world goes on; GUID_OPTIONS set before the reboot is still set."""
+    n = free_ardupilot_instance()
+    json_port = 9002 + 10 * n
+    log: list[str] = []
+    args = ["--backend", "ardupilot-json", "--firmware", str(ardupilot_sitl_bin), "--firmware-instance", str(n),
+            "--json-port", str(json_port)]
+    with fil_sim(args, f"tcp:127.0.0.1:{5760 + 10 * n}", 1, log) as run:
+        assert run.recv("HEARTBEAT", 60.0) is not None, "no HEARTBEAT from ArduCopter:\n" + "\n".join(log[-30:])
+        run.message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, 10.0)
+        assert set_param(run, "GUID_OPTIONS", GUID_OPTIONS_THRUST) == GUID_OPTIONS_THRUST
+        before = None
+        end = time.monotonic() + 5.0
+        while time.monotonic() < end:
+            before = run.recv("ATTITUDE", 1.0) or before
+        assert before is not None
+        time.sleep(2.0)                      # ArduPilot saves a parameter to its eeprom in the background
+        run.sim_command("firmware_reboot")
+        rebooted = None
+        end = time.monotonic() + 45.0
+        while rebooted is None and time.monotonic() < end:
+            msg = run.recv("ATTITUDE", 1.0)
+            if msg is not None and msg.time_boot_ms < before.time_boot_ms - 2000:
+                rebooted = msg
+            elif msg is None:
+                run.message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, 10.0)
+        assert rebooted is not None, "ArduCopter did not come back:\n" + "\n".join(log[-30:])
+        kept = read_param(run.conn, 1, "GUID_OPTIONS", 10.0)
+    text = "\n".join(log)
+    assert "ArduPilot restarted" in text and text.count("firmware pid") == 2
+    assert kept is not None and kept.param_value == GUID_OPTIONS_THRUST
+    print(f"\nArduCopter reboot: ATTITUDE time_boot_ms {before.time_boot_ms} -> {rebooted.time_boot_ms}")

@@ -154,8 +154,9 @@ def fil_sim(args: list[str], mav_url: str, target_system: int, log_lines: list[s
             dec = codec_for(GroundTruth)
             sub = s.declare_subscriber(key_for(GroundTruth, VEHICLE),
                                        lambda smp: truth.add(dec.decode(smp.payload.to_bytes())))
+            extra = {"autoreconnect": True} if mav_url.startswith("tcp:") else {}   # a rebooted SITL's SERIAL0
             conn = mavutil.mavlink_connection(mav_url, source_system=245, retries=60,
-                                              source_component=mavlink.MAV_COMP_ID_ONBOARD_COMPUTER)
+                                              source_component=mavlink.MAV_COMP_ID_ONBOARD_COMPUTER, **extra)
             try:
                 yield FilRun(proc, truth, conn, target_system, s)
             finally:
