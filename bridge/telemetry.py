@@ -92,6 +92,7 @@ class AutopilotState:
         self.system_status = 0
         self.battery_v = 0.0
         self.text = ""
+        self._text_id, self._chunks = 0, ""
         self.last_heartbeat_ns: int | None = None
 
     def on_message(self, m: Any, arrival_ns: int) -> None:
@@ -102,7 +103,20 @@ class AutopilotState:
         elif kind == "SYS_STATUS":
             self.on_sys_status(m)
         elif kind == "STATUSTEXT":
-            self.text = str(m.text)
+            self.on_statustext(m)
+
+    def on_statustext(self, m: Any) -> None:
+        """The text, its chunks joined: a STATUSTEXT with id != 0 is one chunk (chunk_seq
+        0, 1, ...) of a text longer than 50 characters (MAVLink 2 STATUSTEXT id/chunk_seq,
+        as PX4 sends "Arming denied: ..." texts); trailing whitespace dropped."""
+        text, text_id = str(m.text), int(getattr(m, "id", 0) or 0)
+        if text_id == 0:
+            self.text = text.rstrip()
+            return
+        if int(getattr(m, "chunk_seq", 0) or 0) == 0 or text_id != self._text_id:
+            self._text_id, self._chunks = text_id, ""
+        self._chunks += text
+        self.text = self._chunks.rstrip()
 
     def on_heartbeat(self, m, arrival_ns: int) -> None:
         self.personality = personality_of(m.autopilot)

@@ -30,3 +30,16 @@ def test_ardupilot_gets_no_ground_station_heartbeat():
     with lockstep_bridge(autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, mode="STABILIZE") as h:
         h.run_for(2.0)
         assert h.node.fcu.personality == "ardupilot" and _gcs_heartbeats(h) == []
+
+
+def test_a_long_text_in_chunks_is_joined():
+    """MAVLink 2 STATUSTEXT id / chunk_seq: PX4 splits texts over 50 characters."""
+    long = "Arming denied: Resolve system health failures first"          # 51 characters
+    with lockstep_bridge() as h:
+        for seq, chunk in enumerate((long[:50], long[50:])):
+            h.peer.send(mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_CRITICAL, chunk.encode(), 7, seq))
+        h.run_for(0.25)
+        assert h.last_status().message == long
+        h.peer.send(mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_INFO, b"[logger] ./log/x.ulg\t"))
+        h.run_for(0.25)
+        assert h.last_status().message == "[logger] ./log/x.ulg"
