@@ -114,6 +114,7 @@ class BridgeHarness:
 
     def __init__(self, session, bus: Bus, node: BridgeNode, vehicle: str) -> None:
         self.session, self.bus, self.node, self.vehicle = session, bus, node, vehicle
+        self.endpoint = ""                  # the test session's Zenoh endpoint (running_bridge sets it)
         self.status: list[VehicleStatus] = []
         self.replies: list[CommandReply] = []
         bus.subscribe(VehicleStatus, self.status.append)
@@ -143,6 +144,7 @@ def running_bridge(cfg: BridgeConfig, vehicle: str = "bt"):
         node = BridgeNode(stack, cfg)
         thread = threading.Thread(target=node.run, name="bridge-node", daemon=True)
         h = BridgeHarness(session, bus, node, vehicle)
+        h.endpoint = ep                     # where other processes (a sim) can connect
         thread.start()
         try:
             assert watcher.wait_for("bridge", True, 10), "bridge never came up"
