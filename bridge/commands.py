@@ -10,14 +10,17 @@ a time: a second one waits in a queue until the first is resolved.
 
 Operator verbs (sent on ``cmd/bridge``; ``Verbs`` answers them):
 
-| verb | does | answered |
-|---|---|---|
-| arm / disarm [force] | MAV_CMD_COMPONENT_ARM_DISARM (force: param2 21196) | when the HEARTBEAT reports the armed state |
-| offboard | bridge/offboard.py: stream, DO_SET_MODE OFFBOARD / GUIDED_NOGPS | when the mode is reported |
-| land | MAV_CMD_NAV_LAND | when the land mode (AUTO.LAND / LAND) is reported |
-| hold | DO_SET_MODE px4_hold_mode / ardupilot_hold_mode (the autopilot holds; the stack's setpoints are no longer followed) | when the mode is reported |
-| takeoff [--value climb time s] / start | relayed to the setpoint producer (the MPC: take-off to the reference's start height, then the reference from ``start``); a height argument is refused (the height is the trajectory's) | with the producer's reply |
-| reset_failsafe [force] | the node clears a latched failsafe | at once |
+- arm / disarm [force]: MAV_CMD_COMPONENT_ARM_DISARM (force: param2 21196); answered when the
+  HEARTBEAT reports the armed state.
+- offboard: bridge/offboard.py (stream, DO_SET_MODE OFFBOARD / GUIDED_NOGPS); answered when
+  the mode is reported.
+- land: MAV_CMD_NAV_LAND; answered when the land mode (AUTO.LAND / LAND) is reported.
+- hold: DO_SET_MODE px4_hold_mode / ardupilot_hold_mode (the autopilot holds, the stack's
+  setpoints are no longer followed); answered when the mode is reported.
+- takeoff [--value: climb time s] / start: relayed to the setpoint producer (the MPC: take-off
+  to the reference's start height, then the reference from ``start``; a height argument is
+  refused, the height is the trajectory's); answered with the producer's reply.
+- reset_failsafe [force]: clears a latched failsafe; answered at once.
 
 The report is what counts, never the ACK alone (a mode set during ArduPilot's boot was
 ACKed, then reset to STABILIZE 1.5 s later). ``refusal`` says which verbs the bridge

@@ -32,8 +32,8 @@ class HoverLearner:
     """``commanded`` on every setpoint sent, ``on_estimate`` on every estimate; ``scale``."""
 
     def __init__(self, cfg: SetpointConfig) -> None:
-        self.k, self.f, self.min_h = cfg.hover_learn_gain_per_s, cfg.hover_learn_max_fraction, cfg.hover_learn_min_height_m
-        self.g = cfg.gravity_mps2
+        self.k, self.f = cfg.hover_learn_gain_per_s, cfg.hover_learn_max_fraction
+        self.min_h, self.g = cfg.hover_learn_min_height_m, cfg.gravity_mps2
         self.scale = 1.0
         self.updates = 0
         self._cmd: list[tuple[int, float | None]] = []      # (from_ns, thrust_accel; None = not the MPC's)
@@ -61,10 +61,10 @@ class HoverLearner:
         covered = bool(self._cmd) and self._cmd[0][0] <= t1_ns
         return total / (t2_ns - t1_ns) if covered else None
 
-    def on_estimate(self, e: StateEstimate) -> None:
+    def on_estimate(self, est: StateEstimate) -> None:
         """A state/estimate; updates ``scale`` when it can."""
-        stamp_ns, velocity_ned_mps = e.stamp_ns, e.velocity_ned_mps
-        high = good_estimate(e) and -e.position_ned_m[2] >= self.min_h
+        stamp_ns, velocity_ned_mps = est.stamp_ns, est.velocity_ned_mps
+        high = good_estimate(est) and -est.position_ned_m[2] >= self.min_h
         last, self._last = self._last, ((stamp_ns, velocity_ned_mps[2]) if high else None)
         if last is None or not high or self.k == 0.0:
             return

@@ -18,8 +18,7 @@ from bridge.hover_thrust import HoverLearner
 from bridge.let_scheduler import Applied, LetScheduler
 from bridge.link import MavLink
 from bridge.stream import SETPOINT, SetpointStream, StreamInputs
-from schemas.messages import (AttitudeSample, AttitudeSetpoint, Command, CommandReply, ImuSample, RangeSample,
-                              StateEstimate, VehicleStatus, VoEstimate)
+from schemas import messages as msgs
 from schemas.topics import topic_for
 from services.runtime.node import DEFERRED, Node
 
@@ -40,19 +39,20 @@ class BridgeNode(Node):
         self.failsafe, self.stream = Failsafe(cfg.failsafe), SetpointStream(cfg.failsafe.level_hover_max_s)
         self.brake, self.learner = Brake(cfg.failsafe, cfg.setpoint.gravity_mps2), HoverLearner(cfg.setpoint)
         self._fs_reason = ""
-        self.pubs = {t: self.publisher(t) for t in (ImuSample, AttitudeSample, RangeSample, VehicleStatus)}
-        self.subscribe(AttitudeSetpoint, self.on_setpoint, maxlen=cfg.queue_len)   # FIFO
-        self.subscribe(StateEstimate, self.brake.on_estimate)
-        self.subscribe(StateEstimate, self.learner.on_estimate)
+        kinds = (msgs.ImuSample, msgs.AttitudeSample, msgs.RangeSample, msgs.VehicleStatus)
+        self.pubs: dict[type, Any] = {t: self.publisher(t) for t in kinds}
+        self.subscribe(msgs.AttitudeSetpoint, self.on_setpoint, maxlen=cfg.queue_len)   # FIFO
+        self.subscribe(msgs.StateEstimate, self.brake.on_estimate)
+        self.subscribe(msgs.StateEstimate, self.learner.on_estimate)
         self.link = MavLink(cfg.link, self.on_mavlink, self.clock, WANTED)
         self.fcu = AutopilotSession(cfg, self.link, self.reply)
         if cfg.fcu_estimate.enabled:                        # the autopilot's EKF as a position source
-            self.pubs[VoEstimate] = self.publisher(VoEstimate)
+            self.pubs[msgs.VoEstimate] = self.publisher(msgs.VoEstimate)
         if cfg.vision_out.enabled:                          # our estimate to the autopilot
             self.subscribe(topic_for(cfg.vision_out.topic), self.fcu.on_estimate, latest=True)
-        self.verbs = cmds.Verbs(cfg, self.fcu, self.publisher(Command, service=cfg.failsafe.producer_service).put,
+        self.verbs = cmds.Verbs(cfg, self.fcu, self.publisher(msgs.Command, service=cfg.failsafe.producer_service).put,
                                 self.reply)
-        self.subscribe(CommandReply, self.verbs.on_relay_reply, service=cfg.failsafe.producer_service)
+        self.subscribe(msgs.CommandReply, self.verbs.on_relay_reply, service=cfg.failsafe.producer_service)
         self.link.start(self.input_queue)
         self.watch_liveliness(self.on_liveliness)
         self.every(1.0 / cfg.stream_rate_hz, self.stream_tick)
@@ -61,7 +61,7 @@ class BridgeNode(Node):
     def teardown(self) -> None:
         self.link.close()
 
-    def on_setpoint(self, sp: AttitudeSetpoint) -> None:
+    def on_setpoint(self, sp: msgs.AttitudeSetpoint) -> None:
         now = self.clock.now_ns()
         why = self.admission.admit(sp.apply_at_ns, sp.frame_seq, now)
         ms, why = (None, why) if why else self.fcu.mapper.checked(sp)
@@ -95,9 +95,9 @@ class BridgeNode(Node):
         cur, ap, mapper = self.sched.current, self.fcu.ap, self.fcu.mapper
         mapper.hover_scale = self.learner.scale
         s = StreamInputs(current=cur, failsafe_since_ns=self.failsafe.since_ns, attitude_mode=ap.offboard,
-                         entering=self.fcu.offboard.entering, armed=ap.armed, producer_alive=self.failsafe.producer_alive,
-                         brake_rp=self.brake.tilt(now_ns, self.failsafe.since_ns, cur.value.yaw_rad if cur else 0.0),
-                         blocked=self._blocked())
+                         entering=self.fcu.offboard.entering, armed=ap.armed,
+                         producer_alive=self.failsafe.producer_alive, blocked=self._blocked(),
+                         brake_rp=self.brake.tilt(now_ns, self.failsafe.since_ns, cur.value.yaw_rad if cur else 0.0))
         ms = self.stream.tick(mapper, s, now_ns)
         if ms is not None and self.link.send_attitude_target(ms, now_ns):
             self.learner.commanded(now_ns, ms.thrust_accel_mps2 if self.stream.kind == SETPOINT else None)
@@ -131,7 +131,7 @@ class BridgeNode(Node):
         if self._failsafe_step(now := self.clock.now_ns()):
             self._stream(now)                                # level hover at once, not at the next tick
 
-    def on_command(self, cmd: Command) -> Any:
+    def on_command(self, cmd: msgs.Command) -> Any:
         now = self.clock.now_ns()
         answer = self.verbs.handle(cmd, self.failsafe, self._blocked(), now, self.stream.since_ns)
         self._failsafe_step(now)                            # a reset_failsafe acts at once
@@ -146,5 +146,5 @@ class BridgeNode(Node):
         connected, blocked = self.fcu.ap.connected(now_ns, self.config.link.connection_timeout_s), self._blocked()
         self.health.flag("autopilot_disconnected", not connected)
         self.health.flag("preflight_blocked", bool(blocked))
-        self.pubs[VehicleStatus].put(vehicle_status(now_ns, connected, self.fcu, self.failsafe, self.sched,
+        self.pubs[msgs.VehicleStatus].put(vehicle_status(now_ns, connected, self.fcu, self.failsafe, self.sched,
                                                     self.admission, blocked))

@@ -168,12 +168,16 @@ def test_contractflight_bridge_process_serves_and_stops_cleanly_on_sigterm():
                      "--connect", ep, "--vehicle", "bproc")
         try:
             assert wait_until(lambda: status and status[-1].autopilot == "px4", 30)
-            token = declare_alive(session, "bproc", "mpc")
+            token = declare_alive(session, "bproc", "mpc")             # kept: a dropped token is undeclared
             peer.fly()
             assert wait_until(lambda: status[-1].armed, 10)
-            # setpoints until the producer's token has reached the bridge and one is streamed
-            assert wait_until(lambda: pub.put(_setpoint(0.09, time.monotonic_ns() + 20 * MS))
-                              or _first_with_roll(peer, 0.09) is not None, 10)
+
+            def streamed() -> bool:
+                """A setpoint each try, until the producer's token has reached the bridge and one went out."""
+                pub.put(_setpoint(0.09, time.monotonic_ns() + 20 * MS))
+                return _first_with_roll(peer, 0.09) is not None
+            assert wait_until(streamed, 10)
+            token.undeclare()
         finally:
             rc, _took = stop(proc, timeout_s=10)
         bus.close()

@@ -70,7 +70,8 @@ def test_takeoff_and_start_through_the_bridge_fly_the_whole_lockstep_stack():
     with LockstepStack.from_file(STACK) as stack:
         stack.run_for(2.0)
         sim = stack.nodes["sim"].sim  # type: ignore[attr-defined]
-        assert stack.command("bridge", "offboard").ok
+        off = stack.command("bridge", "offboard")
+        assert off is not None and off.ok
         arm = stack.command("bridge", "arm")
         assert arm is not None and arm.ok and arm.message.endswith("armed reported")
         r = stack.command("bridge", "takeoff", value=3.0)

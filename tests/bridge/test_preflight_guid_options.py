@@ -5,26 +5,35 @@ semantics; on a mismatch the bridge streams nothing, refuses arm and offboard an
 ATC_ANGLE_BOOST must match ardupilot_angle_boost when the autopilot has it."""
 from __future__ import annotations
 
+from typing import Any
+
 import msgspec
 
-from bridge.config import SetpointConfig
+from bridge.config import BridgeConfig, SetpointConfig
 from bridge.link import mavlink
 from tests.bridge.lockstep_harness import lockstep_bridge, lockstep_config, lockstep_sim_bridge
 
 ARDU = dict(autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, mode="STABILIZE")
 
 
-def _with_setpoint(**kw: object) -> object:
+def _with_setpoint(**kw: Any) -> BridgeConfig:
     return msgspec.structs.replace(lockstep_config(stale_after_s=5.0), setpoint=SetpointConfig(**kw))
 
 
-def _targets(h: object) -> list:
-    return h.peer.messages("SET_ATTITUDE_TARGET")  # type: ignore[attr-defined]
+def _targets(h: Any) -> list:
+    return h.peer.messages("SET_ATTITUDE_TARGET")
+
+
+def _params(h: Any) -> Any:
+    """The bridge's ParamSync of the present connection."""
+    assert h.node.fcu.params is not None
+    return h.node.fcu.params
 
 
 def test_thrust_semantics_against_the_sims_default_guid_options_refused_and_said_why():
     cfg = _with_setpoint(ardupilot_thrust="thrust")                     # the sim's GUID_OPTIONS is 0
     with lockstep_sim_bridge("ardupilot", cfg) as (stack, sim, bridge):
+        assert bridge.fcu.params is not None
         why = bridge.fcu.params.blocked
         assert why.startswith("pre-flight: GUID_OPTIONS = 0 says the thrust field is a climb_rate")
         for verb in ("offboard", "arm"):
@@ -38,7 +47,7 @@ def test_thrust_semantics_against_the_sims_default_guid_options_refused_and_said
 
 def test_guid_options_is_read_again_at_every_connection():
     with lockstep_bridge(lockstep_config(stale_after_s=60.0), params={"GUID_OPTIONS": 0.0}, **ARDU) as h:
-        assert h.node.fcu.params.blocked == "" and h.command("offboard").ok   # climb_rate, bit 3 clear: agreed
+        assert _params(h).blocked == "" and h.command("offboard").ok   # climb_rate, bit 3 clear: agreed
         reads = len(h.peer.messages("PARAM_REQUEST_READ"))
         h.peer.cut = True                                               # the autopilot goes away ...
         h.run_for(4.0)
@@ -48,7 +57,7 @@ def test_guid_options_is_read_again_at_every_connection():
         h.run_for(1.0)
         asked = [m.param_id for _, m in h.peer.messages("PARAM_REQUEST_READ")[reads:]]
         assert "GUID_OPTIONS" in asked                                   # re-read on the new connection
-        assert "GUID_OPTIONS = 8" in h.node.fcu.params.blocked and "GUID_OPTIONS = 8" in h.last_status().message
+        assert "GUID_OPTIONS = 8" in _params(h).blocked and "GUID_OPTIONS = 8" in h.last_status().message
         n = len(_targets(h))
         r = h.command("offboard")
         assert not r.ok and "set ardupilot_thrust = 'thrust'" in r.message
@@ -59,7 +68,7 @@ def test_guid_options_is_read_again_at_every_connection():
 
 def test_guid_options_unanswered_keeps_the_bridge_silent_and_is_asked_for_again():
     with lockstep_bridge(params={}, **ARDU) as h:                        # the peer has no GUID_OPTIONS
-        assert h.node.fcu.params.blocked.startswith("pre-flight: GUID_OPTIONS not read yet")
+        assert _params(h).blocked.startswith("pre-flight: GUID_OPTIONS not read yet")
         h.run_for(5.0)
         asked = [m for _, m in h.peer.messages("PARAM_REQUEST_READ") if m.param_id == "GUID_OPTIONS"]
         assert len(asked) >= 6                                           # never given up
@@ -69,12 +78,12 @@ def test_guid_options_unanswered_keeps_the_bridge_silent_and_is_asked_for_again(
 def test_angle_boost_must_match_when_the_autopilot_has_it():
     cfg = _with_setpoint(ardupilot_thrust="thrust")                     # ardupilot_angle_boost = true
     with lockstep_bridge(cfg, params={"GUID_OPTIONS": 8.0, "ATC_ANGLE_BOOST": 0.0}, **ARDU) as h:
-        assert "ATC_ANGLE_BOOST = 0 but ardupilot_angle_boost = true" in h.node.fcu.params.blocked
-        assert "compensated never" in h.node.fcu.params.blocked
+        assert "ATC_ANGLE_BOOST = 0 but ardupilot_angle_boost = true" in _params(h).blocked
+        assert "compensated never" in _params(h).blocked
     with lockstep_bridge(cfg, params={"GUID_OPTIONS": 8.0, "ATC_ANGLE_BOOST": 1.0}, **ARDU) as h:
-        assert h.node.fcu.params.blocked == "" and not h.node.fcu.mapper.tilt_compensation
+        assert _params(h).blocked == "" and not h.node.fcu.mapper.tilt_compensation
     off = _with_setpoint(ardupilot_thrust="thrust", ardupilot_angle_boost=False)
     with lockstep_bridge(off, params={"GUID_OPTIONS": 8.0}, **ARDU) as h:   # no ATC_ANGLE_BOOST: config taken
         h.run_for(4.0)
-        assert h.node.fcu.params.blocked == "" and h.node.fcu.mapper.tilt_compensation
-        assert "ATC_ANGLE_BOOST" in h.node.fcu.params.failed
+        assert _params(h).blocked == "" and h.node.fcu.mapper.tilt_compensation
+        assert "ATC_ANGLE_BOOST" in _params(h).failed

@@ -15,7 +15,8 @@ class Sent:
     runs; this only records)."""
 
     def __init__(self, stack: Any, bridge: Any) -> None:
-        self.stack, self.items = stack, []
+        self.stack = stack
+        self.items: list[tuple[int, Any]] = []
         real = bridge.link.send_attitude_target
 
         def send(sp: Any, now_ns: int) -> bool:

@@ -73,9 +73,9 @@ def test_hover_learner_converges_to_the_true_scale_and_stays_bounded():
     assert low.scale == 1.0 and low.updates == 0
     other = HoverLearner(cfg)
     other.commanded(0, None)                                                     # not the MPC's: skipped
-    _ = [other.on_estimate(StateEstimate(stamp_ns=k * 20 * MS, position_ned_m=(0.0, 0.0, -1.0),
-                                         velocity_ned_mps=(0.0, 0.0, 0.05 * k), covariance=[0.0] * 36))
-         for k in range(1, 20)]
+    for k in range(1, 20):
+        other.on_estimate(StateEstimate(stamp_ns=k * 20 * MS, position_ned_m=(0.0, 0.0, -1.0),
+                                        velocity_ned_mps=(0.0, 0.0, 0.05 * k), covariance=[0.0] * 36))
     assert other.updates == 0
 
 
@@ -86,14 +86,16 @@ def _height(sim: Any) -> float:
 def test_hover_thrust_is_learned_in_flight_against_the_sim_and_reported():
     true_hover = Simulator(options=SimOptions(personality="px4", camera_enabled=False)).autopilot.hover_thrust
     cfg = lockstep_config(stale_after_s=5.0)                      # the "parameter" 6 % high, from the config
-    cfg = msgspec.structs.replace(cfg, setpoint=SetpointConfig(hover_learn_gain_per_s=0.5, hover_thrust=true_hover * 1.06,
-                                                               hover_thrust_from_autopilot=False))
+    sp = SetpointConfig(hover_learn_gain_per_s=0.5, hover_thrust=true_hover * 1.06, hover_thrust_from_autopilot=False)
+    cfg = msgspec.structs.replace(cfg, setpoint=sp)
     with lockstep_sim_bridge("px4", cfg) as (stack, sim, bridge):
         status: list[VehicleStatus] = []
         stack.tap(VehicleStatus, status.append)
         assert bridge.fcu.mapper.hover_thrust == pytest.approx(true_hover * 1.06)
         stack.bus.declare_alive("mpc")
-        assert stack.command("bridge", "offboard").ok and stack.command("bridge", "arm").ok
+        for verb in ("offboard", "arm"):
+            r = stack.command("bridge", verb)
+            assert r is not None and r.ok, r
         pub, est = stack.bus.publisher(AttitudeSetpoint), stack.bus.publisher(StateEstimate)
         for k in range(1, 25 * 50):                                              # 25 s at 50 Hz
             truth = sim.truth()
