@@ -59,6 +59,7 @@ class PeerAutopilot:
                                                source_component=1)
         self.autopilot, self.ack_result, self.custom_mode = autopilot, ack_result, custom_mode
         self.armed = False
+        self.cut = False          # the link is cut: nothing sent, everything received dropped
         self.received: list[tuple[int, Any]] = []
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -80,14 +81,14 @@ class PeerAutopilot:
     def _run(self) -> None:
         next_hb = 0.0
         while not self._stop.is_set():
-            if time.monotonic() >= next_hb:
+            if time.monotonic() >= next_hb and not self.cut:
                 next_hb = time.monotonic() + 0.2
                 base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
                     mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
                 self.send(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_HEXAROTOR, self.autopilot, base,
                                                             self.custom_mode, mavlink.MAV_STATE_STANDBY, 3))
             m = self.conn.recv_match(blocking=True, timeout=0.005)
-            if m is None:
+            if m is None or self.cut:
                 continue
             now = time.monotonic_ns()
             with self._lock:
@@ -97,6 +98,8 @@ class PeerAutopilot:
                     self.armed = m.param1 > 0.5
                 elif m.command == mavlink.MAV_CMD_NAV_LAND and self.ack_result == 0:   # PX4: AUTO.LAND
                     self.custom_mode = px4_custom_mode(*PX4_MODES["AUTO.LAND"])
+                elif m.command == mavlink.MAV_CMD_DO_SET_MODE and self.ack_result == 0:  # PX4 main, sub
+                    self.custom_mode = px4_custom_mode(int(m.param2), int(m.param3))
                 self.send(mavlink.MAVLink_command_ack_message(m.command, self.ack_result, 0, 0, 0, 0))
 
     def messages(self, kind: str) -> list[tuple[int, Any]]:
