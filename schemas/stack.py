@@ -67,6 +67,10 @@ class StackConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     "lockstep" (every node in one process on an in-process bus, served by a deterministic
     executor on a stepped clock: services/runtime/lockstep.py).
     health_period_s: period of Health messages [s].
+    record: record every key of the vehicle with every flight (services/recorder: a node
+    of a lockstep stack; ``contractflight up`` starts ``contractflight record`` with it).
+    record_dir: directory of those recordings, relative to the working directory; each
+    run creates a new ``<vehicle>-<UTC time>-<n>.mcap`` there (docs/recording.md).
     """
 
     vehicle: VehicleName = "v1"
@@ -74,6 +78,8 @@ class StackConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     health_period_s: Annotated[float, Meta(gt=0.0)] = 1.0
     zenoh: ZenohConfig = msgspec.field(default_factory=ZenohConfig)
     services: list[ServiceSpec] = []
+    record: bool = False
+    record_dir: str = "recordings"
 
     def service(self, name: str) -> ServiceSpec:
         for spec in self.services:

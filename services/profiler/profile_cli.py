@@ -18,7 +18,7 @@ from services.profiler.synth_flight import SynthFlightConfig, record_synthetic_f
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="contractflight profile", description=__doc__)
-    p.add_argument("datasets", nargs="*", help="data set files (.cfrec) from `contractflight record`")
+    p.add_argument("datasets", nargs="*", help="data set files (.mcap recordings, e.g. from `contractflight record`)")
     p.add_argument("--synthetic", type=int, default=0, metavar="N",
                    help="generate N random synthetic sim flights (renderer + smooth trajectories) first")
     p.add_argument("--sitl", type=int, default=0, metavar="N",
@@ -41,12 +41,12 @@ _KINDS_NOTE = (" (synth-*: kinematic synthetic flights, services/profiler/synth_
 
 
 def _record(args: argparse.Namespace, n: int, kind: str, record: Callable[[Path, int], int]) -> list[Path]:
-    """Generate n flights ``<kind>-<seed>.cfrec`` in the workdir with record(path, seed)."""
+    """Generate n flights ``<kind>-<seed>.mcap`` in the workdir with record(path, seed)."""
     work = Path(args.workdir)
     work.mkdir(parents=True, exist_ok=True)
     paths = []
     for k in range(n):
-        path = work / f"{kind}-{args.seed + k}.cfrec"
+        path = work / f"{kind}-{args.seed + k}.mcap"
         print(f"recording {kind} flight {k + 1}/{n} -> {path}", file=sys.stderr, flush=True)
         print(f"  {record(path, args.seed + k)} frames", file=sys.stderr)
         paths.append(path)

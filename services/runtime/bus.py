@@ -16,7 +16,7 @@ import zenoh
 
 from schemas.codec import Codec, DecodeError, codec_for
 from schemas.messages import Message
-from schemas.topics import QoS, Topic, topic_for
+from schemas.topics import QoS, Topic, match_key, topic_for
 from services.runtime.liveliness import LivelinessWatcher, declare_alive
 from services.runtime.ratelog import RateLimitedLog
 from services.runtime.stats import Stats, TopicCounter
@@ -128,7 +128,7 @@ class Bus:
         self.vehicle = vehicle
         self.stats = stats or Stats()
         self.shm_provider = _make_shm_provider() if shm else None
-        self._entities: list[Publisher | Subscription] = []
+        self._entities: list[Any] = []   # Publisher, Subscription, a tap's subscriber
 
     def publisher(self, what: type | str | Topic, service: str = "") -> Publisher:
         p = Publisher(self, topic_for(what), service)
@@ -140,6 +140,29 @@ class Bus:
         s = Subscription(self, topic_for(what), sink, service, key)
         self._entities.append(s)
         return s
+
+    def tap_all(self, sink: Callable[[str, Any], None], pattern: str = "") -> Any:
+        """``sink(key, msg)`` on a Zenoh thread for every message of a registered topic of this
+        vehicle (or on ``pattern``), decoded with its topic's codec (as LocalBus.tap_all)."""
+        pattern = pattern or f"cf/{self.vehicle}/**"
+        counter = self.stats.counter(pattern, "in")
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            key = str(sample.key_expr)
+            parsed = match_key(key)
+            if parsed is None:
+                return
+            msg = decode_counted(codec_for(parsed[1].type), counter, sample.payload.to_bytes(), key)
+            if msg is not None:
+                try:
+                    sink(key, msg)
+                except Exception as e:  # a sink must never kill the Zenoh thread
+                    counter.drops += 1
+                    _ratelog.error(pattern + "/sink", "tap on %s failed: %r", pattern, e)
+
+        sub = self.session.declare_subscriber(pattern, on_sample)
+        self._entities.append(sub)
+        return sub
 
     def declare_alive(self, service: str) -> zenoh.LivelinessToken:
         """This node's token ``cf/<vehicle>/alive/<service>`` (``.undeclare()`` at shutdown)."""

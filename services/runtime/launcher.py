@@ -90,6 +90,10 @@ class Launcher:
     def __init__(self, stack: StackConfig, stack_path: Path, grace_s: float = 3.0) -> None:
         self.stack, self.grace_s = stack, grace_s
         self.children = [Child(s, service_argv(s, stack_path)) for s in stack.services if s.enabled]
+        if stack.record:   # after the router, before the services: it records from their start
+            at = sum(c.spec.command == "router" for c in self.children)
+            rec = ServiceSpec(name="record", command="record", restart=True)
+            self.children.insert(at, Child(rec, service_argv(rec, stack_path)))
         self.stop = threading.Event()
 
     def start_all(self) -> None:

@@ -62,6 +62,9 @@ class LockstepStack:
                 continue
             r = resolve_service(spec, self.path, args.get(spec.name), configs.get(spec.name))
             self.nodes[spec.name] = r.node_cls(self.stack, r.config, r.args, clock=self.clock)
+        if self.stack.record:   # the recorder first: it sees what the others publish in setup
+            from services.recorder.node import recorder_for
+            self.nodes = {"record": recorder_for(self.stack, self.clock), **self.nodes}
         self._started: list[Node] = []
         self._cmd_pubs: dict[str, Any] = {}
         self._request_id = 0

@@ -18,6 +18,7 @@ NODE_CLASSES: dict[str, str] = {
     "fusion": "services.fusion.node:FusionNode",
     "mpc": "services.mpc.node:MpcNode",
     "camera": "services.camera.node:CameraNode",
+    "record": "services.recorder.node:RecorderNode",
 }
 
 #: CLI words before a node's own options (``contractflight mpc run --config ...``)

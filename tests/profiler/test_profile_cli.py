@@ -32,12 +32,12 @@ def test_profile_cli_on_a_sim_data_set_writes_a_loadable_profile_and_plots(tmp_p
     profile = load_profile(out)
     assert [m.knobs.n_corners for m in sorted(profile.modes, key=lambda m: m.knobs.n_corners)] == [20, 80, 200]
     assert profile.measurement.power_source == "cpu_time_x_watts"
-    assert "synth-100.cfrec, sitl-100.cfrec" in profile.measurement.dataset
+    assert "synth-100.mcap, sitl-100.mcap" in profile.measurement.dataset
     assert all(0 < m.delta_s < profile.frame_period_s and m.epsilon_m > 0 and m.energy_per_frame_j > 0
                for m in profile.modes)
     assert "cost model" in profile.assumptions
     # delta = p90 of the modelled compute times of the recorded flights (first frames skipped)
-    flights = [load_flight(tmp_path / "ds" / name) for name in ("synth-100.cfrec", "sitl-100.cfrec")]
+    flights = [load_flight(tmp_path / "ds" / name) for name in ("synth-100.mcap", "sitl-100.mcap")]
     modes = [VoMode(mode_id=i, knobs=k, deadline_s=cfg.run_deadline_s) for i, k in enumerate(cfg.knobs)]
     runs = [run_modes_interleaved(f, modes, cfg.vo, cfg.vo.cost_model) for f in flights]
     for i, knobs in enumerate(cfg.knobs):

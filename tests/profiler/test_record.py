@@ -1,4 +1,4 @@
-"""`contractflight record` (services/profiler/record_cli.py): in lockstep, every message the
+"""`contractflight record` (services/recorder/node.py) as the profiler's data set recorder: in lockstep, every message the
 bus carries is written and flight_replay reads the flight back exactly; as a real process
 on a real Zenoh session, what reaches it is written whole and the file closes on SIGTERM.
 (Frames are best-effort on Zenoh: a loaded machine may drop some, so the process test
@@ -16,7 +16,7 @@ from schemas.stack import StackConfig
 from schemas.topics import topic_for
 from services.profiler.dataset import read_records
 from services.profiler.flight_replay import load_flight
-from services.profiler.record_cli import RecordConfig, RecordNode
+from services.recorder.node import RecordConfig, RecorderNode
 from services.runtime.lockstep import LockstepStack
 from services.sim.camera_render import CameraRenderConfig, GroundCamera
 from tests.bus_probe import BusProbe, wait_running
@@ -51,10 +51,10 @@ def _encoded(topic: str, msg) -> bytes:
 
 
 def test_record_node_in_lockstep_writes_every_message_and_flight_replay_reads_it_back(tmp_path):
-    out_file = tmp_path / "rec.cfrec"
+    out_file = tmp_path / "rec.mcap"
     camera = _camera()
     stack = LockstepStack(StackConfig(vehicle="lrec", clock="lockstep"))
-    stack.add("record", RecordNode(stack.stack, RecordConfig(out=str(out_file), topics=list(TOPICS)),
+    stack.add("record", RecorderNode(stack.stack, RecordConfig(out=str(out_file), topics=list(TOPICS)),
                                    clock=stack.clock))
     flight = _flight(camera, 1_000_000_000)
     with stack:
@@ -85,12 +85,13 @@ def _received(h: Message) -> dict[str, int]:
 def test_record_process_writes_what_reaches_it_and_closes_the_file_on_sigterm(tmp_path: Path):
     import time
 
-    out_file = tmp_path / "rec.cfrec"
+    out_file = tmp_path / "rec.mcap"
     flight = _flight(_camera(), time.monotonic_ns())
     with BusProbe("vrec") as probe:
         health = probe.health("record")
         pubs = {t: probe.publisher(t) for t in TOPICS}
-        proc = spawn("record", "--out", str(out_file), "--vehicle", "vrec", "--connect", probe.endpoint)
+        proc = spawn("record", "--out", str(out_file), *(a for t in TOPICS for a in ("--topic", t)),
+                     "--vehicle", "vrec", "--connect", probe.endpoint)
         try:
             wait_running(health, proc)
             n_health = len(health.messages())

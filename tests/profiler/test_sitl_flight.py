@@ -23,7 +23,7 @@ pytestmark = pytest.mark.slow  # a closed-loop lockstep flight is recorded first
 
 @pytest.fixture(scope="module")
 def sitl_path(tmp_path_factory):
-    path = tmp_path_factory.mktemp("sitl") / "sitl-3.cfrec"
+    path = tmp_path_factory.mktemp("sitl") / "sitl-3.mcap"
     n = record_sitl_flight(path, SitlFlightConfig(duration_s=6.0), seed=3)
     assert n > 100
     return path
