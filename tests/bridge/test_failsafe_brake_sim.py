@@ -21,7 +21,8 @@ def _height(sim: Any) -> float:
 def _drift_after_failsafe(brake_gain_per_s: float) -> tuple[float, float, float]:
     """(speed at the failsafe, horizontal speed 2 s later, distance flown in those 2 s) [m/s, m/s, m]."""
     cfg = lockstep_config(critical_services=["mpc"], stale_after_s=5.0, safe_mode_after_s=5.0)
-    cfg = msgspec.structs.replace(cfg, failsafe=msgspec.structs.replace(cfg.failsafe, brake_gain_per_s=brake_gain_per_s))
+    fs = msgspec.structs.replace(cfg.failsafe, brake_gain_per_s=brake_gain_per_s)
+    cfg = msgspec.structs.replace(cfg, failsafe=fs)
     with lockstep_sim_bridge("px4", cfg) as (stack, sim, bridge):
         token = stack.bus.declare_alive("mpc")
         for verb in ("offboard", "arm"):
