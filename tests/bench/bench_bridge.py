@@ -27,6 +27,7 @@ from schemas.messages import AttitudeSetpoint, VehicleStatus
 from schemas.stack import ZenohConfig
 from schemas.topics import key_for
 from services.runtime.bus import Bus
+from services.runtime.liveliness import declare_alive
 from services.runtime.session import open_session
 from tests.bench.machine import describe
 from tests.bridge.harness import PeerAutopilot, free_udp_port, wait_until
@@ -77,8 +78,12 @@ def bridge_run(lead_ns: int) -> tuple[np.ndarray, np.ndarray, int]:
         with running("bridge", "--config", "deploy/bridge.toml", "--url", f"udpin:127.0.0.1:{port}",
                      "--connect", ep, "--vehicle", "bench"):
             wait_until(lambda: status and status[-1].autopilot == "px4", 20)
+            token = declare_alive(session, "bench", "mpc")  # flying: armed in OFFBOARD with a live producer,
+            peer.fly()                                      # else the bridge streams idle only
+            wait_until(lambda: status[-1].armed and status[-1].offboard, 20)
             time.sleep(0.5)
             sent = _drive(pub.put, N, lead_ns)
+            token.undeclare()
             got = _arrivals(peer, N)
             late = max((st.late_setpoints for st in status), default=0)
         bus.close()
