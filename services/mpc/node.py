@@ -43,6 +43,7 @@ class MpcNode(Node):
         self.last_frame = -1
         self._gap_timer = False
         self._last_estimate_ns: int | None = None   # stack time the last frame estimate came
+        self._gap_seq = -1                            # frame_seq of the last no-estimate setpoint
         self.pub_sp = self.publisher(AttitudeSetpoint)
         self.pub_contract = self.publisher(Contract)
         self.pub_status = self.publisher(ControllerStatus)
@@ -109,9 +110,11 @@ class MpcNode(Node):
         gap_ns = GAP_FRAMES * int(round(self.profile.frame_period_s * 1e9))
         if self.phases.phase != TAKEOFF or (last is not None and now_ns - last < gap_ns):
             return
-        self.last_frame += 1   # this frame's estimate did not come: its setpoint is this one
+        # frame_seq after every setpoint sent (the bridge admits increasing ones only), without
+        # claiming the estimator's frames: its estimates, when they resume, are flown as they come
+        self._gap_seq = max(self.last_frame, self._gap_seq) + 1
         u = self.phases.no_estimate_u()
-        self._send(no_estimate_setpoint(self.profile, u, now_ns, self.last_frame, self.mode_k), u)
+        self._send(no_estimate_setpoint(self.profile, u, now_ns, self._gap_seq, self.mode_k), u)
 
 
 def main(argv: list[str]) -> int:

@@ -18,7 +18,7 @@ import tomli_w
 
 from schemas import StateEstimate
 from schemas.messages import AttitudeSetpoint, Contract, ControllerStatus, Health
-from schemas.stack import ZenohConfig
+from schemas.stack import ServiceSpec, StackConfig, ZenohConfig
 from services.mpc.phases import (
     BLIND_CLIMB_MPS2,
     DEFAULT_TAKEOFF_S,
@@ -32,6 +32,7 @@ from services.mpc.phases import (
 from services.runtime.bus import Bus
 from services.runtime.cmd_cmd import send_command
 from services.runtime.liveliness import LivelinessWatcher
+from services.runtime.lockstep import LockstepStack
 from services.runtime.session import open_session
 from tests.mpc.conftest import PROFILE
 from tests.procs import free_endpoint, spawn, stop
@@ -223,3 +224,35 @@ def test_a_takeoff_without_any_estimate_is_a_level_blind_climb(profile):
     sp = no_estimate_setpoint(profile, ph.no_estimate_u(), 1_500_000_000, 30, mode.id)
     assert sp.apply_at_ns == 1_500_000_000 + round(mode.delta_s * 1e9) and sp.mode_id == mode.id
     assert sp.frame_seq == 30 and sp.thrust_accel_mps2 == 0.0
+
+
+def test_in_lockstep_a_take_off_without_estimates_climbs_blind_and_flies_them_when_they_come(tmp_path, robust,
+                                                                                             config):
+    """The MpcNode alone on a LockstepStack: after `takeoff` with no estimate, a level blind
+    climb every frame period once 2 periods passed without one, with increasing frame_seq
+    (the bridge admits no other); estimates that then come (whatever their frame_seq, the
+    estimator's own count) are flown by the MPC, none ignored."""
+    cfg = msgspec.structs.replace(config, trajectory=str(_config_file(tmp_path, config).with_name("hover.toml")),
+                                  profile_path=str(Path(PROFILE).resolve()))
+    stack = StackConfig(vehicle=VEHICLE, clock="lockstep", services=[ServiceSpec(name="mpc", command="mpc",
+                                                                                 args=["run"])])
+    sps: list[AttitudeSetpoint] = []
+    statuses: list[ControllerStatus] = []
+    with LockstepStack(stack, configs={"mpc": cfg}) as ls:
+        ls.tap(AttitudeSetpoint, sps.append)
+        ls.tap(ControllerStatus, statuses.append)
+        pub = ls.bus.publisher(StateEstimate)
+        assert ls.command("mpc", "takeoff", value=2.0).ok
+        ls.run_for(0.5)
+        blind = list(sps)
+        assert len(blind) >= 7 and all(sp.roll_rad == sp.pitch_rad == 0.0 for sp in blind)
+        assert all(sp.thrust_accel_mps2 == BLIND_CLIMB_MPS2 for sp in blind)
+        assert [sp.frame_seq for sp in blind] == list(range(len(blind)))
+        t0 = ls.now_ns()
+        for i, k in enumerate(range(2, 12)):  # the estimator's frames 2.. (fewer than the blind setpoints)
+            ls.run_until(t0 + i * PERIOD_NS)
+            pub.put(_estimate(k, t0 + i * PERIOD_NS, 3, position=(0.0, 0.0, -0.2)))
+        ls.run_for(0.01)
+    flown = [s for s in statuses if TAKEOFF_FLAG in s.flags]
+    assert [s.frame_seq for s in flown] == list(range(2, 12))  # every estimate flown
+    assert all(sp.thrust_accel_mps2 != BLIND_CLIMB_MPS2 for sp in sps[len(blind):] if sp.frame_seq >= 2)
