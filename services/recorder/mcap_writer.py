@@ -69,12 +69,13 @@ class RecordingWriter:
         self._writer = Writer(stream, chunk_size=chunk_bytes,
                               compression=CompressionType.ZSTD if compression == "zstd" else CompressionType.NONE)
         self.chunks_synced = 0
+        self.count = 0
+        self.durable = 0        # messages on the disk (written in whole chunks and fsync'd)
         self._writer.start(profile=PROFILE, library="contractflight")
         self._sync()
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self.foxglove, self.images = foxglove, images
-        self.count = 0
         self._static_done = False
         self.closed = False
 
@@ -137,6 +138,7 @@ class RecordingWriter:
         self._f.flush()
         os.fsync(self._f.fileno())
         self.chunks_synced += 1
+        self.durable = self.count
 
     def close(self) -> None:
         """Write the summary (indexes, statistics) and close the file."""
