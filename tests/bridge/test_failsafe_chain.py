@@ -12,6 +12,7 @@ import pytest
 
 from bridge.brake import Brake
 from bridge.config import FailsafeConfig
+from bridge.failsafe import LEVEL_HOVER, NONE, REQUEST_SAFE_MODE, Failsafe, FcuFacts
 from bridge.link import mavlink
 from schemas.frames import from_euler
 from schemas.messages import QUALITY_LOST, StateEstimate
@@ -135,3 +136,24 @@ def test_brake_core_bounds():
     assert b.tilt(0, 501 * MS, 0.0) == (0.0, 0.0)                     # the estimate was too old at the start
     b.on_estimate(_estimate(-MS, (0.0, 0.0)))                         # older than the last: ignored
     assert b.tilt(0, 0, 0.0)[1] == pytest.approx(0.1)
+
+
+def test_failsafe_core_link_loss_only_when_armed_and_its_reset():
+    def facts(connected: bool, armed: bool, mode: str = "OFFBOARD") -> FcuFacts:
+        return FcuFacts(connected=connected, armed=armed, mode=mode, personality="px4")
+
+    disarmed = Failsafe(FailsafeConfig(critical_services=[]))
+    assert disarmed.update(0, facts(True, False)) == NONE
+    assert disarmed.update(MS, facts(False, False)) == NONE             # a disarmed vehicle's link: no failsafe
+    fs = Failsafe(FailsafeConfig(critical_services=[], safe_mode_after_s=0.5, safe_mode_retry_s=1.0))
+    assert fs.update(0, facts(True, True)) == NONE
+    assert fs.update(10 * MS, facts(False, True)) == LEVEL_HOVER and fs.reason == "link_lost"
+    assert fs.update(510 * MS, facts(False, True)) == REQUEST_SAFE_MODE  # asked for into the cut
+    assert fs.update(530 * MS, facts(False, True)) == LEVEL_HOVER       # one outstanding at a time
+    ok, text = fs.reset()
+    assert not ok and text == "refused: the autopilot link still lost (use argument 'force')"
+    fs.on_safe_mode_answer(False, "no COMMAND_ACK after 3 tries")
+    assert fs.update(3500 * MS, facts(False, True)) == LEVEL_HOVER      # the answer's tick: retry from here
+    assert fs.update(4500 * MS, facts(False, True)) == REQUEST_SAFE_MODE
+    assert fs.update(4520 * MS, facts(True, True, "AUTO.LAND")) == LEVEL_HOVER and fs.safe_mode_reported
+    assert fs.reset() == (True, "failsafe link_lost cleared") and not fs.active
