@@ -135,9 +135,10 @@ def test_ground_station_messages_reach_the_autopilot_only_as_the_rules_allow():
             assert wait_until(lambda: h.node.link.gcs.transport.locked, 10)
             peer.armed = True                                              # the stack flies
             assert wait_until(lambda: h.node.fcu.ap.armed, 10)
-            send_all()
-            assert wait_until(lambda: received("PARAM_REQUEST_READ"), 10)
-            time.sleep(0.3)
+            n_hb = len(received("HEARTBEAT"))
+            send_all()                                                     # in order, the HEARTBEAT last:
+            assert wait_until(lambda: len(received("HEARTBEAT")) > n_hb, 10)   # all before it were handled
+            assert received("PARAM_REQUEST_READ")
             assert [m.command for m in received("COMMAND_LONG")] == [mavlink.MAV_CMD_REQUEST_MESSAGE]
             assert not received("SET_ATTITUDE_TARGET") and not received("PARAM_SET")
             assert not received("RC_CHANNELS_OVERRIDE") and received("HEARTBEAT")
