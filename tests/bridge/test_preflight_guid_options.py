@@ -2,7 +2,8 @@
 ArduPilot's GUID_OPTIONS is read at every connection and must match the configured thrust
 semantics; on a mismatch the bridge streams nothing, refuses arm and offboard and says why
 (fcu/status.message, the health flag), and never writes GUID_OPTIONS unless told to.
-ATC_ANGLE_BOOST must match ardupilot_angle_boost when the autopilot has it."""
+ATC_ANGLE_BOOST must match ardupilot_angle_boost when the autopilot has it. The same refusal
+over a real TCP socket against the sim's ArduPilot (no wall-clock speed asserted)."""
 from __future__ import annotations
 
 from typing import Any
@@ -11,6 +12,7 @@ import msgspec
 
 from bridge.config import BridgeConfig, SetpointConfig
 from bridge.link import mavlink
+from tests.bridge.harness import bridge_config, running_bridge, running_sim, wait_until
 from tests.bridge.lockstep_harness import lockstep_bridge, lockstep_config, lockstep_sim_bridge
 
 ARDU = dict(autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, mode="STABILIZE")
@@ -87,3 +89,14 @@ def test_angle_boost_must_match_when_the_autopilot_has_it():
         h.run_for(4.0)
         assert _params(h).blocked == "" and h.node.fcu.mapper.tilt_compensation
         assert "ATC_ANGLE_BOOST" in _params(h).failed
+
+
+def test_the_refusal_over_tcp_against_the_ardupilot_sim():
+    with running_sim("ardupilot") as (sim, ep, url):                   # GUID_OPTIONS 0: climb rate
+        cfg = bridge_config(url)
+        cfg = msgspec.structs.replace(cfg, setpoint=SetpointConfig(ardupilot_thrust="thrust"))
+        with running_bridge(cfg) as h:
+            assert wait_until(lambda: "GUID_OPTIONS = 0" in h.last_status().message, 15)
+            r = h.command("offboard", timeout_s=10)
+            assert r is not None and not r.ok and "set GUID_OPTIONS bit 3 (8) on the autopilot" in r.message
+            assert sim.autopilot.accepted_setpoints == 0 and sim.autopilot.params["GUID_OPTIONS"] == 0.0
