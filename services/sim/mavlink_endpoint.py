@@ -10,9 +10,14 @@ PARAM_REQUEST_READ / PARAM_SET, TIMESYNC (tc1 = 0 requests get tc1 = our time in
 REQUEST_DATA_STREAM (ArduPilot only). Telemetry streams are per peer
 (mavlink_streams.StreamSchedule), rates from mavlink_telemetry.DEFAULT_RATES_HZ until
 SET_MESSAGE_INTERVAL changes them.
-Signing (MAVLink 2): with a key every outgoing message is signed and incoming unsigned
-or badly signed messages are dropped (only RADIO_STATUS may come unsigned), counted in
-``rejected_unsigned``. Undecodable bytes are dropped and counted in ``bad_data``.
+Signing (MAVLink 2): with a key (from ``signing_key_file``, never a command line) every
+outgoing message is signed and incoming unsigned or badly signed messages are dropped (only
+RADIO_STATUS may come unsigned), counted in ``rejected_unsigned``; the check is
+schemas.mavlink_protocol.SignatureCheck (signature first, then the per-stream timestamp
+window), so forged frames carrying the largest timestamp cannot lock the real peer out.
+A UDP link locks to the first peer whose message passes (PX4's mavlink module on UDP);
+datagrams from any other address are dropped, counted in ``foreign_dropped``.
+Undecodable bytes are dropped and counted in ``bad_data``.
 """
 from __future__ import annotations
 
@@ -31,6 +36,7 @@ from schemas.mavlink_protocol import (
     TYPEMASK_BODY_YAW_RATE_IGNORE,
     TYPEMASK_THROTTLE_IGNORE,
     TYPEMASK_THRUST_BODY_SET,
+    enable_signing,
     signing_key,
 )
 from services.runtime.ratelog import RateLimitedLog
@@ -42,20 +48,21 @@ log = logging.getLogger(__name__)
 _rlog = RateLimitedLog(log, 1.0)
 
 FORCE_DISARM_MAGIC = 21196
-SIGNING_EPOCH_S = 1420070400  # MAVLink 2 signing timestamps: 10 us units since 2015-01-01
 MAX_PACKETS_PER_POLL = 500
 _RATE_IGNORE = (TYPEMASK_BODY_ROLL_RATE_IGNORE, TYPEMASK_BODY_PITCH_RATE_IGNORE, TYPEMASK_BODY_YAW_RATE_IGNORE)
 _RATE_BITS = _RATE_IGNORE[0] | _RATE_IGNORE[1] | _RATE_IGNORE[2]
 
 
 class EndpointConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
-    """system_id / component_id of the autopilot. signing_key: 64 hex chars (32 bytes) or
-    any passphrase (SHA-256 of it, as MAVProxy's ``signing setup`` does); "" = unsigned.
-    signing_link_id: our link id in signatures."""
+    """system_id / component_id of the autopilot. signing_key_file: file holding the key as
+    64 hex chars (32 bytes) or any passphrase (SHA-256 of it, as MAVProxy's ``signing setup``
+    does); signing_key: the same text inline in a config file (never on a command line);
+    both "" = unsigned. signing_link_id: our link id in signatures."""
 
     system_id: int = 1
     component_id: int = 1
     signing_key: str = ""
+    signing_key_file: str = ""
     signing_link_id: int = 0
 
 
@@ -67,11 +74,12 @@ class MavlinkEndpoint:
         self.sim = sim
         self.links = links
         self.cfg = cfg or EndpointConfig()
-        self._key = signing_key(self.cfg.signing_key) if self.cfg.signing_key else None
+        self._key = _key_of(self.cfg)
         self.received = 0
         self.bad_data = 0
         self.rejected_unsigned = 0
         self.ignored = 0
+        self.foreign_dropped = 0         # UDP datagrams from an address other than the locked peer's
         self.handler_errors = 0          # messages whose handler raised (the node raises a health flag)
         self.thrust_body_unreadable = 0
         self._handlers = {
@@ -88,10 +96,7 @@ class MavlinkEndpoint:
             p = mav.MAVLink(None, srcSystem=self.cfg.system_id, srcComponent=self.cfg.component_id)
             p.robust_parsing = True
             if self._key is not None:
-                p.signing.secret_key = self._key
-                p.signing.link_id = self.cfg.signing_link_id
-                p.signing.sign_outgoing = True
-                p.signing.timestamp = int((time.time() - SIGNING_EPOCH_S) * 1e5)
+                enable_signing(p, self._key, self.cfg.signing_link_id, time.time())
                 p.signing.allow_unsigned_callback = lambda _m, msg_id: msg_id == mav.MAVLINK_MSG_ID_RADIO_STATUS
             peer.parser = p
             peer.state = StreamSchedule(tel.DEFAULT_RATES_HZ, self.sim.now_ns)
@@ -118,6 +123,10 @@ class MavlinkEndpoint:
     def handle_bytes(self, link, peer, data: bytes, addr=None) -> int:
         """Parse bytes that came from ``peer`` on ``link`` and handle every message in them, at
         sim.now_ns (the pushed path of in-process links; poll() uses it too). Returns messages."""
+        if addr is not None and not link.accepts(peer, addr):
+            self.foreign_dropped += 1
+            _rlog.warning("foreign", "MAVLink from %s dropped: the link is locked to %s", addr, peer.address)
+            return 0
         parser = self._parser(peer)
         if link.kind in ("udp", "inproc"):   # each datagram / pipe send holds whole messages
             _start_datagram(parser)
@@ -129,7 +138,7 @@ class MavlinkEndpoint:
             _rlog.warning("parse", "undecodable MAVLink bytes dropped: %s", e)
             return 0
         self.rejected_unsigned += parser.signing.reject_count + parser.signing.badsig_count - before
-        if addr is not None and addr != peer.address and any(m.get_type() != "BAD_DATA" for m in msgs):
+        if addr is not None and any(m.get_type() != "BAD_DATA" for m in msgs):
             link.adopt(peer, addr)
         for msg in msgs:
             self._dispatch(link, peer, msg)
@@ -357,6 +366,13 @@ class MavlinkEndpoint:
     def _on_timesync(self, m, lp) -> None:
         if m.tc1 == 0:
             self._reply(lp, mav.MAVLink_timesync_message(self.sim.now_ns, m.ts1))
+
+
+def _key_of(cfg: EndpointConfig) -> bytes | None:
+    """The signing key of the config (its file, else its inline text), None = unsigned."""
+    if cfg.signing_key_file:
+        return signing_key(path=cfg.signing_key_file)
+    return signing_key(cfg.signing_key) if cfg.signing_key else None
 
 
 def _start_datagram(parser: mav.MAVLink) -> None:

@@ -4,8 +4,10 @@ stacks. No MAVLink here: each peer's bytes go to its own parser.
 
 - ``UdpLink(local_port, remote)``: bound to 127.0.0.1:local_port (0 = ephemeral); sends to
   ``remote`` (PX4 SITL: from 18570 to the GCS on 14550, from 14580 to the offboard API on
-  14540) until a valid MAVLink message arrives from elsewhere, then answers that sender
-  (PX4 learns the remote port; junk from a stranger does not steal the link).
+  14540) until the first valid (with signing: validly signed) MAVLink message arrives, then
+  answers that sender only and drops every other address (PX4's mavlink module on UDP locks
+  to its first client; junk or a second sender does not steal the link). Bound without
+  SO_REUSEADDR, so no other process can bind the same port and take the datagrams.
 - ``TcpServerLink(port)``: listens on host:port (ArduPilot SITL: 5760) and serves every
   connected client; a client that hangs up or errors is dropped.
 
@@ -59,10 +61,10 @@ class UdpLink:
     def __init__(self, local_port: int = 0, remote: tuple[str, int] | None = None,
                  host: str = "127.0.0.1") -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.sock.bind((host, local_port))
         self.sock.setblocking(False)
         self.peer = Peer(remote)
+        self.locked = False
         self.errors = 0
 
     @property
@@ -88,9 +90,14 @@ class UdpLink:
                 return out
             out.append((self.peer, data, addr))
 
+    def accepts(self, peer: Peer, addr) -> bool:
+        """Whether a datagram from addr is for the endpoint: anyone before the lock, then the peer."""
+        return not self.locked or addr == peer.address
+
     def adopt(self, peer: Peer, addr) -> None:
-        """Answer addr from now on (it sent a valid MAVLink message)."""
-        peer.address = addr
+        """Lock to addr if not locked yet (it sent a valid MAVLink message) and answer it only."""
+        if not self.locked:
+            peer.address, self.locked = addr, True
 
     def send(self, peer: Peer, data: bytes) -> None:
         try:
@@ -157,6 +164,10 @@ class TcpServerLink:
         if peer is not None:
             log.info("tcp client %s:%d left", *peer.address)
 
+    def accepts(self, peer: Peer, addr) -> bool:
+        """A TCP peer is its connection: everything on it is its own."""
+        return True
+
     def adopt(self, peer: Peer, addr) -> None:
         """TCP peers are their connection; nothing to learn."""
 
@@ -210,6 +221,10 @@ class InprocLink:
         out = [(self.peer, data, None) for data in self._inbox]
         self._inbox.clear()
         return out
+
+    def accepts(self, peer: Peer, addr) -> bool:
+        """The pipe has one fixed peer."""
+        return True
 
     def adopt(self, peer: Peer, addr) -> None:
         """The pipe has one fixed peer; nothing to learn."""

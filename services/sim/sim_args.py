@@ -40,8 +40,9 @@ def add_sim_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--tcp-port", type=int, metavar="PORT", help="TCP server port (5760; 0 = ephemeral)")
     g.add_argument("--mavlink", action="append", metavar="URL",
                    help="in-process MAVLink link inproc:NAME (repeatable; lockstep stacks): replaces the ports")
-    g.add_argument("--signing-key", metavar="KEY",
-                   help="MAVLink 2 signing key: 64 hex chars or a passphrase; unsigned input is then ignored")
+    g.add_argument("--signing-key-file", metavar="FILE",
+                   help="file holding the MAVLink 2 signing key (64 hex chars or a passphrase; shared with "
+                        "the bridge); unsigned input is then ignored. Never the key itself on a command line")
 
 
 def apply_sim_arguments(cfg: SimConfig, args: argparse.Namespace) -> SimConfig:
@@ -80,6 +81,6 @@ def apply_sim_arguments(cfg: SimConfig, args: argparse.Namespace) -> SimConfig:
     if get("mavlink"):
         links = rep(links, urls=list(args.mavlink))
     cfg = rep(cfg, links=links)
-    if get("signing_key"):
-        cfg = rep(cfg, mavlink=rep(cfg.mavlink, signing_key=args.signing_key))
+    if get("signing_key_file"):
+        cfg = rep(cfg, mavlink=rep(cfg.mavlink, signing_key_file=args.signing_key_file))
     return msgspec.convert(msgspec.to_builtins(cfg), SimConfig)  # re-validate the overrides

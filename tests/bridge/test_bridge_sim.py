@@ -119,13 +119,13 @@ def test_lockstep_signed_sim_accepts_the_signed_bridge_and_ignores_an_unsigned_o
     key_file.write_text(KEY + "\n")
     cfg = lockstep_config()
     signed = msgspec.structs.replace(cfg, link=msgspec.structs.replace(cfg.link, signing_key_file=str(key_file)))
-    with lockstep_sim_bridge("px4", signed, sim_args=("--signing-key", KEY)) as (stack, sim, bridge):
+    with lockstep_sim_bridge("px4", signed, sim_args=("--signing-key-file", str(key_file))) as (stack, sim, bridge):
         assert bridge.fcu.personality == "px4"
         assert _command(stack, "offboard").ok                           # streams (idle) first: signed, accepted
         assert sim.autopilot.accepted_setpoints >= 10
         assert _command(stack, "arm").ok and sim.autopilot.armed
         assert _endpoint(stack).rejected_unsigned == 0
-    with lockstep_sim_bridge("px4", cfg, sim_args=("--signing-key", KEY)) as (stack, sim, bridge):
+    with lockstep_sim_bridge("px4", cfg, sim_args=("--signing-key-file", str(key_file))) as (stack, sim, bridge):
         assert not _command(stack, "offboard").ok                       # never answered: unsigned
         assert _endpoint(stack).rejected_unsigned >= 10
         assert sim.autopilot.accepted_setpoints == 0
