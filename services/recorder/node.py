@@ -10,6 +10,7 @@ chunk is cut and fsync'd every ``flush_period_s``; a kill -9 loses at most that 
 from __future__ import annotations
 
 import argparse
+import logging
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -21,6 +22,8 @@ from schemas.stack import StackConfig
 from services.recorder.mcap_writer import DEFAULT_CHUNK_BYTES, RecordingWriter, create_file, new_recording_path
 from services.runtime.local_network import key_matches
 from services.runtime.node import Node, run_node
+
+log = logging.getLogger(__name__)
 
 #: messages waiting for the recorder's worker before the oldest is dropped (and counted)
 QUEUE = 8192
@@ -84,7 +87,8 @@ class RecorderNode(Node):
         path, stream = (Path(out), create_file(out)) if out else new_recording_path(out_dir, self.vehicle)
         self.path = path
         self.writer = RecordingWriter(stream, path, cfg.chunk_bytes, cfg.foxglove, images)
-        self.writer.metadata("stack", stack_metadata(self.stack))
+        for name, data in stack_metadata(self.stack, getattr(a, "stack", None)).items():
+            self.writer.metadata(name, data)
         taps, self._keep = tap_patterns(self.vehicle, topics)
         push = self.input_queue(self._on_message, maxlen=QUEUE, on_drop=self._dropped)
         for pattern in taps:
@@ -110,15 +114,26 @@ class RecorderNode(Node):
         self.log.info("wrote %d messages to %s", self.writer.count, self.path)
 
 
-def stack_metadata(stack: StackConfig) -> dict[str, str]:
-    """The stack a recording was made on, as MCAP metadata (strings)."""
-    return {"vehicle": stack.vehicle, "clock": stack.clock,
-            "stack": msgspec.json.encode(stack).decode()}
+def stack_metadata(stack: StackConfig, stack_file: str | Path | None) -> dict[str, dict[str, str]]:
+    """MCAP metadata records of the stack a recording was made on: ``stack`` (vehicle, clock,
+    the stack as JSON, its file) and ``config/<service>`` (each service's config file and
+    its TOML text, e.g. the MPC's reference and cost for the report)."""
+    out = {"stack": {"vehicle": stack.vehicle, "clock": stack.clock, "stack": msgspec.json.encode(stack).decode(),
+                     "stack_file": str(Path(stack_file).resolve()) if stack_file else ""}}
+    for spec in stack.services:
+        if spec.config and stack_file:
+            path = (Path(stack_file).parent / spec.config).resolve()
+            try:
+                out[f"config/{spec.name}"] = {"path": str(path), "command": spec.command, "toml": path.read_text()}
+            except OSError as e:
+                log.warning("config of %s not recorded: %s", spec.name, e)
+    return out
 
 
-def recorder_for(stack: StackConfig, clock: Any) -> RecorderNode:
+def recorder_for(stack: StackConfig, clock: Any, stack_file: str | Path | None = None) -> RecorderNode:
     """The recorder a ``record = true`` lockstep stack adds (every key, into record_dir)."""
-    return RecorderNode(stack, RecordConfig(out_dir=stack.record_dir), argparse.Namespace(), clock=clock)
+    return RecorderNode(stack, RecordConfig(out_dir=stack.record_dir), argparse.Namespace(stack=stack_file),
+                        clock=clock)
 
 
 def main(argv: list[str]) -> int:

@@ -64,7 +64,7 @@ class LockstepStack:
             self.nodes[spec.name] = r.node_cls(self.stack, r.config, r.args, clock=self.clock)
         if self.stack.record:   # the recorder first: it sees what the others publish in setup
             from services.recorder.node import recorder_for
-            self.nodes = {"record": recorder_for(self.stack, self.clock), **self.nodes}
+            self.nodes = {"record": recorder_for(self.stack, self.clock, self.path), **self.nodes}
         self._started: list[Node] = []
         self._cmd_pubs: dict[str, Any] = {}
         self._request_id = 0
