@@ -28,6 +28,11 @@ class ZenohConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     ZENOH_CONFIG environment variable). shm: enable shared memory transport.
     low_latency: Zenoh's low-latency unicast transport (about 20 % lower round trip
     here) at the price of its QoS priorities; every session of a network must agree.
+    tls_dir: directory made by ``contractflight keys`` (relative to the working
+    directory): every tls/ endpoint then uses mutual TLS with the CA there and this
+    process's own certificate ``<identity>-cert.pem`` (a node: its service name; ``cmd``:
+    operator; other tools: gcs), so the router's access control knows who it is. "" =
+    no certificates (tls/ endpoints then fail; a SITL stack on loopback uses tcp/).
     """
 
     mode: Literal["peer", "client", "router"] = "peer"
@@ -37,6 +42,12 @@ class ZenohConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     config_file: str = ""
     shm: bool = True
     low_latency: bool = False
+    tls_dir: str = ""
+
+
+#: commands the launcher restarts when a stack entry does not say (DESIGN.md §4: without the
+#: router no operator command arrives; without the bridge the autopilot flies the last setpoint)
+RESTART_BY_DEFAULT = frozenset({"router", "bridge"})
 
 
 class ServiceSpec(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
@@ -45,7 +56,9 @@ class ServiceSpec(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     name: service name (liveliness token, health topic). command: the
     ``contractflight`` subcommand that runs it. config: path of the service's own
     TOML config (relative to the stack file). args: extra command-line arguments.
-    restart: restart it when it dies (the launcher). critical: the bridge fails safe
+    restart: restart it when it dies (the launcher, with back-off from restart_backoff_s
+    doubling to 20x that); unset: the router and the bridge restart, the others do not
+    (RESTART_BY_DEFAULT). critical: the bridge fails safe
     when its liveliness token goes. cpus: CPU ids the process may run on (empty: any);
     putting the latency-critical chain on one core avoids cross-core wake-ups.
     """
@@ -55,9 +68,14 @@ class ServiceSpec(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     config: str = ""
     args: list[str] = []
     enabled: bool = True
-    restart: bool = False
+    restart: bool | None = None
+    restart_backoff_s: Annotated[float, Meta(gt=0.0)] = 0.5
     critical: bool = False
     cpus: list[Annotated[int, Meta(ge=0)]] = []
+
+    def restarts(self) -> bool:
+        """Whether the launcher restarts this service when it dies."""
+        return self.command in RESTART_BY_DEFAULT if self.restart is None else self.restart
 
 
 class StackConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):

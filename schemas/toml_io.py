@@ -22,6 +22,12 @@ def read_toml(path: str | Path, error: type[ValueError], what: str = "file") -> 
         return tomllib.loads(path.read_text())
     except FileNotFoundError:
         raise error(f"{path}: no such {what}") from None
+    except IsADirectoryError:
+        raise error(f"{path}: is a directory, not a {what}") from None
+    except UnicodeDecodeError as e:
+        raise error(f"{path}: not a text (UTF-8) {what}: byte {e.start}: {e.reason}") from None
+    except OSError as e:
+        raise error(f"{path}: cannot read the {what}: {e.strerror or e}") from None
     except tomllib.TOMLDecodeError as e:
         raise error(f"{path}: not valid TOML: {e}") from None
 

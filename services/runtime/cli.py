@@ -16,6 +16,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("services.runtime.demo", "set-up check and demo flight; prints the result"),
     "up": ("services.runtime.launcher", "start a stack's services (--stack FILE) and supervise them"),
     "router": ("services.runtime.router_cmd", "run a Zenoh router in-process (stands in for zenohd)"),
+    "keys": ("services.runtime.keys_cmd", "make a vehicle's CA, TLS certificates and MAVLink signing key"),
     "echo": ("services.runtime.echo_cmd", "print live messages of a topic, decoded (like ros2 topic echo)"),
     "status": ("services.runtime.status_cmd", "live table of every node's health and liveliness"),
     "cmd": ("services.runtime.cmd_cmd", "send a command to a service (e.g. `cmd bridge arm`) and print the reply"),
@@ -79,7 +80,15 @@ def main(argv: list[str] | None = None) -> int:
     except ModuleNotFoundError as e:
         print(f"contractflight {name}: cannot load {module_name}: {e}", file=sys.stderr)
         return 2
-    return int(module.main(rest) or 0)
+    try:
+        return int(module.main(rest) or 0)
+    except KeyboardInterrupt:
+        return 130
+    except Exception as e:   # the last resort: one line, never a traceback (CF_LOG=DEBUG has it)
+        log = logging.getLogger(f"cf.{name}")
+        log.error("contractflight %s failed: %s: %s", name, type(e).__name__, e,
+                  exc_info=log.isEnabledFor(logging.DEBUG))
+        return 1
 
 
 if __name__ == "__main__":

@@ -1,18 +1,31 @@
 """`contractflight cmd SERVICE VERB [ARGUMENT]`: send a Command to a running service and
 print its CommandReply (e.g. ``cmd bridge arm``, ``cmd bridge offboard``, ``cmd bridge
-land``, ``cmd mpc ping``, ``cmd fusion shutdown``). Exit 0 when the service answers ok,
-1 when it refuses, 3 when no answer came within --timeout."""
+land``, ``cmd mpc ping``, ``cmd fusion shutdown``). The command is resent every second
+until its reply comes, and the bus is reconnected to while the router restarts, all within
+--timeout. Sent as the ``operator`` TLS identity. Exit 0 when the service answers ok, 1 when
+it refuses, 2 on a bad stack or zenoh configuration, 3 when no answer came within --timeout."""
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import sys
 import threading
 import time
 
+import zenoh
+
 from schemas.messages import Command, CommandReply
 from services.runtime.bus import Bus
-from services.runtime.node_cli import add_common_arguments, session_or_exit, stack_or_exit
+from services.runtime.node_cli import add_common_arguments, stack_or_exit
+from services.runtime.session import SessionConfigError, build_config
+
+log = logging.getLogger(__name__)
+
+#: the TLS identity of operator commands (only it may send cmd/* on a companion stack)
+OPERATOR = "operator"
+#: pause between attempts to reach an unreachable bus [s]
+OPEN_RETRY_S = 0.5
 
 
 def send_command(bus: Bus, service: str, verb: str, argument: str = "", value: float = 0.0,
@@ -41,6 +54,23 @@ def send_command(bus: Bus, service: str, verb: str, argument: str = "", value: f
     return got[0] if got else None
 
 
+def open_with_retry(stack_zenoh, deadline: float) -> zenoh.Session | None:
+    """A session as the operator, retried until ``deadline`` while the router cannot be
+    reached (a client's open fails then; the launcher is restarting it). A configuration
+    fault is not retried (SessionConfigError)."""
+    conf = build_config(stack_zenoh, OPERATOR)
+    while True:
+        try:
+            return zenoh.open(conf)
+        except Exception as e:
+            if time.monotonic() + OPEN_RETRY_S > deadline:
+                log.error("cannot reach the bus (%s, connect=%s): %s", stack_zenoh.mode,
+                          stack_zenoh.connect, e)
+                return None
+            log.warning("bus not reachable yet, retrying in %.1f s: %s", OPEN_RETRY_S, e)
+            time.sleep(OPEN_RETRY_S)
+
+
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="contractflight cmd", description=__doc__.splitlines()[0])
     p.add_argument("service", help="target service (bridge, mpc, fusion, vo, sim, ...)")
@@ -51,11 +81,20 @@ def main(argv: list[str]) -> int:
     add_common_arguments(p)
     args = p.parse_args(argv)
     stack = stack_or_exit(args)
-    with session_or_exit(stack.zenoh) as session:
-        bus = Bus(session, stack.vehicle)
-        time.sleep(0.3)  # let the reply subscription propagate
-        reply = send_command(bus, args.service, args.verb, args.argument, args.value, args.timeout)
-        bus.close()
+    deadline = time.monotonic() + args.timeout
+    try:
+        session = open_with_retry(stack.zenoh, deadline)
+    except SessionConfigError as e:
+        log.error("%s", e)
+        return 2
+    reply = None
+    if session is not None:
+        with session:
+            bus = Bus(session, stack.vehicle, shm=False)
+            time.sleep(0.3)  # let the reply subscription propagate
+            reply = send_command(bus, args.service, args.verb, args.argument, args.value,
+                                 max(0.0, deadline - time.monotonic()))
+            bus.close()
     if reply is None:
         print(f"{args.service} {args.verb}: no reply within {args.timeout} s", file=sys.stderr)
         return 3

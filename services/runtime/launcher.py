@@ -5,7 +5,8 @@ commands, CPUs this machine has, each node's args and config file); a fault is a
 naming the file, service, field and value, exit code 2, and nothing is started. Then
 starts the services in file order (a ``router`` service first, waiting until its endpoint
 accepts connections), watches their liveliness tokens and their processes, restarts the
-ones marked ``restart = true`` when they die (with back-off), and on SIGINT/SIGTERM stops
+ones that restart (``restart = true``; unset: the router and the bridge) when they die,
+with back-off (``restart_backoff_s``, doubling), and on SIGINT/SIGTERM stops
 them in reverse order: SIGTERM, then SIGKILL after ``--grace`` seconds. A service that
 cannot be started (or a router that never opens its endpoint) stops the ones already
 started, exit code 1. A ``clock = "lockstep"`` stack runs in one process, not here.
@@ -31,8 +32,8 @@ from services.runtime.session import SessionConfigError, open_session
 
 log = logging.getLogger(__name__)
 
-#: restart back-off bounds [s]
-BACKOFF_MIN_S, BACKOFF_MAX_S = 0.5, 10.0
+#: a restarted service's back-off doubles up to this many times its restart_backoff_s
+BACKOFF_GROWTH = 20.0
 #: how long the router may take to open its endpoint [s]
 ROUTER_WAIT_S = 30.0
 
@@ -48,7 +49,7 @@ class Child:
         self.spec, self.argv = spec, argv
         self.proc: subprocess.Popen | None = None
         self.restarts = 0
-        self.backoff_s = BACKOFF_MIN_S
+        self.backoff_s = spec.restart_backoff_s
         self.next_start = 0.0
 
     def start(self) -> None:
@@ -63,17 +64,16 @@ class Child:
 
 def service_argv(spec: ServiceSpec, stack_path: Path) -> list[str]:
     """The command line of one service of the stack."""
-    argv = [sys.executable, "-m", "services.runtime.cli", spec.command, *spec.args]
+    argv = [sys.executable, "-m", "services.runtime.cli", spec.command, *spec.args, "--stack", str(stack_path)]
     if spec.command != "router":
-        argv += ["--stack", str(stack_path)]
         if spec.config:
             argv += ["--config", str((stack_path.parent / spec.config).resolve())]
     return argv
 
 
 def wait_for_endpoint(endpoint: str, timeout_s: float) -> bool:
-    """True once a tcp/HOST:PORT endpoint accepts a connection."""
-    if not endpoint.startswith("tcp/"):
+    """True once a tcp/ or tls/HOST:PORT endpoint accepts a (TCP) connection."""
+    if not endpoint.startswith(("tcp/", "tls/")):
         return True
     host, _, port = endpoint[4:].rpartition(":")
     deadline = time.monotonic() + timeout_s
@@ -109,6 +109,8 @@ class Launcher:
                     raise StartError(f"router did not open {endpoint} within {ROUTER_WAIT_S:g} s")
 
     def run(self) -> int:
+        """Start, supervise until stopped, stop. Exit code 0 after a stop, 1 when a start
+        or the launcher's own session failed (what was started is stopped)."""
         try:
             self.start_all()
         except StartError as e:
@@ -116,12 +118,13 @@ class Launcher:
             self.shutdown()
             return 1
         try:
-            with open_session(self.stack.zenoh) as session:
+            with open_session(self.stack.zenoh) as session:   # the read-only identity
                 watcher = LivelinessWatcher(session, self.stack.vehicle)
                 self._supervise()
                 watcher.close()
         except SessionConfigError as e:
-            log.error("%s", e)
+            log.error("%s; stopping the stack", e)
+            return 1
         finally:
             self.shutdown()
         return 0
@@ -133,7 +136,7 @@ class Launcher:
                 if child.alive() or child.proc is None:
                     continue
                 rc = child.proc.returncode
-                if not child.spec.restart:
+                if not child.spec.restarts():
                     if child.next_start == 0.0:
                         log.error("%s exited with code %s (not restarted)", child.spec.name, rc)
                         child.next_start = float("inf")
@@ -142,7 +145,7 @@ class Launcher:
                     log.warning("%s exited with code %s; restarting in %.1f s", child.spec.name, rc,
                                 child.backoff_s)
                     child.next_start = now + child.backoff_s
-                    child.backoff_s = min(child.backoff_s * 2, BACKOFF_MAX_S)
+                    child.backoff_s = min(child.backoff_s * 2, BACKOFF_GROWTH * child.spec.restart_backoff_s)
                 elif now >= child.next_start:
                     child.restarts += 1
                     child.next_start = 0.0
@@ -162,6 +165,14 @@ class Launcher:
                 log.warning("%s ignored SIGTERM for %.1f s: killing it", child.spec.name, self.grace_s)
                 child.proc.kill()
                 child.proc.wait()
+
+
+def warn_if_unauthenticated(stack: StackConfig, path: str) -> None:
+    """One WARNING line for a stack whose bus takes anyone (no TLS directory, no ZENOH_CONFIG)."""
+    if not stack.zenoh.tls_dir and not os.environ.get("ZENOH_CONFIG"):
+        log.warning("stack %s: the bus is NOT authenticated (no zenoh.tls_dir): any process of this "
+                    "host may publish setpoints and commands; for SITL on loopback only, never a vehicle "
+                    "(deploy/stacks/companion-*.toml, `contractflight keys`)", path)
 
 
 def _router_endpoint(spec: ServiceSpec) -> str:
@@ -195,6 +206,7 @@ def main(argv: list[str]) -> int:
             log.error("stack %s has no service %s", args.stack, ", ".join(sorted(unknown)))
             return 2
         stack.services = [s for s in stack.services if s.name in args.only]
+    warn_if_unauthenticated(stack, args.stack)
     launcher = Launcher(stack, resolve(args.stack).resolve(), args.grace)
     install_signal_handlers(launcher.stop.set)
     return launcher.run()

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 import msgspec
 
 from schemas.stack import StackConfig, StackError, ZenohConfig, load_stack, load_toml_struct
-from services.runtime.session import SessionConfigError, open_session
+from services.runtime.session import DEFAULT_IDENTITY, SessionConfigError, open_session
 
 if TYPE_CHECKING:
     from services.runtime.node import Node
@@ -58,10 +58,11 @@ def stack_or_exit(args: argparse.Namespace) -> StackConfig:
         raise SystemExit(2) from None
 
 
-def session_or_exit(cfg: ZenohConfig):
-    """``open_session`` for command-line tools: a bad zenoh config logs and exits 2."""
+def session_or_exit(cfg: ZenohConfig, identity: str = DEFAULT_IDENTITY):
+    """``open_session`` (as ``identity``: its TLS certificate) for command-line tools: a bad
+    zenoh config logs and exits 2."""
     try:
-        return open_session(cfg)
+        return open_session(cfg, identity)
     except SessionConfigError as e:
         logging.getLogger("cf.cli").error("%s", e)
         raise SystemExit(2) from None
@@ -110,8 +111,12 @@ def run_node(node_cls: type[Node], argv: list[str], prog: str | None = None) -> 
     install_signal_handlers(node.stop)
     node.log.info("starting %s on vehicle %s (%s, connect=%s, listen=%s)", node.service,
                   stack.vehicle, stack.zenoh.mode, stack.zenoh.connect, stack.zenoh.listen)
-    rc = node.run()
-    node.log.info("%s stopped", node.service)
+    try:
+        rc = node.run()
+    except SessionConfigError as e:
+        log.error("%s", e)
+        return 2
+    node.log.info("%s stopped (exit code %d)", node.service, rc)
     return rc
 
 

@@ -5,6 +5,7 @@ ticks in a process), call ``setup``, declare the liveliness token, publish Healt
 the end tear down and release everything in reverse."""
 from __future__ import annotations
 
+import logging
 from typing import TYPE_CHECKING, Any
 
 from schemas.messages import ClockTick
@@ -19,24 +20,39 @@ if TYPE_CHECKING:
 
 #: time spent serving already-queued messages after a stop request [s]
 DRAIN_ON_STOP_S = 0.3
+#: exit code of a node process whose setup() failed
+SETUP_FAILED = 1
 
 
 def run_process(node: Node) -> int:
-    """As a process: open the session, set up, serve until stopped, tear down, close."""
+    """As a process: open the session, set up, serve until stopped, tear down, close.
+    Returns the exit code: 0 after a stop, 1 when ``setup`` failed (logged as one clear
+    error line naming the service; the traceback only at CF_LOG=DEBUG)."""
     from services.runtime.bus import Bus
     from services.runtime.session import open_session
 
     zcfg = node.stack.zenoh
-    with open_session(zcfg) as session:
+    with open_session(zcfg, node.service) as session:
         bus = Bus(session, node.vehicle, node.stats, shm=zcfg.shm)
         driver = ThreadDriver(node.clock, node._callback_failed, node.health, node.stop_event)
         try:
-            _start(node, bus, driver)
+            try:
+                _start(node, bus, driver)
+            except Exception as e:
+                node.log.error("%s cannot start: %s", node.service, describe_error(e),
+                               exc_info=node.log.isEnabledFor(logging.DEBUG))
+                return SETUP_FAILED
             driver.serve()
             driver.drain(DRAIN_ON_STOP_S)
         finally:
             finish(node)
     return 0
+
+
+def describe_error(e: BaseException) -> str:
+    """One line for an error: the project's own errors say it all; others get their type."""
+    text = str(e) or repr(e)
+    return text if isinstance(e, (ValueError, OSError, RuntimeError)) else f"{type(e).__name__}: {text}"
 
 
 def start_lockstep(node: Node, network: Any, executor: Any) -> None:
@@ -55,6 +71,7 @@ def _start(node: Node, bus: Any, driver: Any) -> None:
     node.bus, node._driver = bus, driver
     _declare_runtime_topics(node)
     node.setup()
+    node._set_up = True   # teardown() only for a node whose setup() completed
     # alive only once every input is subscribed: whoever waits for the token may publish to us
     node._token = bus.declare_alive(node.service)
     node.health.state = "running"
@@ -62,12 +79,14 @@ def _start(node: Node, bus: Any, driver: Any) -> None:
 
 
 def finish(node: Node) -> None:
-    """Tear down, close the node's watchers, undeclare its token, close its bus."""
+    """Tear down (only what setup made: nothing when setup raised), close the node's
+    watchers, undeclare its token, close its bus."""
     if node.bus is None:  # never started
         return
     node.health.state = "stopping"
     try:
-        node.teardown()
+        if getattr(node, "_set_up", False):
+            node.teardown()
     finally:
         for w in node._watchers:
             w.close()

@@ -2,15 +2,24 @@
 
 Precedence: a file named by the ZENOH_CONFIG environment variable is used as it is
 (an operator's override wins over everything); otherwise ``config_file`` of the stack
-(if any) is the base and the stack's mode / listen / connect / scouting / shm settings
-are applied on top. Multicast scouting is off unless asked for: on one host peers
+(if any) is the base and the stack's mode / listen / connect / scouting / shm / TLS
+settings are applied on top. Multicast scouting is off unless asked for: on one host peers
 find each other through explicit endpoints (or a router and gossip).
+
+Nothing listens beyond loopback unless the stack says so: a peer without ``listen``
+listens on tcp/127.0.0.1 (a port the OS picks), a client nowhere. Zenoh's own default,
+tcp/[::]:0, is every interface: each service reachable from any network, past the router
+and its TLS / access control; and on a host with loopback only, such a peer advertises no
+locator at all (Zenoh leaves loopback out when it expands [::]), so the peers that found
+each other through the router's gossip could not connect, and no data flowed
+(`selfcheck --via router` failed there).
 """
 from __future__ import annotations
 
 import json
 import logging
 import os
+from pathlib import Path
 
 import zenoh
 
@@ -19,13 +28,43 @@ from schemas.stack import ZenohConfig
 
 log = logging.getLogger(__name__)
 
+#: where a peer listens unless its stack says otherwise: loopback, on a port the OS picks
+PEER_LISTEN_DEFAULT = ("tcp/127.0.0.1:0",)
+#: the identity of a tool without one of its own (read-only in the router's access control)
+DEFAULT_IDENTITY = "gcs"
+_TLS = "transport/link/tls/"
+
 
 class SessionConfigError(ValueError):
     """The Zenoh configuration cannot be built (names the setting)."""
 
 
-def build_config(cfg: ZenohConfig) -> zenoh.Config:
-    """zenoh.Config for ``cfg``, honouring ZENOH_CONFIG (see module doc)."""
+def default_listen(mode: str) -> list[str]:
+    """Loopback for a peer, nothing for a client (see module doc); a router is always told."""
+    return list(PEER_LISTEN_DEFAULT) if mode == "peer" else []
+
+
+def tls_settings(cfg: ZenohConfig, identity: str) -> dict[str, object]:
+    """Mutual TLS from ``cfg.tls_dir`` (services/runtime/keys_cmd.py's layout): the CA,
+    and ``identity``'s key and certificate, for listening (a router) or connecting."""
+    if not cfg.tls_dir:
+        return {}
+    d = Path(cfg.tls_dir).expanduser().resolve()
+    side = "listen" if cfg.mode == "router" else "connect"
+    files = {"root_ca_certificate": d / "ca.pem", f"{side}_private_key": d / f"{identity}-key.pem",
+             f"{side}_certificate": d / f"{identity}-cert.pem"}
+    for what, path in files.items():
+        if not path.is_file():
+            raise SessionConfigError(f"zenoh.tls_dir={cfg.tls_dir}: no {path.name} for identity "
+                                     f"{identity!r} ({what}; make them with `contractflight keys`)")
+    settings: dict[str, object] = {_TLS + k: str(v) for k, v in files.items()}
+    settings[_TLS + "enable_mtls"] = True
+    settings[_TLS + "verify_name_on_connect"] = True
+    return settings
+
+
+def build_config(cfg: ZenohConfig, identity: str = DEFAULT_IDENTITY) -> zenoh.Config:
+    """zenoh.Config for ``cfg`` as ``identity``, honouring ZENOH_CONFIG (see module doc)."""
     env_file = os.environ.get("ZENOH_CONFIG", "")
     if env_file:
         try:
@@ -45,10 +84,11 @@ def build_config(cfg: ZenohConfig) -> zenoh.Config:
     if cfg.low_latency:
         settings["transport/unicast/lowlatency"] = True
         settings["transport/unicast/qos/enabled"] = False
-    if cfg.listen:
-        settings["listen/endpoints"] = list(cfg.listen)
+    if cfg.listen or not cfg.config_file:
+        settings["listen/endpoints"] = list(cfg.listen) or default_listen(cfg.mode)
     if cfg.connect:
         settings["connect/endpoints"] = list(cfg.connect)
+    settings.update(tls_settings(cfg, identity))
     for key, value in settings.items():
         try:
             conf.insert_json5(key, json.dumps(value))
@@ -57,10 +97,11 @@ def build_config(cfg: ZenohConfig) -> zenoh.Config:
     return conf
 
 
-def open_session(cfg: ZenohConfig) -> zenoh.Session:
-    """Open a session. The caller must close it (``with`` or ``.close()``): an unclosed
-    zenoh-python 1.x session keeps the process from exiting."""
-    conf = build_config(cfg)
+def open_session(cfg: ZenohConfig, identity: str = DEFAULT_IDENTITY) -> zenoh.Session:
+    """Open a session as ``identity`` (its certificate when the stack has ``tls_dir``).
+    The caller must close it (``with`` or ``.close()``): an unclosed zenoh-python 1.x
+    session keeps the process from exiting."""
+    conf = build_config(cfg, identity)
     try:
         return zenoh.open(conf)
     except Exception as e:

@@ -5,6 +5,7 @@ import argparse
 
 import msgspec
 
+from schemas.toml_io import describe
 from services.sim.config import SimConfig
 
 
@@ -83,4 +84,8 @@ def apply_sim_arguments(cfg: SimConfig, args: argparse.Namespace) -> SimConfig:
     cfg = rep(cfg, links=links)
     if get("signing_key_file"):
         cfg = rep(cfg, mavlink=rep(cfg.mavlink, signing_key_file=args.signing_key_file))
-    return msgspec.convert(msgspec.to_builtins(cfg), SimConfig)  # re-validate the overrides
+    data = msgspec.to_builtins(cfg)
+    try:
+        return msgspec.convert(data, SimConfig)  # re-validate the overrides
+    except msgspec.ValidationError as e:    # names the field and value (speed = -5.0: ...)
+        raise ValueError(f"sim command line: {describe(str(e), data)}") from None
