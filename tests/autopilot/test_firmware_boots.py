@@ -68,10 +68,11 @@ def free_px4_instance() -> int:
 
 
 def free_ardupilot_instance() -> int:
-    """-I N moves ArduPilot SITL's ports by 10 N: SERIAL0..2 on TCP 5760/5762/5763, sim I/O on UDP 5501-5503."""
+    """-I N moves ArduPilot SITL's ports by 10 N: SERIAL0..2 on TCP 5760/5762/5763, sim I/O on
+    UDP 5501-5503, IRLock on UDP 9005 (its console: "Using Irlock at port : 9065" for -I6)."""
     for n in INSTANCES:
         tcp = [5760 + 10 * n + k for k in (0, 2, 3)]
-        udp = [5501 + 10 * n + k for k in (0, 1, 2)]
+        udp = [5501 + 10 * n + k for k in (0, 1, 2)] + [9005 + 10 * n]
         if all(port_free(socket.SOCK_STREAM, p) for p in tcp) and all(port_free(socket.SOCK_DGRAM, p) for p in udp):
             return n
     pytest.fail(f"no free ArduPilot instance in {list(INSTANCES)} (TCP 5760+10N or UDP 5501+10N taken)")
@@ -209,6 +210,7 @@ def test_arducopter_hexa_boots_and_reports_hover_thrust(ardupilot_sitl_bin: Path
             assert p.param_value == pytest.approx(expected, rel=1e-6)
 
             rc = stop(proc)
-            assert rc is not None, f"ArduCopter ignored SIGTERM for {STOP_TIMEOUT_S} s:\n{console_tail(tmp_path)}"
+            # ArduCopter SITL keeps SIGTERM's default action: it ends by the signal, with no exit code.
+            assert rc == -signal.SIGTERM, f"ArduCopter on SIGTERM: rc {rc} (None: killed):\n{console_tail(tmp_path)}"
         finally:
             conn.close()
