@@ -131,7 +131,8 @@ def summarise(flight: RecordedFlight, out_dir: Path | None, mpc_config: str | No
     if flight.setpoints:
         s.setpoints = setpoint_timing(flight.setpoints, flight.recorder.fcu)
         if out_dir is not None:
-            s.figures.append(str(plot_setpoint_timing(flight.setpoints, out_dir / f"{Path(info.path).stem}-setpoints.png")))
+            path = out_dir / f"{Path(info.path).stem}-setpoints.png"
+            s.figures.append(str(plot_setpoint_timing(flight.setpoints, path)))
     cfg = flight.mpc_config(mpc_config)
     if cfg is None:
         s.notes.append("no MPC config recorded (give --mpc-config): no reference, no flight figure")

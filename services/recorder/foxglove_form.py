@@ -12,12 +12,12 @@ Foxglove's 3D panel expects as the display frame), related by one static transfo
 """
 from __future__ import annotations
 
-import functools
 import math
 
 import msgspec
 
 from schemas import messages as m
+from services.recorder.json_form import inline_root
 
 _ENC = msgspec.json.Encoder()
 
@@ -86,14 +86,16 @@ def schema_name(struct: type) -> str:
     return f"foxglove.{struct.__name__}"
 
 
-@functools.cache
 def json_schema(struct: type) -> bytes:
-    """JSON Schema of a well-known type's JSON form (its root object inlined)."""
-    from services.recorder.json_form import inline_root
+    """JSON Schema of a well-known type's JSON form (its root object inlined; made once)."""
+    if struct not in _SCHEMAS:
+        schema = inline_root(msgspec.json.schema(struct))
+        schema["title"] = schema_name(struct)
+        _SCHEMAS[struct] = _ENC.encode(schema)
+    return _SCHEMAS[struct]
 
-    schema = inline_root(msgspec.json.schema(struct))
-    schema["title"] = schema_name(struct)
-    return _ENC.encode(schema)
+
+_SCHEMAS: dict[type, bytes] = {}
 
 
 def time_of(stamp_ns: int) -> Time:

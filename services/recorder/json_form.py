@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import Annotated, Any, Union, get_args, get_origin
+import operator
+from typing import Annotated, Any, Union, get_args, get_origin  # noqa: UP035 (Union: get_origin's value)
 
 import msgspec
 
@@ -43,14 +44,14 @@ def _nullable_floats(tp: Any) -> Any:
             return tuple[_nullable_floats(args[0]), ...]  # type: ignore[misc]
         return tuple[tuple(_nullable_floats(a) for a in args)]  # type: ignore[misc]
     if origin is Union:
-        return Union[tuple(_nullable_floats(a) for a in args)]
+        return functools.reduce(operator.or_, (_nullable_floats(a) for a in args))
     return tp
 
 
 @functools.cache
-def object_type(struct: type) -> type:
+def object_type(struct: Any) -> Any:
     """The keyword (JSON object) form of an array_like Struct: same names, types, defaults."""
-    fields = []
+    fields: list[tuple[Any, ...]] = []
     for f in msgspec.structs.fields(struct):
         tp = _nullable_floats(f.type)
         if f.default is not msgspec.NODEFAULT:
@@ -63,14 +64,15 @@ def object_type(struct: type) -> type:
                              forbid_unknown_fields=False)
 
 
-@functools.cache
 def json_schema(struct: type) -> bytes:
-    """The channel schema of a message type: JSON Schema of its object form, titled with
-    its name and docstring."""
-    schema = msgspec.json.schema(object_type(struct))
-    schema = inline_root(schema)
-    schema.setdefault("title", SCHEMA_PREFIX + struct.__name__)
-    return _ENC.encode(schema)
+    """The channel schema of a message type: JSON Schema of its object form (made once)."""
+    schema = _SCHEMAS.get(struct)
+    if schema is None:
+        schema = _SCHEMAS[struct] = _ENC.encode(inline_root(msgspec.json.schema(object_type(struct))))
+    return schema
+
+
+_SCHEMAS: dict[type, bytes] = {}
 
 
 def inline_root(schema: dict) -> dict:
@@ -105,5 +107,5 @@ def decode(struct: type, data: bytes | memoryview) -> Any:
     """The message of type ``struct`` from its JSON form (null -> NaN; the bus's Structs
     have no optional fields). Raises msgspec.ValidationError / DecodeError."""
     plain = _nan_for_null(msgspec.json.decode(data))
-    obj = msgspec.convert(plain, object_type(struct))
+    obj: Any = msgspec.convert(plain, object_type(struct))
     return msgspec.convert(obj, struct, from_attributes=True)

@@ -19,10 +19,8 @@ import os
 from pathlib import Path
 from typing import IO, Any
 
-import msgspec
-
 from schemas.messages import Message
-from services.recorder import foxglove_form, json_form
+from services.recorder.channel_form import ChannelEncoder
 
 log = logging.getLogger(__name__)
 
@@ -35,11 +33,12 @@ class RecordingExists(FileExistsError):
     """The named recording file exists already (it is never overwritten)."""
 
 
-def new_recording_path(directory: str | Path, vehicle: str, now: datetime.datetime | None = None) -> tuple[Path, IO[bytes]]:
+def new_recording_path(directory: str | Path, vehicle: str,
+                       now: datetime.datetime | None = None) -> tuple[Path, IO[bytes]]:
     """Create (exclusively) a new recording file in ``directory``: (path, open binary file)."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    stamp = (now or datetime.datetime.now(datetime.timezone.utc)).strftime("%Y%m%dT%H%M%SZ")
+    stamp = (now or datetime.datetime.now(datetime.UTC)).strftime("%Y%m%dT%H%M%SZ")
     for counter in range(10_000):
         path = directory / f"{vehicle}-{stamp}-{counter:03d}.mcap"
         try:
@@ -75,8 +74,7 @@ class RecordingWriter:
         self._sync()
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
-        self.foxglove, self.images = foxglove, images
-        self._static_done = False
+        self._encoder = ChannelEncoder(foxglove, images)
         self.closed = False
 
     # ---- channels -----------------------------------------------------------------------
@@ -97,24 +95,9 @@ class RecordingWriter:
     def write(self, key: str, msg: Message, log_time_ns: int) -> None:
         """One bus message received at ``log_time_ns`` (stack clock) on ``key``; also its
         Foxglove views."""
-        t = type(msg)
-        cid = self._channel(key, json_form.SCHEMA_PREFIX + t.__name__, json_form.json_schema(t),
-                            {"type": t.__name__, "key": key})
-        self._add(cid, log_time_ns, json_form.encode(msg), msg.stamp_ns, msg.seq)
-        if self.foxglove:
-            self._write_views(key, msg, log_time_ns)
-
-    def _write_views(self, key: str, msg: Message, log_time_ns: int) -> None:
-        _, vehicle, suffix = key.split("/", 2)
-        views = foxglove_form.derived(suffix, msg, self.images)
-        if views and not self._static_done:
-            self._static_done = True
-            views = [("tf_static", foxglove_form.static_frames(msg.stamp_ns)), *views]
-        for sub, view in views:
-            vt = type(view)
-            cid = self._channel(f"foxglove/{vehicle}/{sub}", foxglove_form.schema_name(vt),
-                                foxglove_form.json_schema(vt), {"from": key})
-            self._add(cid, log_time_ns, msgspec.json.encode(view), msg.stamp_ns, msg.seq)
+        for c in self._encoder.encode(key, msg):
+            cid = self._channel(c.topic, c.schema_name, c.schema, c.metadata)
+            self._add(cid, log_time_ns, c.data, msg.stamp_ns, msg.seq)
 
     def _add(self, cid: int, log_time_ns: int, data: bytes, publish_ns: int, seq: int) -> None:
         before = self._f.tell()

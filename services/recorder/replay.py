@@ -22,7 +22,7 @@ import msgspec
 from msgspec import Meta
 
 from schemas.topics import match_key
-from services.recorder.mcap_reader import bus_messages, recording_info
+from services.recorder.mcap_reader import recording_info
 from services.runtime.local_network import key_matches
 from services.runtime.node import Node, build_parser, run_node
 

@@ -22,7 +22,8 @@ def test_report_draws_the_flight_and_prints_its_summary_as_json(recorded_flight,
     assert s.setpoints is not None and s.setpoints.count == len(setpoints)
     assert s.setpoints.late_at_recorder == 0 and s.setpoints.late_at_bridge == 0
     assert s.setpoints.interval_ms[1] > 0 and s.setpoints.lead_ms[0] > 0
-    assert s.scored_frames > 400 and s.rms_pos_m < 0.1 and sum(s.mode_fraction.values()) == 1.0
+    assert s.scored_frames > 400 and s.rms_pos_m is not None and s.rms_pos_m < 0.1
+    assert sum(s.mode_fraction.values()) == 1.0
     assert not s.truncated and s.channels["cf/v1/control/setpoint"] == len(setpoints)
     assert len(s.figures) == 2
     for f in s.figures:
