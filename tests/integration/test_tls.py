@@ -1,14 +1,14 @@
-"""The real-flight Zenoh configuration on loopback, with real processes: a
-`contractflight router` run from deploy/zenoh/router-tls.json5 (only its certificate paths
-and endpoints changed), a local node on its tcp side, and ground-station tools configured
-from deploy/zenoh/gcs-client-tls.json5 on its TLS side. Mutual TLS admits only
-certificates of our CA; access control by certificate common name lets only the ground
-station see the vehicle, and only read. Certificates are made here with the `openssl`
-command line (skipped without it)."""
+"""The companion stacks' bus on loopback, with real processes and real sessions: a
+`contractflight router` run from deploy/zenoh/router-tls.json5 (only its endpoints given
+on the command line, the certificates from the stack's zenoh.tls_dir), and Zenoh clients
+over mutual TLS, each with a certificate made by `contractflight keys`. Access control by
+certificate common name: only mpc publishes control/setpoint, only operator sends
+commands (the bridge relays to cmd/mpc), every service publishes its telemetry, a ground
+station only reads; a certificate of our CA with another name gets nothing through, and
+no certificate (or another CA's) does not connect."""
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import threading
 import time
@@ -17,70 +17,19 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from schemas.stack import ZenohConfig
+from schemas.topics import TOPICS
+from services.runtime.keys_cmd import make_keys
+from services.runtime.session import SessionConfigError, open_session
 from tests.procs import free_port, spawn, stop
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy" / "zenoh"
-TLS = "transport/link/tls/"
-GCS_CN = "gcs.contractflight"
-ROGUE_CN = "rogue.contractflight"
-VEHICLE = "selfcheck"      # the vehicle `selfcheck --role pong` reports under
-WAIT_S = 4.0               # how long each `status --once` collects [s]
+VEHICLE = "tlsv"
+SETTLE_S = 1.0       # declarations propagating through the router before the puts [s]
+PUTS = 10            # each probe is put this many times, 50 ms apart
 
 
-def _openssl(d: Path, *args: str) -> None:
-    r = subprocess.run(["openssl", *args], cwd=d, capture_output=True, text=True, timeout=30)
-    assert r.returncode == 0, f"openssl {' '.join(args)}:\n{r.stderr}"
-
-
-def _leaf(d: Path, name: str, cn: str, ext: str) -> None:
-    """P-256 key + certificate ``name-key.pem`` / ``name-cert.pem`` signed by ``ca.pem``."""
-    (d / f"{name}.ext").write_text(ext)
-    _openssl(d, "req", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes",
-             "-keyout", f"{name}-key.pem", "-out", f"{name}.csr", "-subj", f"/CN={cn}")
-    _openssl(d, "x509", "-req", "-in", f"{name}.csr", "-CA", "ca.pem", "-CAkey", "ca-key.pem",
-             "-CAcreateserial", "-days", "2", "-sha256", "-extfile", f"{name}.ext",
-             "-out", f"{name}-cert.pem")
-
-
-def make_pki(d: Path) -> None:
-    """A CA; the router's certificate (SAN 127.0.0.1 / localhost); client certificates of
-    the same CA for the ground station (CN gcs.contractflight) and a rogue (another CN)."""
-    _openssl(d, "req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes",
-             "-keyout", "ca-key.pem", "-out", "ca.pem", "-days", "2", "-sha256",
-             "-subj", "/CN=contractflight test CA", "-addext", "basicConstraints=critical,CA:TRUE",
-             "-addext", "keyUsage=critical,keyCertSign,cRLSign")
-    leaf = "basicConstraints=critical,CA:FALSE\nkeyUsage=critical,digitalSignature\n"
-    _leaf(d, "router", "router.contractflight", leaf + "extendedKeyUsage=serverAuth\n"
-          "subjectAltName=IP:127.0.0.1,DNS:localhost,DNS:router.contractflight\n")
-    for name, cn in (("gcs", GCS_CN), ("rogue", ROGUE_CN)):
-        _leaf(d, name, cn, leaf + f"extendedKeyUsage=clientAuth\nsubjectAltName=DNS:{cn}\n")
-
-
-def write_config(template: Path, out: Path, settings: dict[str, object]) -> Path:
-    """The shipped ``template`` with only ``settings`` (zenoh config path -> value)
-    replaced, written to ``out`` (zenoh validates every key on the way)."""
-    conf = zenoh.Config.from_file(str(template))
-    for key, value in settings.items():
-        conf.insert_json5(key, json.dumps(value))
-    out.write_text(str(conf))
-    return out
-
-
-def client_config(d: Path, tls_ep: str, cert: str | None) -> Path:
-    """deploy/zenoh/gcs-client-tls.json5 aimed at ``tls_ep``, presenting client
-    certificate ``cert`` ("gcs", "rogue"), or none at all (None)."""
-    settings: dict[str, object] = {"connect/endpoints": [tls_ep],
-                                   TLS + "root_ca_certificate": str(d / "ca.pem")}
-    if cert is None:
-        settings.update({TLS + "enable_mtls": False, TLS + "connect_private_key": None,
-                         TLS + "connect_certificate": None})
-    else:
-        settings.update({TLS + "connect_private_key": str(d / f"{cert}-key.pem"),
-                         TLS + "connect_certificate": str(d / f"{cert}-cert.pem")})
-    return write_config(DEPLOY / "gcs-client-tls.json5", d / f"client-{cert or 'nocert'}.json5", settings)
-
-
-def _read_until(proc: subprocess.Popen, marker: str, timeout_s: float = 15.0) -> None:
+def _read_until(proc: subprocess.Popen, marker: str, timeout_s: float = 20.0) -> None:
     seen: list[str] = []
     timer = threading.Timer(timeout_s, proc.kill)   # readline() would block past a hang
     timer.start()
@@ -95,87 +44,103 @@ def _read_until(proc: subprocess.Popen, marker: str, timeout_s: float = 15.0) ->
 
 
 @pytest.fixture(scope="module")
-def flight(tmp_path_factory):
-    """(pki dir, tls endpoint, tcp endpoint, {client: (exit code, output)}): the router and
-    the pong node running, and one `status --once` per client, run side by side."""
-    if shutil.which("openssl") is None:
-        pytest.skip("needs the openssl command line to make the test certificates")
-    d = tmp_path_factory.mktemp("pki")
-    make_pki(d)
-    tls_ep, tcp_ep = f"tls/127.0.0.1:{free_port()}", f"tcp/127.0.0.1:{free_port()}"
-    router_conf = write_config(DEPLOY / "router-tls.json5", d / "router.json5", {
-        "listen/endpoints": [tcp_ep, tls_ep],
-        TLS + "root_ca_certificate": str(d / "ca.pem"),
-        TLS + "listen_private_key": str(d / "router-key.pem"),
-        TLS + "listen_certificate": str(d / "router-cert.pem")})
-    router = spawn("router", "--vehicle", VEHICLE, env={"ZENOH_CONFIG": str(router_conf)})
-    procs = [router]
+def pki(tmp_path_factory):
+    """(tls dir, tls endpoint) with the router running from router-tls.json5."""
+    root = tmp_path_factory.mktemp("tls")
+    d = root / "keys"
+    make_keys(d, ["camera", "vo", "fusion", "mpc", "bridge", "intruder"], [], days=2)
+    stack = root / "stack.toml"
+    ep = f"tls/127.0.0.1:{free_port()}"
+    stack.write_text(f'vehicle = "{VEHICLE}"\n[zenoh]\nmode = "client"\nconnect = ["{ep}"]\n'
+                     f'tls_dir = "{d}"\nshm = false\n')
+    router = spawn("router", "--config-file", str(DEPLOY / "router-tls.json5"), "--listen", ep,
+                   "--stack", str(stack))
     try:
         _read_until(router, "router ready")
-        procs.append(spawn("selfcheck", "--role", "pong", "--connect", tcp_ep))
-        tools = {c: spawn("status", "--once", "--wait", str(WAIT_S), "--vehicle", VEHICLE,
-                          env={"ZENOH_CONFIG": str(client_config(d, tls_ep, c))})
-                 for c in ("gcs", "rogue", None)}
-        procs += tools.values()
-        results = {}
-        for c, p in tools.items():
-            out = p.communicate(timeout=60)[0]
-            results[c] = (p.returncode, out)
-        yield d, tls_ep, tcp_ep, results
+        yield d, ep
     finally:
-        for p in reversed(procs):
-            stop(p)
+        stop(router)
 
 
-def _pong_rows(out: str) -> list[str]:
-    return [line for line in out.splitlines() if line.startswith(f"{VEHICLE}-pong")]
+def _client(pki, identity: str) -> zenoh.Session:
+    d, ep = pki
+    return open_session(ZenohConfig(mode="client", connect=[ep], tls_dir=str(d), shm=False), identity)
 
 
-def test_ground_station_certificate_connects_over_tls_and_sees_the_node_alive_and_running(flight):
-    rc, out = flight[3]["gcs"]
-    rows = _pong_rows(out)
-    assert rc == 0 and rows, out
-    assert " yes " in rows[0] and "running" in rows[0], out
-
-
-def test_client_without_certificate_cannot_connect(flight):
-    rc, out = flight[3][None]
-    assert rc != 0, out
-    assert "Unable to connect" in out and not _pong_rows(out), out
-
-
-def test_certificate_of_our_ca_with_another_common_name_connects_but_receives_nothing(flight):
-    rc, out = flight[3]["rogue"]
-    assert rc == 0, out              # the TLS session opened: the CA signed it ...
-    assert not _pong_rows(out) and "(no node seen yet)" in out, out   # ... but ACL denies
-    assert _pong_rows(flight[3]["gcs"][1]), "the ground station saw the node in the same window"
-
-
-def _session(settings: dict[str, object], conf_file: Path | None = None) -> zenoh.Session:
-    conf = zenoh.Config.from_file(str(conf_file)) if conf_file else zenoh.Config()
-    for key, value in {"scouting/multicast/enabled": False, **settings}.items():
-        conf.insert_json5(key, json.dumps(value))
-    return zenoh.open(conf)
-
-
-def test_ground_station_cannot_publish_to_the_vehicle(flight):
-    d, tls_ep, tcp_ep, _ = flight
+def _reaches(pki, sender: str, suffix: str, receiver: str = "operator") -> bool:
+    """Whether ``sender``'s puts on cf/<vehicle>/<suffix> reach ``receiver`` via the router."""
     got: list[str] = []
-    local = _session({"mode": "client", "connect/endpoints": [tcp_ep]})   # all via the router
-    gcs = _session({}, client_config(d, tls_ep, "gcs"))
-    try:
-        sub = local.declare_subscriber(f"cf/{VEHICLE}/**", lambda s: got.append(str(s.key_expr)))
-        t_end = time.monotonic() + 10.0
-        while not any("/health/" in k for k in got) and time.monotonic() < t_end:
+    key = f"cf/{VEHICLE}/{suffix}"
+    with _client(pki, receiver) as rx, _client(pki, sender) as tx:
+        sub = rx.declare_subscriber(key, lambda s: got.append(str(s.key_expr)))
+        pub = tx.declare_publisher(key)
+        time.sleep(SETTLE_S)
+        for _ in range(PUTS):
+            pub.put(b"probe")
             time.sleep(0.05)
-        assert any("/health/" in k for k in got), "the local client gets the node's Health via the router"
-        probe = f"cf/{VEHICLE}/cmd/selfcheck-pong"
-        for _ in range(10):
-            gcs.put(probe, b"land")
-            time.sleep(0.1)
         time.sleep(0.5)
-        assert probe not in got
         sub.undeclare()
-    finally:
-        gcs.close()
-        local.close()
+    return bool(got)
+
+
+def test_only_the_mpc_identity_publishes_setpoints(pki):
+    assert _reaches(pki, "mpc", "control/setpoint", receiver="bridge")
+    for intruder in ("vo", "fusion", "bridge", "operator", "gcs", "intruder"):
+        assert not _reaches(pki, intruder, "control/setpoint", receiver="bridge"), intruder
+
+
+def test_only_the_operator_identity_sends_commands_and_the_bridge_relays_to_the_mpc(pki):
+    assert _reaches(pki, "operator", "cmd/bridge", receiver="bridge")
+    for intruder in ("mpc", "vo", "gcs", "intruder", "bridge"):
+        assert not _reaches(pki, intruder, "cmd/bridge", receiver="bridge"), intruder
+    assert _reaches(pki, "bridge", "cmd/mpc", receiver="mpc")        # takeoff / start relayed
+    assert not _reaches(pki, "vo", "cmd/mpc", receiver="mpc")
+
+
+def test_services_publish_telemetry_and_replies_a_ground_station_only_reads(pki):
+    assert _reaches(pki, "vo", "vo/estimate", receiver="gcs")
+    assert _reaches(pki, "bridge", "cmd/bridge/reply", receiver="operator")
+    assert not _reaches(pki, "gcs", "fcu/status", receiver="operator")
+    assert not _reaches(pki, "intruder", "vo/estimate", receiver="gcs")
+
+
+def test_the_router_is_seen_alive_by_a_ground_station(pki):
+    with _client(pki, "gcs") as s:
+        replies = list(s.liveliness().get(f"cf/{VEHICLE}/alive/*", timeout=5.0))
+    keys = [str(r.ok.key_expr) for r in replies if r.ok is not None]
+    assert f"cf/{VEHICLE}/alive/router" in keys, keys
+
+
+def test_no_certificate_or_another_cas_certificate_does_not_connect(pki, tmp_path):
+    d, ep = pki
+    other = tmp_path / "other"
+    make_keys(other, ["mpc"], [], days=2)
+    (tmp_path / "mixed").mkdir()
+    for name in ("mpc-key.pem", "mpc-cert.pem"):     # another CA's mpc, trusting our CA
+        (tmp_path / "mixed" / name).write_bytes((other / name).read_bytes())
+    (tmp_path / "mixed" / "ca.pem").write_bytes((d / "ca.pem").read_bytes())
+    with pytest.raises(SessionConfigError, match="cannot open zenoh session"):
+        open_session(ZenohConfig(mode="client", connect=[ep], tls_dir=str(tmp_path / "mixed")), "mpc")
+    conf = zenoh.Config()
+    for k, v in {"mode": "client", "connect/endpoints": [ep], "scouting/multicast/enabled": False,
+                 "transport/link/tls/root_ca_certificate": str(d / "ca.pem")}.items():
+        conf.insert_json5(k, json.dumps(v))
+    with pytest.raises(Exception, match="Unable to connect"):
+        zenoh.open(conf)
+
+
+def test_a_missing_identity_is_a_clear_error(pki):
+    with pytest.raises(SessionConfigError, match="no nobody-key.pem for identity 'nobody'"):
+        _client(pki, "nobody")
+
+
+def test_the_access_control_covers_every_registered_topic():
+    """Every topic of schemas/topics.py is granted to exactly its publishers' rule."""
+    acl = json.loads(str(zenoh.Config.from_file(str(DEPLOY / "router-tls.json5"))))["access_control"]
+    rules = {r["id"]: r["key_exprs"] for r in acl["rules"]}
+    special = {"control/setpoint": "publish-setpoint", "cmd/{service}": "send-commands"}
+    for topic in TOPICS:
+        key = zenoh.KeyExpr(topic.key(VEHICLE, "svc"))
+        granted = [rid for rid in ("publish-telemetry", "publish-setpoint", "send-commands")
+                   if any(zenoh.KeyExpr(k).intersects(key) for k in rules[rid])]
+        assert granted == [special.get(topic.suffix, "publish-telemetry")], (topic.suffix, granted)
