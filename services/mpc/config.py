@@ -78,7 +78,13 @@ class SampcConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 
 
 class SolverConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
-    """OSQP settings (polish off, eps ~1e-4, warm start).
+    """Which QP path solves eq. (12), and the OSQP settings (polish off, eps ~1e-4, warm start).
+
+    backend: "daqp" (default): the QP condensed per axis (12 QPs of N + 1 variables for 4
+    modes, services/mpc/axis_qp.py) on DAQP, a dual active-set solver, exact to 1e-6.
+    "osqp": the reference path, the full sparse QP per mode on OSQP (services/mpc/qp.py).
+    "osqp_axis", "proxsuite", "piqp": the condensed QPs on those solvers (benchmarks;
+    proxsuite and piqp are not project dependencies). BENCHMARKS.md compares them.
 
     check_termination: residuals checked every this many ADMM iterations.
     adaptive_rho_interval: rho re-estimated every this many iterations (a fixed count;
@@ -87,6 +93,7 @@ class SolverConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     (docs/mpc.md): these defaults are within the noise of the best setting.
     """
 
+    backend: Literal["daqp", "osqp", "osqp_axis", "proxsuite", "piqp"] = "daqp"
     eps_abs: Pos = 1e-4
     eps_rel: Pos = 1e-4
     max_iter: Annotated[int, Meta(ge=10)] = 4000

@@ -22,7 +22,7 @@ from services.mpc.baselines import classical_selector, fixed_rmpc_selector, mode
 from services.mpc.cache import cached_design
 from services.mpc.config import MpcConfig
 from services.mpc.error_aware import error_costs
-from services.mpc.fallback import Plan, clamp_input, estimate_is_valid, feedback_input, shifted_input
+from services.mpc.fallback import Plan, clamp_input, estimate_is_valid, feedback_input, input_bounds, shifted_input
 from services.mpc.modesets import Design, Kind, build_design
 from services.mpc.rampc import ModeSelector
 from services.mpc.reference import MinJerkTrajectory, load_trajectory
@@ -75,6 +75,10 @@ class ContractController:
         self.start_ns = start_ns
         self.plan: Plan | None = None
         self.period_s = profile.frame_period_s
+        self._bounds = input_bounds(config)
+        self._index = {m.mode_id: i for i, m in enumerate(self.design.modes)}
+        self._by_id = {m.id: m for m in profile.modes}
+        self._delta_ns = {m.id: int(round(m.delta_s * 1e9)) for m in profile.modes}
 
     def reference(self, t_s_ns: int) -> np.ndarray:
         if self.start_ns is None:
@@ -86,7 +90,7 @@ class ContractController:
              u_prev: np.ndarray, ref: np.ndarray | None = None) -> StepOutput:
         x_hat = np.asarray(x_hat, float)
         u_prev = np.asarray(u_prev, float)
-        i = mode_index(self.design, mode_k)
+        i = self._index[mode_k] if mode_k in self._index else mode_index(self.design, mode_k)
         flags: list[str] = []
         if not np.all(np.isfinite(u_prev)) or u_prev.shape != (3,):
             flags.append("bad_u_prev")
@@ -111,13 +115,13 @@ class ContractController:
             if u is None:
                 u = feedback_input(self.design.modes[i].gains, x_hat, u_prev, ref[0])
                 fallback = "feedback"
-        u, clamped = clamp_input(u, self.config)
+        u, clamped = clamp_input(u, self.config, self._bounds)
         if clamped:
             flags.append("clamped")
         return self._output(u, t_s_ns, frame_seq, mode_k, next_mode, sel, fallback, flags)
 
     def _contract(self, t_s_ns: int, frame_seq: int, mode_id: int) -> Contract:
-        m = self.profile.mode(mode_id)
+        m = self._by_id.get(mode_id) or self.profile.mode(mode_id)
         return Contract(stamp_ns=t_s_ns, mode_id=mode_id, from_frame_seq=frame_seq + 1,
                         delta_s=m.delta_s, epsilon_m=m.epsilon_m)
 
@@ -132,7 +136,7 @@ class ContractController:
 
     def _output(self, u, t_s_ns, frame_seq, mode_k, next_mode, sel, fallback, flags
                 ) -> StepOutput:
-        delta_ns = int(round(self.profile.mode(mode_k).delta_s * 1e9))
+        delta_ns = self._delta_ns[mode_k]
         sp = AttitudeSetpoint(stamp_ns=t_s_ns, roll_rad=float(u[0]), pitch_rad=float(u[1]),
                               thrust_accel_mps2=float(u[2]), apply_at_ns=t_s_ns + delta_ns,
                               frame_seq=frame_seq, mode_id=mode_k)

@@ -9,11 +9,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 
 def phi_gamma(a_c: np.ndarray, b_c: np.ndarray, t_s: float) -> tuple[np.ndarray, np.ndarray]:
     """(e^{A_c t}, integral_0^t e^{A_c s} ds B_c) via expm([[A_c, B_c], [0, 0]] t)."""
+    from scipy.linalg import expm  # offline design only: the MPC node loads cached sets
     n, m = b_c.shape
     block = np.zeros((n + m, n + m))
     block[:n, :n] = a_c

@@ -25,17 +25,18 @@ def input_bounds(config: MpcConfig) -> tuple[np.ndarray, np.ndarray]:
 CLAMP_REPORT_TOL = 1e-3
 
 
-def clamp_input(u: np.ndarray, config: MpcConfig) -> tuple[np.ndarray, bool]:
+def clamp_input(u: np.ndarray, config: MpcConfig,
+                bounds: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, bool]:
     """(u clamped to U, whether clamping changed it by more than CLAMP_REPORT_TOL).
     u_0 may sit on the boundary of U (Z_1 does not tighten u), so OSQP's tolerance-level
-    excursions are clipped silently."""
-    lo, hi = input_bounds(config)
-    out = np.clip(u, lo, hi)
-    return out, bool(np.any(np.abs(out - u) > CLAMP_REPORT_TOL))
+    excursions are clipped silently. bounds: input_bounds(config), when the caller keeps it."""
+    lo, hi = input_bounds(config) if bounds is None else bounds
+    out = np.minimum(np.maximum(u, lo), hi)
+    return out, bool((np.abs(out - u) > CLAMP_REPORT_TOL).any())
 
 
 def estimate_is_valid(x_hat: np.ndarray) -> bool:
-    return x_hat.shape == (6,) and bool(np.all(np.isfinite(x_hat)))
+    return x_hat.shape == (6,) and bool(np.isfinite(x_hat).all())
 
 
 @dataclass

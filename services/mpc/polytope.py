@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import linprog
 
 
 @dataclass(frozen=True)
@@ -82,6 +81,7 @@ class HPolytope:
 
     def support(self, c: np.ndarray) -> float:
         """max c'z over the set (LP); -inf when empty."""
+        from scipy.optimize import linprog  # scipy only where an LP runs (lean MPC node)
         res = linprog(-c, A_ub=self.H, b_ub=self.h, bounds=[(None, None)] * c.size,
                       method="highs")
         if res.status == 2:
@@ -95,6 +95,7 @@ class HPolytope:
         norms = np.linalg.norm(self.H, axis=1)
         n = self.H.shape[1]
         a = np.hstack([self.H, norms[:, None]])
+        from scipy.optimize import linprog
         res = linprog(np.r_[np.zeros(n), -1.0], A_ub=a, b_ub=self.h,
                       bounds=[(None, None)] * n + [(0.0, None)], method="highs")
         return res.status != 0 or -res.fun < margin
@@ -108,6 +109,7 @@ class HPolytope:
 
     def without_redundant(self, tol: float = 1e-9) -> HPolytope:
         """Drop rows implied by the others (one LP per row)."""
+        from scipy.optimize import linprog
         keep = np.ones(self.h.size, dtype=bool)
         for i in range(self.h.size):
             keep[i] = False

@@ -16,14 +16,16 @@ current mode i changes, from the previous step's (i_prev, j) solution).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import osqp
-import scipy.sparse as sp
 
 from services.mpc.config import MpcConfig
 from services.mpc.model import AXIS_INPUT
 from services.mpc.modesets import Design
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 INF = 1e20
 
@@ -63,6 +65,7 @@ class QpData:
 
 
 def build_qp_data(design: Design, i: int, j: int, config: MpcConfig) -> QpData:
+    import scipy.sparse as sp  # the reference path only (the default DAQP path needs no scipy)
     n = design.horizon
     mi, mj = design.modes[i].model, design.modes[j].model
     nu, nx = 3 * (n + 1), 6 * (n + 1)
@@ -131,6 +134,7 @@ class ModeQP:
         self.q_diag = np.diag(self.data.q_mat).copy()
         self._l = self.data.lower.copy()
         self._u = self.data.upper.copy()
+        import osqp
         s = config.solver
         self.solver = osqp.OSQP()
         self.solver.setup(self.data.P, np.zeros(self.n_y), self.data.A, self._l,

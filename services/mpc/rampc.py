@@ -11,9 +11,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from services.mpc.condensed import CondensedModes
 from services.mpc.config import MpcConfig
+from services.mpc.model import AXIS_INPUT
 from services.mpc.modesets import Design
 from services.mpc.qp import ModeQP, QpResult, tracking_terms
+
+#: [x_hat (6), u_prev (3)] -> Z_0's (axis, (p, v, u)) order: u of axis a is AXIS_INPUT[a]
+Z0_INDEX = np.array([[a, 3 + a, 6 + AXIS_INPUT[a]] for a in range(3)]).ravel()
 
 
 @dataclass
@@ -38,8 +43,10 @@ class ModeSelector:
         self.alpha = config.cost.alpha if alpha is None else alpha
         self.extra = np.zeros(n_modes) if extra_cost is None else np.asarray(extra_cost, float)
         self.power_w = np.array([m.power_w for m in design.modes])
-        self.qps = {(i, j): ModeQP(design, i, j, config)
-                    for i in range(n_modes) for j in self.allowed}
+        self.condensed = (CondensedModes(design, config, self.allowed)
+                          if config.solver.backend != "osqp" else None)
+        self.qps = {} if self.condensed else {(i, j): ModeQP(design, i, j, config)
+                                              for i in range(n_modes) for j in self.allowed}
         self.last_i: int | None = None
         self._n1 = design.horizon + 1
         self._fixed = self.alpha * self._n1 * self.power_w + self.extra  # eq. (4) + extra
@@ -47,8 +54,8 @@ class ModeSelector:
     def in_z0(self, x_hat: np.ndarray, u_prev: np.ndarray, i: int, tol: float = 1e-3) -> bool:
         """(x_hat, u_{-1}) in Z_0(eps_i) (eq. 13a), up to the solver tolerance scale."""
         ps = self.design.pairs[(i, self.allowed[0])]
-        z = np.stack([x_hat[0:3], x_hat[3:6], u_prev[[1, 0, 2]]], axis=1)  # (axis, comp)
-        return bool(np.all(z >= ps.lo[0] - tol) and np.all(z <= ps.hi[0] + tol))
+        z = np.concatenate((x_hat, u_prev))[Z0_INDEX]      # (axis, comp) order, raveled
+        return bool((z >= ps.lo[0].ravel() - tol).all() and (z <= ps.hi[0].ravel() + tol).all())
 
     def step(self, x_hat: np.ndarray, u_prev: np.ndarray, i: int, ref: np.ndarray) -> Selection:
         """Solve every allowed mode from current mode index i; ref (N+1, 6).
@@ -59,6 +66,20 @@ class ModeSelector:
         n_modes = len(self.design.modes)
         totals = np.full(n_modes, np.inf)
         results: list[QpResult | None] = [None] * n_modes
+        if self.condensed is not None:
+            for j, res in zip(self.allowed, self.condensed.solve(i, x_hat, u_prev, ref),
+                              strict=True):
+                results[j] = res
+                totals[j] = res.cost + self._fixed[j] if res.ok else np.inf
+        else:
+            self._solve_osqp(x_hat, u_prev, i, ref, results, totals)
+        self.last_i = i
+        best = int(np.argmin(totals)) if np.isfinite(totals).any() else -1
+        return Selection(best, totals, results)
+
+    def _solve_osqp(self, x_hat: np.ndarray, u_prev: np.ndarray, i: int, ref: np.ndarray,
+                    results: list[QpResult | None], totals: np.ndarray) -> None:
+        """The reference path: one full sparse OSQP problem per horizon mode."""
         first_qp = self.qps[(i, self.allowed[0])]
         q, const = tracking_terms(ref, first_qp.q_diag, first_qp.n_u, first_qp.n_y)
         e0 = x_hat - ref[0]
@@ -73,7 +94,4 @@ class ModeSelector:
             results[j] = res
             if res.ok:
                 totals[j] = res.cost + self._fixed[j]
-        self.last_i = i
-        best = int(np.argmin(totals)) if np.isfinite(totals).any() else -1
-        return Selection(best, totals, results)
 

@@ -58,7 +58,13 @@ class MinJerkTrajectory:
         self.coeffs = [quintic(self.positions[i], self.velocities[i], self.positions[i + 1],
                                self.velocities[i + 1], times[i + 1] - times[i])
                        for i in range(times.size - 1)]
-        self._coeff_stack = np.stack(self.coeffs)  # (segments, 6, dim) for horizon()
+        # (segments, 6, 2 dim) for horizon(): [p | v] = s^(0..5) @ [c | D c], D the derivative
+        # of a power series (coefficient i of p' is (i + 1) c_{i+1})
+        stack = np.stack(self.coeffs)
+        deriv = np.zeros_like(stack)
+        deriv[:, :5] = np.arange(1, 6)[None, :, None] * stack[:, 1:]
+        self._pv_coeffs = np.concatenate([stack, deriv], axis=2)
+        self._powers = np.arange(6)
 
     @property
     def duration_s(self) -> float:
@@ -76,18 +82,14 @@ class MinJerkTrajectory:
 
     def horizon(self, t_s: float, steps: int, period_s: float) -> np.ndarray:
         """(steps + 1, 6) reference r_0..r_N at t_s + j T: sample() at every time, vectorised
-        (the per-time loop took ~0.25 ms, a third of an MPC step)."""
+        (one product with the [p | v] coefficients of each time's segment)."""
         t_req = t_s + period_s * np.arange(steps + 1)
-        t = np.clip(t_req, self.times[0], self.times[-1])
+        t = np.minimum(np.maximum(t_req, self.times[0]), self.times[-1])
         i = np.minimum(np.searchsorted(self.times, t, side="right") - 1, len(self.coeffs) - 1)
-        s = (t - self.times[i])[:, None]
-        c = self._coeff_stack[i]
-        pw = s ** np.arange(6)
-        dpw = np.zeros_like(pw)
-        dpw[:, 1:] = np.arange(1, 6) * s ** np.arange(5)
-        v = np.einsum("mk,mkd->md", dpw, c)
-        v[t_req > self.times[-1]] = 0.0
-        return np.hstack([np.einsum("mk,mkd->md", pw, c), v])
+        pw = (t - self.times[i])[:, None] ** self._powers
+        out = np.matmul(pw[:, None, :], self._pv_coeffs[i])[:, 0]
+        out[t_req > self.times[-1], 3:] = 0.0
+        return out
 
     def max_speed_mps(self, dt_s: float = 0.01) -> float:
         ts = np.arange(self.times[0], self.times[-1], dt_s)
