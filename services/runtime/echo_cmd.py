@@ -2,7 +2,10 @@
 
 KEY is a topic suffix (``state/estimate``, ``health/mpc``, ``health/*``) or a full key
 (``cf/v1/vo/estimate``). Like ``ros2 topic echo``: one line per message (large byte
-fields are summarised), ``--count N`` to stop after N, ``--json`` for JSON lines.
+fields are summarised), ``--count N`` to stop after N, ``--json`` for JSON lines
+(``{"key", "type", "msg"}``). ``--all-vehicles`` (or a full key ``cf/*/...``) echoes the
+topic of every vehicle on the network. Exit codes: 0; 2 a key that matches no registered
+topic, or a bad stack file or Zenoh config.
 """
 from __future__ import annotations
 
@@ -57,14 +60,15 @@ def full_key(key: str, vehicle: str) -> str:
 def main(argv: list[str]) -> int:
     suffixes = ", ".join(t.suffix for t in TOPICS)
     p = argparse.ArgumentParser(prog="contractflight echo", description=__doc__.splitlines()[0],
-                                epilog=f"topics: {suffixes}")
+                                epilog=f"topics: {suffixes}. exit codes: 0 done; 2 unknown topic, bad stack or config")
     p.add_argument("key", help="topic suffix or full key expression (wildcards allowed)")
     p.add_argument("--count", type=int, default=0, help="exit after N messages (0 = forever)")
     p.add_argument("--json", action="store_true", help="print JSON lines")
+    p.add_argument("--all-vehicles", action="store_true", help="the topic of every vehicle (cf/*/KEY)")
     add_common_arguments(p)
     args = p.parse_args(argv)
     stack = stack_or_exit(args)
-    key = full_key(args.key, stack.vehicle)
+    key = full_key(args.key, "*" if args.all_vehicles else stack.vehicle)
     if match_key(key.replace("*", "x")) is None:
         print(f"echo: {args.key!r} matches no registered topic; known: {suffixes}", file=sys.stderr)
         return 2
