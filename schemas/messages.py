@@ -23,6 +23,8 @@ from msgspec import Meta
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 NonNegInt = Annotated[int, Meta(ge=0)]
+#: a 6x6 row-major covariance over [p, v]: exactly 36 numbers (another length is refused on decode)
+Cov6 = Annotated[list[float], Meta(min_length=36, max_length=36)]
 
 #: Quality flag values shared by VoEstimate and StateEstimate.
 QUALITY_OK = 0
@@ -137,7 +139,7 @@ class VoEstimate(Message, kw_only=True):
     frame_seq: NonNegInt
     position_ned_m: Vec3
     velocity_ned_mps: Vec3
-    covariance: list[float]
+    covariance: Cov6
     mode_id: NonNegInt
     compute_time_s: Annotated[float, Meta(ge=0.0)]
     deadline_s: Annotated[float, Meta(ge=0.0)]
@@ -159,7 +161,7 @@ class StateEstimate(Message, kw_only=True):
 
     position_ned_m: Vec3
     velocity_ned_mps: Vec3
-    covariance: list[float]
+    covariance: Cov6
     kind: Literal["frame", "current"] = "frame"
     frame_seq: NonNegInt = 0
     mode_id: NonNegInt = 0

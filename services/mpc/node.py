@@ -19,6 +19,9 @@ from services.runtime.node import Node, run_node
 
 #: frame periods without an estimate after which a take-off frame is flown without one
 GAP_FRAMES = 2
+#: estimates in increasing frame_seq, all at or below the last flown frame, after which the
+#: estimator is taken as restarted (or the last flown frame as forged) and followed again
+RESYNC_FRAMES = 3
 
 
 class MpcNode(Node):
@@ -44,6 +47,7 @@ class MpcNode(Node):
         self._gap_timer = False
         self._last_estimate_ns: int | None = None   # stack time the last frame estimate came
         self._gap_seq = -1                            # frame_seq of the last no-estimate setpoint
+        self._behind: tuple[int, int] | None = None   # (count, last frame_seq) of estimates behind last_frame
         self.pub_sp = self.publisher(AttitudeSetpoint)
         self.pub_contract = self.publisher(Contract)
         self.pub_status = self.publisher(ControllerStatus)
@@ -61,11 +65,11 @@ class MpcNode(Node):
         return None
 
     def on_estimate(self, msg: StateEstimate) -> None:
-        if msg.kind != "frame" or msg.frame_seq <= self.last_frame:
+        if msg.kind != "frame" or (msg.frame_seq <= self.last_frame and not self._resync(msg.frame_seq)):
             self.ratelog.warning("ignored", "ignoring estimate (kind %s, frame %d <= %d)",
                                  msg.kind, msg.frame_seq, self.last_frame)
             return
-        self.last_frame = msg.frame_seq
+        self.last_frame, self._behind = msg.frame_seq, None
         self._last_estimate_ns = self.clock.now_ns()
         x_hat = np.array(msg.position_ned_m + msg.velocity_ned_mps, float)
         mode_k = msg.mode_id if msg.mode_id in {m.id for m in self.core.modes} else self.mode_k
@@ -89,6 +93,19 @@ class MpcNode(Node):
             self.health.flag("mpc_fallback", bool(status.fallback))
             self.health.flag("nan_estimate", "nan_estimate" in status.flags)
         self._send(out.setpoint, out.u, out.contract, status)
+
+    def _resync(self, frame_seq: int) -> bool:
+        """Reset rule of the frame order: RESYNC_FRAMES estimates behind the last flown frame,
+        each after the previous one, are a restarted estimator (or that frame was forged, e.g.
+        frame_seq = 10^6): follow them from now on, rather than being silenced for good."""
+        run = self._behind
+        self._behind = (run[0] + 1, frame_seq) if run is not None and frame_seq > run[1] else (1, frame_seq)
+        if self._behind[0] < RESYNC_FRAMES:
+            return False
+        self.ratelog.warning("resync", "frame_seq went back from %d to %d for %d estimates: following them",
+                             self.last_frame, frame_seq, RESYNC_FRAMES)
+        self._gap_seq = -1
+        return True
 
     def _send(self, sp: AttitudeSetpoint | None, u, contract: Contract | None = None,
               status: ControllerStatus | None = None) -> None:
