@@ -78,6 +78,10 @@ class ServiceSpec(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
         return self.command in RESTART_BY_DEFAULT if self.restart is None else self.restart
 
 
+#: the service a ``record = true`` stack runs besides its own (services/recorder/node.py)
+RECORDER = ServiceSpec(name="record", command="record", restart=True)
+
+
 class StackConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """A whole stack: one vehicle's services on one Zenoh network.
 

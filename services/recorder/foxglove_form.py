@@ -13,6 +13,7 @@ Foxglove's 3D panel expects as the display frame), related by one static transfo
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import msgspec
 
@@ -117,7 +118,7 @@ def static_frames(stamp_ns: int) -> FrameTransform:
                           translation=Vector3(), rotation=Q_ENU_NED)
 
 
-def derived(suffix: str, msg: m.Message, images: bool = True) -> list[tuple[str, msgspec.Struct]]:
+def derived(suffix: str, msg: m.Message, images: bool = True) -> list[tuple[str, Any]]:
     """(channel suffix, well-known message) shown for one bus message: the true body frame
     and pose from ``sim/truth``, the estimate's pose from ``state/estimate`` and ``vo/estimate``,
     camera images from ``camera/frame`` and ``sim/camera`` (when ``images``)."""

@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import logging
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import msgspec
 from msgspec import Meta
@@ -128,12 +128,6 @@ def stack_metadata(stack: StackConfig, stack_file: str | Path | None) -> dict[st
             except OSError as e:
                 log.warning("config of %s not recorded: %s", spec.name, e)
     return out
-
-
-def recorder_for(stack: StackConfig, clock: Any, stack_file: str | Path | None = None) -> RecorderNode:
-    """The recorder a ``record = true`` lockstep stack adds (every key, into record_dir)."""
-    return RecorderNode(stack, RecordConfig(out_dir=stack.record_dir), argparse.Namespace(stack=stack_file),
-                        clock=clock)
 
 
 def main(argv: list[str]) -> int:

@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 from schemas.resources import resolve
-from schemas.stack import ServiceSpec, StackConfig, StackError, load_stack
+from schemas.stack import RECORDER, ServiceSpec, StackConfig, StackError, load_stack
 from services.runtime.liveliness import LivelinessWatcher
 from services.runtime.node_cli import install_signal_handlers
 from services.runtime.service_spec import check_stack
@@ -92,8 +92,7 @@ class Launcher:
         self.children = [Child(s, service_argv(s, stack_path)) for s in stack.services if s.enabled]
         if stack.record:   # after the router, before the services: it records from their start
             at = sum(c.spec.command == "router" for c in self.children)
-            rec = ServiceSpec(name="record", command="record", restart=True)
-            self.children.insert(at, Child(rec, service_argv(rec, stack_path)))
+            self.children.insert(at, Child(RECORDER, service_argv(RECORDER, stack_path)))
         self.stop = threading.Event()
 
     def start_all(self) -> None:

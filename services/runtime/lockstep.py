@@ -24,7 +24,7 @@ from typing import Any
 import msgspec
 
 from schemas.messages import Command, CommandReply
-from schemas.stack import StackConfig, StackError, load_stack
+from schemas.stack import RECORDER, StackConfig, StackError, load_stack
 from schemas.topics import Topic
 from services.runtime import mavlink_pipe
 from services.runtime.clock import SteppedClock
@@ -63,8 +63,8 @@ class LockstepStack:
             r = resolve_service(spec, self.path, args.get(spec.name), configs.get(spec.name))
             self.nodes[spec.name] = r.node_cls(self.stack, r.config, r.args, clock=self.clock)
         if self.stack.record:   # the recorder first: it sees what the others publish in setup
-            from services.recorder.node import recorder_for
-            self.nodes = {"record": recorder_for(self.stack, self.clock, self.path), **self.nodes}
+            r = resolve_service(RECORDER, self.path)
+            self.nodes = {RECORDER.name: r.node_cls(self.stack, r.config, r.args, clock=self.clock), **self.nodes}
         self._started: list[Node] = []
         self._cmd_pubs: dict[str, Any] = {}
         self._request_id = 0

@@ -48,8 +48,8 @@ def _fleet_files(tmp_path: Path, ep: str) -> dict[str, Path]:
         out[name].write_text(text)
     for v in VEHICLES:   # the bridge listens where the sim sends
         text = out[v].read_text()
-        port = text.split('"--offboard-port", "')[1].split('"')[0]
-        out[v].write_text(text.replace(text.split("udpin:127.0.0.1:")[1].split('"')[0], port, 1))
+        offboard = text.split('"--offboard-port", "')[1].split('"')[0]
+        out[v].write_text(text.replace(text.split("udpin:127.0.0.1:")[1].split('"')[0], offboard, 1))
     return out
 
 

@@ -10,6 +10,7 @@ import struct
 import threading
 
 import websockets
+from websockets.typing import Subprotocol
 
 from schemas.messages import AttitudeSetpoint, GroundTruth
 from services.recorder import foxglove_form, json_form
@@ -24,7 +25,7 @@ def _setpoint(k: int) -> AttitudeSetpoint:
 
 async def _client(port: int, want: set[str]) -> tuple[dict[str, dict], list[bytes]]:
     """Channels advertised (by topic) once ``want`` all are, and 3 messages of the setpoint channel."""
-    async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"]) as ws:
+    async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[Subprotocol("foxglove.sdk.v1")]) as ws:
         channels: dict[str, dict] = {}
         while not want <= set(channels):
             frame = await asyncio.wait_for(ws.recv(), 30.0)
