@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated
 
@@ -59,6 +60,29 @@ def tap_patterns(vehicle: str, topics: list[str]) -> tuple[list[str], list[str]]
     return [f"cf/{vehicle}/**", *other], keep
 
 
+def add_selection_arguments(parser: argparse.ArgumentParser, verb: str) -> None:
+    """--topic and --no-images, for the recorder and the live view."""
+    parser.add_argument("--topic", action="append", dest="topics", metavar="PATTERN",
+                        help=f"key suffix pattern or full key expression to {verb} (repeatable; "
+                             "default every key of the vehicle)")
+    parser.add_argument("--no-images", action="store_true", help="no camera images in the Foxglove views")
+
+
+def tap_selected(node: Node, topics: list[str], on_message: Callable[[str, Message], None],
+                 on_drop: Callable[[], None] | None = None) -> None:
+    """``on_message(key, msg)`` on ``node``'s worker, in arrival order, for every message of
+    the selected topics (a queue of QUEUE messages whose oldest is dropped when full)."""
+    taps, keep = tap_patterns(node.vehicle, topics)
+
+    def deliver(item: tuple[str, Message]) -> None:
+        if not keep or any(key_matches(p, item[0]) for p in keep):
+            on_message(*item)
+
+    push = node.input_queue(deliver, maxlen=QUEUE, on_drop=on_drop)
+    for pattern in taps:
+        node.bus.tap_all(lambda key, msg: push((key, msg)), pattern)
+
+
 class RecorderNode(Node):
     """Record bus topics to an MCAP file (every key of the vehicle by default)."""
 
@@ -70,11 +94,8 @@ class RecorderNode(Node):
         parser.add_argument("--out", help="recording file to create (default: a new file in --out-dir)")
         parser.add_argument("--out-dir", help="directory of new recordings (default: the stack's "
                                               "record_dir, else ./recordings)")
-        parser.add_argument("--topic", action="append", dest="topics", metavar="PATTERN",
-                            help="key suffix pattern or full key expression to record (repeatable; "
-                                 "default every key of the vehicle)")
         parser.add_argument("--duration", type=float, help="seconds to record (default until stopped) [s]")
-        parser.add_argument("--no-images", action="store_true", help="no camera images in the Foxglove views")
+        add_selection_arguments(parser, "record")
 
     def setup(self) -> None:
         a = self.args
@@ -89,19 +110,13 @@ class RecorderNode(Node):
         self.writer = RecordingWriter(stream, path, cfg.chunk_bytes, cfg.foxglove, images)
         for name, data in stack_metadata(self.stack, getattr(a, "stack", None)).items():
             self.writer.metadata(name, data)
-        taps, self._keep = tap_patterns(self.vehicle, topics)
-        push = self.input_queue(self._on_message, maxlen=QUEUE, on_drop=self._dropped)
-        for pattern in taps:
-            self.bus.tap_all(lambda key, msg: push((key, msg)), pattern)
+        tap_selected(self, topics, self._on_message, self._dropped)
         self.every(cfg.flush_period_s, lambda now: self.writer.flush())
         if duration > 0:
             self.at(self.clock.now_ns() + int(round(duration * 1e9)), lambda now: self.stop())
-        self.log.info("recording %s to %s", ", ".join(self._keep) or f"cf/{self.vehicle}/**", path)
+        self.log.info("recording %s to %s", ", ".join(topics) or f"cf/{self.vehicle}/**", path)
 
-    def _on_message(self, item: tuple[str, Message]) -> None:
-        key, msg = item
-        if self._keep and not any(key_matches(p, key) for p in self._keep):
-            return
+    def _on_message(self, key: str, msg: Message) -> None:
         self.stats.counter(key, "in").count += 1
         self.writer.write(key, msg, self.clock.now_ns())
 

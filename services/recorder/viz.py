@@ -17,8 +17,7 @@ from msgspec import Meta
 
 from schemas.messages import Message
 from services.recorder.channel_form import ChannelEncoder
-from services.recorder.node import QUEUE, tap_patterns
-from services.runtime.local_network import key_matches
+from services.recorder.node import add_selection_arguments, tap_selected
 from services.runtime.node import Node, run_node
 
 
@@ -44,9 +43,7 @@ class VizNode(Node):
     def add_arguments(cls, parser: argparse.ArgumentParser) -> None:
         parser.add_argument("--host", help="address to listen on (default 127.0.0.1: this machine only)")
         parser.add_argument("--port", type=int, help="TCP port (default 8765)")
-        parser.add_argument("--topic", action="append", dest="topics", metavar="PATTERN",
-                            help="key suffix pattern or full key expression to serve (repeatable)")
-        parser.add_argument("--no-images", action="store_true", help="no camera images")
+        add_selection_arguments(parser, "serve")
 
     def setup(self) -> None:
         try:
@@ -60,16 +57,10 @@ class VizNode(Node):
         self.server = foxglove.start_server(name=f"contractflight {self.vehicle}", host=host, port=port)
         self.encoder = ChannelEncoder(cfg.foxglove, cfg.images and not getattr(a, "no_images", False))
         self.channels: dict[str, Any] = {}
-        taps, self._keep = tap_patterns(self.vehicle, getattr(a, "topics", None) or cfg.topics)
-        push = self.input_queue(self._on_message, maxlen=QUEUE)
-        for pattern in taps:
-            self.bus.tap_all(lambda key, msg: push((key, msg)), pattern)
+        tap_selected(self, getattr(a, "topics", None) or cfg.topics, self._on_message)
         self.log.info("Foxglove WebSocket server on ws://%s:%d", host, self.server.port)
 
-    def _on_message(self, item: tuple[str, Message]) -> None:
-        key, msg = item
-        if self._keep and not any(key_matches(p, key) for p in self._keep):
-            return
+    def _on_message(self, key: str, msg: Message) -> None:
         now = time.time_ns()   # the live view's timeline: wall time, as Foxglove shows it
         for c in self.encoder.encode(key, msg):
             ch = self.channels.get(c.topic)
