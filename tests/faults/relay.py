@@ -63,6 +63,16 @@ class MavRelay:
     def cutting(self) -> bool:
         return time.monotonic() < self._cut_until
 
+    def inject_to_sim(self, data: bytes) -> None:
+        """Bytes to the sim from the relay's own address, the one its link is locked to (a
+        man in the middle on the wire: only signing tells them apart)."""
+        if self.sim_addr is not None:
+            self._send(self.sim_side, data, self.sim_addr)
+
+    def inject_to_bridge(self, data: bytes) -> None:
+        """Bytes to the bridge from the address it is locked to (the autopilot's, as it sees it)."""
+        self._send(self.bridge_side, data, self.bridge)
+
     def _run(self) -> None:
         sel = selectors.DefaultSelector()
         sel.register(self.sim_side, selectors.EVENT_READ)
