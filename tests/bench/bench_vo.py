@@ -95,7 +95,7 @@ def _deadline_section(flight) -> list[str]:
 
 def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "bench.cfrec"
+        path = Path(tmp) / "bench.mcap"
         record_synthetic_flight(path, SynthFlightConfig(duration_s=10.0), seed=42)
         flight = load_flight(path)
     lines = ["## VO", "",

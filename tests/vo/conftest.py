@@ -10,7 +10,7 @@ from services.profiler.synth_flight import SynthFlightConfig, record_synthetic_f
 @pytest.fixture(scope="session")
 def flight_20s(tmp_path_factory) -> Flight:
     """A 20 s flight at 1 m altitude, 20 Hz frames (seed fixed)."""
-    path = tmp_path_factory.mktemp("flights") / "flight20.cfrec"
+    path = tmp_path_factory.mktemp("flights") / "flight20.mcap"
     record_synthetic_flight(path, SynthFlightConfig(duration_s=20.0), seed=11)
     return load_flight(path)
 
@@ -18,6 +18,6 @@ def flight_20s(tmp_path_factory) -> Flight:
 @pytest.fixture(scope="session")
 def flight_short(tmp_path_factory) -> Flight:
     """A 5 s flight (for contract and degenerate-frame tests)."""
-    path = tmp_path_factory.mktemp("flights") / "flight5.cfrec"
+    path = tmp_path_factory.mktemp("flights") / "flight5.mcap"
     record_synthetic_flight(path, SynthFlightConfig(duration_s=5.0), seed=5)
     return load_flight(path)
