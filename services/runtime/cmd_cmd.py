@@ -18,7 +18,7 @@ import zenoh
 from schemas.messages import Command, CommandReply
 from services.runtime.bus import Bus
 from services.runtime.node_cli import add_common_arguments, stack_or_exit
-from services.runtime.session import SessionConfigError, build_config
+from services.runtime.session import SessionConfigError, build_config, effective_mode
 
 log = logging.getLogger(__name__)
 
@@ -59,7 +59,11 @@ def open_with_retry(stack_zenoh, deadline: float) -> zenoh.Session | None:
     reached (a client's open fails then; the launcher is restarting it). A configuration
     fault is not retried (SessionConfigError)."""
     conf = build_config(stack_zenoh, OPERATOR)
+    client = effective_mode(stack_zenoh) == "client"
     while True:
+        if client:   # a client's open waits for the router: at most until our deadline
+            remaining_ms = max(0, int((deadline - time.monotonic()) * 1000))
+            conf.insert_json5("connect/timeout_ms", str(remaining_ms))
         try:
             return zenoh.open(conf)
         except Exception as e:

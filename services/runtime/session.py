@@ -12,7 +12,8 @@ tcp/[::]:0, is every interface: each service reachable from any network, past th
 and its TLS / access control; and on a host with loopback only, such a peer advertises no
 locator at all (Zenoh leaves loopback out when it expands [::]), so the peers that found
 each other through the router's gossip could not connect, and no data flowed
-(`selfcheck --via router` failed there).
+(`selfcheck --via router` failed there). For the same reason a peer with no listen
+endpoint whose router is on another host (a container, a laptop's tools) joins as a client.
 """
 from __future__ import annotations
 
@@ -30,6 +31,8 @@ log = logging.getLogger(__name__)
 
 #: where a peer listens unless its stack says otherwise: loopback, on a port the OS picks
 PEER_LISTEN_DEFAULT = ("tcp/127.0.0.1:0",)
+#: how long a client's open waits for its router (a router restarting) [ms]
+CLIENT_CONNECT_TIMEOUT_MS = 10_000
 #: the identity of a tool without one of its own (read-only in the router's access control)
 DEFAULT_IDENTITY = "gcs"
 _TLS = "transport/link/tls/"
@@ -42,6 +45,22 @@ class SessionConfigError(ValueError):
 def default_listen(mode: str) -> list[str]:
     """Loopback for a peer, nothing for a client (see module doc); a router is always told."""
     return list(PEER_LISTEN_DEFAULT) if mode == "peer" else []
+
+
+def is_loopback_endpoint(endpoint: str) -> bool:
+    """tcp/127.0.0.1:7447, tls/[::1]:7447, tcp/localhost:7447 (a Zenoh endpoint's host part)."""
+    host = endpoint.partition("/")[2].rpartition(":")[0].strip("[]").split("#")[0]
+    return host == "localhost" or host.startswith("127.") or host == "::1"
+
+
+def effective_mode(cfg: ZenohConfig) -> str:
+    """The session's mode: a peer told no listen endpoint whose router is on another host
+    joins as a client. Listening on its own loopback, no peer there could reach it, and the
+    router does not forward between peers: all its traffic then goes through the router."""
+    if (cfg.mode == "peer" and not cfg.listen and not cfg.config_file and cfg.connect
+            and not all(is_loopback_endpoint(e) for e in cfg.connect)):
+        return "client"
+    return cfg.mode
 
 
 def tls_settings(cfg: ZenohConfig, identity: str) -> dict[str, object]:
@@ -76,8 +95,12 @@ def build_config(cfg: ZenohConfig, identity: str = DEFAULT_IDENTITY) -> zenoh.Co
         conf = zenoh.Config.from_file(str(resolve(cfg.config_file))) if cfg.config_file else zenoh.Config()
     except Exception as e:
         raise SessionConfigError(f"zenoh.config_file={cfg.config_file}: {e}") from None
+    mode = effective_mode(cfg)
+    if mode != cfg.mode:
+        log.info("no listen endpoint and a router on another host (%s): joining as a client",
+                 ", ".join(cfg.connect))
     settings: dict[str, object] = {
-        "mode": cfg.mode,
+        "mode": mode,
         "scouting/multicast/enabled": cfg.multicast_scouting,
         "transport/shared_memory/enabled": cfg.shm,
     }
@@ -85,9 +108,11 @@ def build_config(cfg: ZenohConfig, identity: str = DEFAULT_IDENTITY) -> zenoh.Co
         settings["transport/unicast/lowlatency"] = True
         settings["transport/unicast/qos/enabled"] = False
     if cfg.listen or not cfg.config_file:
-        settings["listen/endpoints"] = list(cfg.listen) or default_listen(cfg.mode)
+        settings["listen/endpoints"] = list(cfg.listen) or default_listen(mode)
     if cfg.connect:
         settings["connect/endpoints"] = list(cfg.connect)
+    if mode == "client":   # wait for a router that is (re)starting, instead of failing at once
+        settings["connect/timeout_ms"] = CLIENT_CONNECT_TIMEOUT_MS
     settings.update(tls_settings(cfg, identity))
     for key, value in settings.items():
         try:
