@@ -53,3 +53,19 @@ def test_replay_process_republishes_the_setpoints_over_zenoh_in_order(recorded_f
             stop(proc)
     assert rc == 0, proc.stdout.read() if proc.stdout else rc
     assert got.messages() == want   # reliable CONTROL topic: each one, in order
+
+
+def test_replay_cli_in_lockstep_feeds_the_stack_files_nodes(recorded_flight, tmp_path, capsys):
+    from pathlib import Path
+
+    from services.recorder.replay import main
+
+    root = Path(__file__).resolve().parents[2]
+    stack = tmp_path / "mpc-only.toml"
+    stack.write_text(f'vehicle = "v1"\nclock = "lockstep"\n\n[[services]]\nname = "mpc"\ncommand = "mpc"\n'
+                     f'config = "{root}/deploy/mpc.toml"\nargs = ["run"]\n')
+    n = sum(1 for _ in bus_messages(recorded_flight.path, ["cf/v1/state/estimate", "cf/v1/cmd/mpc"]))
+    assert main([str(recorded_flight.path), "--lockstep", "--stack", str(stack),
+                 "--topic", "state/estimate", "--topic", "cmd/mpc"]) == 0
+    assert f"replayed {n} messages" in capsys.readouterr().out
+    assert main([str(recorded_flight.path), "--lockstep"]) == 2     # no stack to feed
