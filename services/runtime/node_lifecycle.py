@@ -6,6 +6,7 @@ the end tear down and release everything in reverse."""
 from __future__ import annotations
 
 import logging
+import weakref
 from typing import TYPE_CHECKING, Any
 
 from schemas.messages import ClockTick
@@ -22,6 +23,8 @@ if TYPE_CHECKING:
 DRAIN_ON_STOP_S = 0.3
 #: exit code of a node process whose setup() failed
 SETUP_FAILED = 1
+#: the nodes whose setup() completed (the ones teardown() is for)
+_set_up: weakref.WeakSet[Node] = weakref.WeakSet()
 
 
 def run_process(node: Node) -> int:
@@ -71,7 +74,7 @@ def _start(node: Node, bus: Any, driver: Any) -> None:
     node.bus, node._driver = bus, driver
     _declare_runtime_topics(node)
     node.setup()
-    node._set_up = True   # teardown() only for a node whose setup() completed
+    _set_up.add(node)   # teardown() only for a node whose setup() completed
     # alive only once every input is subscribed: whoever waits for the token may publish to us
     node._token = bus.declare_alive(node.service)
     node.health.state = "running"
@@ -85,7 +88,8 @@ def finish(node: Node) -> None:
         return
     node.health.state = "stopping"
     try:
-        if getattr(node, "_set_up", False):
+        if node in _set_up:
+            _set_up.discard(node)
             node.teardown()
     finally:
         for w in node._watchers:

@@ -15,50 +15,26 @@ import subprocess
 import sys
 import textwrap
 import time
-import uuid
 from pathlib import Path
 
 import pytest
 
 from services.runtime.keys_cmd import make_keys
+from tests.integration.test_netns import two_hosts  # noqa: F401,F811  (the fixture)
 from tests.procs import stop
 
 pytestmark = pytest.mark.netns
 
-NEEDS = os.geteuid() == 0 and shutil.which("ip") is not None and shutil.which("ss") is not None
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 LOCAL_PORT, REMOTE_PORT, MAV_PORT = 7447, 7448, 14640
 
 
-def _ip(*args: str) -> None:
-    subprocess.run(["ip", *args], check=True, capture_output=True, timeout=10)
-
-
 @pytest.fixture
-def vehicle_and_laptop():
-    """(vehicle netns, laptop netns, vehicle address) on a veth pair, loopback up in each."""
-    if not NEEDS:
-        pytest.skip("needs root, iproute2 (ip netns) and ss")
-    tag = uuid.uuid4().hex[:6]
-    a, b = f"cfv{tag}", f"cfl{tag}"
-    subnet = f"10.252.{int(tag[:2], 16)}"
-    try:
-        _ip("netns", "add", a)
-        _ip("netns", "add", b)
-    except subprocess.CalledProcessError as e:
-        pytest.skip(f"cannot create network namespaces here: {e.stderr.decode().strip()}")
-    try:
-        _ip("link", "add", f"vv{tag}", "type", "veth", "peer", "name", f"vl{tag}")
-        _ip("link", "set", f"vv{tag}", "netns", a)
-        _ip("link", "set", f"vl{tag}", "netns", b)
-        for ns, dev, addr in ((a, f"vv{tag}", f"{subnet}.1/24"), (b, f"vl{tag}", f"{subnet}.2/24")):
-            _ip("-n", ns, "addr", "add", addr, "dev", dev)
-            _ip("-n", ns, "link", "set", dev, "up")
-            _ip("-n", ns, "link", "set", "lo", "up")
-        yield a, b, f"{subnet}.1"
-    finally:
-        for ns in (a, b):
-            subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=10)
+def vehicle_and_laptop(two_hosts):  # noqa: F811
+    """(vehicle netns, laptop netns, vehicle address) on a veth pair (test_netns.two_hosts)."""
+    if shutil.which("ss") is None:
+        pytest.skip("needs ss (iproute2) to list the vehicle's sockets")
+    return two_hosts
 
 
 def _cf(ns: str, *args: str) -> list[str]:

@@ -9,6 +9,7 @@ import json
 import os
 import signal
 import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -74,7 +75,7 @@ def _open_when_up(zcfg: ZenohConfig, timeout_s: float = 30.0):
 
 
 def _cmd(stack: Path, verb: str, timeout_s: float = 20.0) -> subprocess.CompletedProcess:
-    return subprocess.run([os.sys.executable, "-m", "services.runtime.cli", "cmd", PONG, verb,
+    return subprocess.run([sys.executable, "-m", "services.runtime.cli", "cmd", PONG, verb,
                            "--stack", str(stack), "--timeout", str(timeout_s)],
                           capture_output=True, text=True, timeout=timeout_s + 30)
 
@@ -98,7 +99,7 @@ def test_router_is_restarted_by_default_shown_in_status_and_commands_go_through(
                                        lambda s: routers.append(codec_for(Health).decode(s.payload.to_bytes())))
             first = _cmd(stack, "ping")
             assert first.returncode == 0 and "ok" in first.stdout, first.stdout + first.stderr
-            status = subprocess.run([os.sys.executable, "-m", "services.runtime.cli", "status", "--once",
+            status = subprocess.run([sys.executable, "-m", "services.runtime.cli", "status", "--once",
                                      "--wait", "3", "--stack", str(stack)], capture_output=True, text=True,
                                     timeout=60)
             row = [r for r in status.stdout.splitlines() if r.startswith("router ")]
