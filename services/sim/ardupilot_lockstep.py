@@ -42,7 +42,9 @@ class ArduPilotJsonConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=Tr
     ArduPilot's MOT_PWM_MIN / MOT_PWM_MAX [us]. motor_of_rotor: ArduPilot motor (SERVOn)
     driving each of our six rotors (ardupilot_json.py: hexa X). min_rate_hz / max_rate_hz:
     bounds on the frame rate the firmware asks for (a step is 1 / rate) [Hz].
-    rangefinder: send rng_1 (RNGFND1_TYPE = 100 reads it).
+    rangefinder: send rng_1 (RNGFND1_TYPE = 100 reads it): our range finder's reading before
+    its own valid-range gate, so ArduPilot's driver applies RNGFND1_MIN / _MAX (on the ground
+    it reads "out of range low", not "no data", as a real sensor; NaN only for no return).
     """
 
     port: Annotated[int, Meta(ge=0, le=65535)] = 9032
@@ -116,7 +118,6 @@ class JsonLockstep:
     def _reply(self) -> bytes:
         sim = self.sim
         imu = sim.sample_imu()
-        rng = sim.range()
-        range_m = (rng.distance_m if rng is not None else float("nan")) if self.cfg.rangefinder else None
+        range_m = sim.range_model.last_ungated_m if self.cfg.rangefinder else None
         self.last_reply = state_line((sim.now_ns - self.epoch_ns) * 1e-9, sim.state(), imu, range_m)
         return self.last_reply

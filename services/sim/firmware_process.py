@@ -92,7 +92,7 @@ def ardupilot_command(binary: Path, cfg: FirmwareProcessConfig, json_port: int, 
     if files is None:
         raise FileNotFoundError(f"ArduCopter defaults {ARDUPILOT_DEFAULTS} neither beside {binary} nor in its "
                                 "source tree's Tools/autotest/default_params")
-    files += [resolve(ARDUPILOT_PROJECT_PARAMS), *(Path(p) for p in cfg.params)]
+    files += [resolve(ARDUPILOT_PROJECT_PARAMS).resolve(), *(Path(p).expanduser().resolve() for p in cfg.params)]
     return [str(binary), "-I", str(cfg.instance), "--model", f"JSON:{host}", "--sim-port-out", str(json_port),
             "--speedup", f"{cfg.speedup:g}", "--wipe", "--home", cfg.home,
             "--defaults", ",".join(str(f) for f in files)]

@@ -83,6 +83,9 @@ class RangeFinderModel:
     def __init__(self, cfg: RangeFinderConfig) -> None:
         self.cfg = cfg
         self._seq = 0
+        #: the last reading before the [min_m, max_m] gate (NaN: no return, too tilted) [m]:
+        #: what a firmware's driver gets, which applies its own RNGFND1_MIN / _MAX
+        self.last_ungated_m = float("nan")
 
     def sample(self, state: BodyState, t_ns: int, rng: np.random.Generator) -> RangeSample:
         c = self.cfg
@@ -90,8 +93,9 @@ class RangeFinderModel:
         d = float("nan")
         if cos_t > math.cos(c.max_tilt_rad):
             d = max(state.height_agl_m, 0.0) / cos_t + c.noise_m * float(rng.standard_normal())
-            if not (c.min_m <= d <= c.max_m):
-                d = float("nan")
+        self.last_ungated_m = max(d, 0.0) if d == d else d
+        if not (c.min_m <= d <= c.max_m):
+            d = float("nan")
         self._seq += 1
         return RangeSample(seq=self._seq, stamp_ns=t_ns, distance_m=d, min_m=c.min_m, max_m=c.max_m,
                            quality=-1 if math.isnan(d) else 100)

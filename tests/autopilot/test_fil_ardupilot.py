@@ -2,8 +2,10 @@
 ardupilot-json`): the sim starts arducopter -I N --model JSON with copter.parm, copter-hexa.parm
 and deploy/sitl/fil-ardupilot.parm and answers its JSON frames in lockstep; a pymavlink script on
 SERIAL0 sets GUID_OPTIONS bit 3 (thrust is thrust), switches to GUIDED_NOGPS, arms, climbs to
-1.5 m and holds it with SET_ATTITUDE_TARGET from ArduCopter's own LOCAL_POSITION_NED, then
-LANDs until ArduCopter disarms itself. ArduCopter's ATTITUDE agrees with our physics' truth to
+1.5 m and holds it with SET_ATTITUDE_TARGET from ArduCopter's own range finder reading
+(DISTANCE_SENSOR: our rng_1 through its driver) and climb rate (VFR_HUD: its EKF), then LANDs
+until ArduCopter disarms itself. (Its EKF fuses GPS, so LOCAL_POSITION_NED exists, only ~40 s
+after boot: longer than this test may take.) ArduCopter's ATTITUDE agrees with our physics' truth to
 < 2 deg of tilt; the sim stops ArduCopter when it stops."""
 from __future__ import annotations
 
@@ -15,7 +17,7 @@ import pytest
 from pymavlink import mavutil
 
 from tests.autopilot.test_firmware_boots import free_ardupilot_instance, port_free, read_param
-from tests.sim.fil_harness import FilRun, armed, check_flight, climb_hold_land, fil_sim
+from tests.sim.fil_harness import RANGE_AND_CLIMB, FilRun, armed, check_flight, climb_hold_land, fil_sim
 
 mavlink = mavutil.mavlink
 GUIDED_NOGPS, LAND = 20, 9
@@ -66,12 +68,21 @@ def test_arducopter_flies_our_physics_in_guided_nogps(ardupilot_sitl_bin: Path) 
     with fil_sim(args, f"tcp:127.0.0.1:{5760 + 10 * n}", 1, log) as run:
         assert run.recv("HEARTBEAT", 60.0) is not None, "no HEARTBEAT from ArduCopter:\n" + "\n".join(log[-30:])
         run.message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, 50.0)
-        run.message_interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50.0)
+        run.message_interval(mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR, 50.0)
+        run.message_interval(mavlink.MAVLINK_MSG_ID_VFR_HUD, 50.0)
         assert set_param(run, "GUID_OPTIONS", GUID_OPTIONS_THRUST) == GUID_OPTIONS_THRUST
-        hover = set_param(run, "MOT_THST_HOVER", 0.548)            # fil-ardupilot.parm's value, read back
+        hover_param = read_param(run.conn, 1, "MOT_THST_HOVER", 10.0)   # fil-ardupilot.parm's value
+        assert hover_param is not None
+        hover = hover_param.param_value
         arm_s = wait_armed_in_guided_nogps(run, 45.0, texts)
-        flight = climb_hold_land(run, hover, TARGET_D_M, (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, LAND), arm_s)
-    print("\n" + flight.summary("ArduCopter"))
+        flight = climb_hold_land(run, hover, TARGET_D_M, (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, LAND), arm_s,
+                                 RANGE_AND_CLIMB)
+        learned = read_param(run.conn, 1, "MOT_THST_HOVER", 5.0)
+    held = flight.held_z_m[len(flight.held_z_m) // 2:]
+    steady = hover + 0.12 * (sum(held) / len(held) - TARGET_D_M)   # the PD's thrust at its steady state
+    print("\n" + flight.summary("ArduCopter") + f"; hover throttle {steady:.3f} (PD steady state), MOT_THST_HOVER "
+          f"after flight {learned.param_value if learned else float('nan'):.3f}; texts before arming: "
+          f"{sorted(t for t in set(texts) if t.startswith('Arm'))}")
     check_flight(flight, TARGET_D_M, log)
 
 

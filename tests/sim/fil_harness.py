@@ -180,17 +180,28 @@ def armed(hb) -> bool:
     return bool(hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
 
 
-def hold_altitude(run: FilRun, hover: float, target_d_m: float, seconds: float) -> list[float]:
-    """A companion's altitude PD on the firmware's own LOCAL_POSITION_NED, as SET_ATTITUDE_TARGET
+#: what a companion reads its altitude from: message types -> (z [m, NED], vz [m/s, NED]) updates
+LOCAL_POSITION = (("LOCAL_POSITION_NED",), lambda m: (m.z, m.vz))
+RANGE_AND_CLIMB = (("DISTANCE_SENSOR", "VFR_HUD"),
+                   lambda m: (-m.current_distance / 100.0, None) if m.get_type() == "DISTANCE_SENSOR"
+                   else (None, -m.climb))
+
+
+def hold_altitude(run: FilRun, hover: float, target_d_m: float, seconds: float, source=LOCAL_POSITION) -> list[float]:
+    """A companion's altitude PD on the firmware's own estimate (``source``: its
+    LOCAL_POSITION_NED, or its range finder reading and climb rate), as SET_ATTITUDE_TARGET
     (level, thrust = hover + 0.12 /m error + 0.10 /(m/s) climb, in [0.2, 0.85]) at 50 Hz;
     our truth z [m] at each step."""
+    types, read = source
     z, vz, out = 0.0, 0.0, []
     end = time.monotonic() + seconds
     next_t = time.monotonic()
     while time.monotonic() < end:
-        msg = run.recv("LOCAL_POSITION_NED", max(0.0, next_t - time.monotonic()))
+        msg = run.recv(list(types), max(0.0, next_t - time.monotonic()))
         if msg is not None:
-            z, vz = msg.z, msg.vz
+            new_z, new_vz = read(msg)
+            z = z if new_z is None else new_z
+            vz = vz if new_vz is None else new_vz
         if time.monotonic() >= next_t:
             next_t += 0.02
             run.attitude_target(0.0, 0.0, 0.0, min(0.85, max(0.2, hover + 0.12 * (z - target_d_m) + 0.10 * vz)))
@@ -216,17 +227,18 @@ class Flight:
         yaw = sorted(p.yaw_err_deg for p in self.airborne)
         return (f"{name} FIL: armed after {self.arm_s:.1f} s; hold truth z {min(self.held_z_m):.3f}.."
                 f"{max(self.held_z_m):.3f} m; ATTITUDE vs truth over {len(tilt)} samples: tilt max {tilt[-1]:.2f} "
-                f"p50 {tilt[len(tilt) // 2]:.2f} deg, yaw max {yaw[-1]:.2f} deg; landed at z "
+                f"p50 {tilt[len(tilt) // 2]:.2f} deg, yaw max {yaw[-1]:.2f} p50 {yaw[len(yaw) // 2]:.2f} deg "
+                f"(first {self.airborne[0].yaw_err_deg:.2f}, last {self.airborne[-1].yaw_err_deg:.2f}); landed at z "
                 f"{self.landed.position_ned_m[2] if self.landed else float('nan'):.3f} m")
 
 
 def climb_hold_land(run: FilRun, hover: float, target_d_m: float, land_mode: tuple[float, ...],
-                    arm_s: float) -> Flight:
-    """Climb to target_d_m (6 s), hold it (6 s), DO_SET_MODE land_mode, wait (25 s at most)
+                    arm_s: float, source=LOCAL_POSITION) -> Flight:
+    """Climb to target_d_m (5 s), hold it (5 s), DO_SET_MODE land_mode, wait (25 s at most)
     for the firmware to disarm after touchdown."""
-    hold_altitude(run, hover, target_d_m, 6.0)
+    hold_altitude(run, hover, target_d_m, 5.0, source)
     n_climb = len(run.pairs)
-    held = hold_altitude(run, hover, target_d_m, 6.0)
+    held = hold_altitude(run, hover, target_d_m, 5.0, source)
     airborne = [p for p in run.pairs[n_climb:] if p.truth_z_m < -0.5]
     run.command(mavlink.MAV_CMD_DO_SET_MODE, *land_mode)
     end = time.monotonic() + 25.0
@@ -238,12 +250,13 @@ def climb_hold_land(run: FilRun, hover: float, target_d_m: float, land_mode: tup
 
 
 def check_flight(f: Flight, target_d_m: float, log: list[str]) -> None:
-    """Disarmed by itself, on the ground; ATTITUDE within 2 deg of tilt of the truth all the time
-    in the air; the second half of the hold within 0.5 m of the target; the firmware stopped."""
+    """Disarmed by itself, on the ground; ATTITUDE within 2 deg of the truth, in tilt and in yaw,
+    all the time in the air; the second half of the hold within 0.5 m of the target; the firmware stopped."""
     assert f.disarmed, "the firmware did not land and disarm"
     pid = firmware_pid("\n".join(log))
     assert pid is not None and not pid_alive(pid), "the sim left the firmware running"
     assert f.airborne, "no ATTITUDE paired with truth in the air"
     assert max(p.tilt_err_deg for p in f.airborne) < 2.0
+    assert max(p.yaw_err_deg for p in f.airborne) < 2.0
     assert all(abs(z - target_d_m) < 0.5 for z in f.held_z_m[len(f.held_z_m) // 2:])
     assert f.landed is not None and f.landed.position_ned_m[2] > -0.05

@@ -157,11 +157,17 @@ def test_lockstep_restart_keeps_the_world_and_restarts_the_firmware_clock() -> N
     assert reply["timestamp"] == pytest.approx(0.0025, abs=1e-9)
 
 
-def test_hover_pwm_of_the_param_file_balances_gravity() -> None:
-    """MOT_THST_HOVER 0.548 with SPIN_MIN 0.15 / SPIN_MAX 0.95 and expo 0.65
-    (deploy/sitl/fil-ardupilot.parm) is rotor speed 0.700: thrust = weight within 1 %."""
-    expo, smin, smax, t = 0.65, 0.15, 0.95, 0.548
-    a = (-(1 - expo) + math.sqrt((1 - expo) ** 2 + 4 * expo * t)) / (2 * expo)   # AP_Motors thrust linearisation
+def test_hover_throttle_of_the_param_file_balances_gravity() -> None:
+    """MOT_THST_HOVER 0.506 of deploy/sitl/fil-ardupilot.parm through ArduCopter's output path
+    (AP_MotorsMulticopter: compensation gain 1 / (lift_max * air density ratio), thrust curve
+    with lift_max, voltage scale 1 / (V / MOT_BAT_VOLT_MAX); SPIN_MIN 0.15, SPIN_MAX 0.95, expo
+    0.65) at CMAC's 584 m and 12.6 V is the rotor speed whose thrust is the weight, within 1 %."""
+    expo, smin, smax, throttle = 0.65, 0.15, 0.95, 0.506
+    v = 12.6 / 12.8
+    lift_max = v * (1 - expo) + expo * v * v
+    density = (1.0 - 2.25577e-5 * 584.0) ** 4.25588                    # ISA density ratio
+    thrust = throttle / (lift_max * density)                           # motors' throttle_thrust
+    a = ((expo - 1) + math.sqrt((1 - expo) ** 2 + 4 * expo * lift_max * thrust)) / (2 * expo) / v
     u = smin + (smax - smin) * a
     af = VehicleConfig().airframe
     assert 6 * af.rotor_thrust_max_n * u * u == pytest.approx(af.mass_kg * 9.80665, rel=0.01)
