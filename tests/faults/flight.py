@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -44,11 +46,22 @@ class Recorder:
 
 
 def stack_text(router_ep: str, relay_port: int, sim_port: int, bridge_port: int, key_file: Path,
-               sim_restart: bool = False) -> str:
-    """deploy/stacks/sitl.toml with this run's ports, key file and restart choices."""
+               sim_restart: bool = False, personality: str = "px4", bridge_config: Path | None = None,
+               tls_dir: Path | None = None) -> str:
+    """deploy/stacks/sitl.toml with this run's ports, key file, autopilot (over UDP for both),
+    bridge config, restart choices and, with tls_dir, the authenticated bus of the companion
+    stacks (deploy/zenoh/router-tls.json5)."""
     text = (ROOT / "deploy" / "stacks" / "sitl.toml").read_text()
+    if bridge_config is not None:
+        text = text.replace('config = "../bridge.toml"', f'config = "{bridge_config}"')
     text = text.replace("tcp/127.0.0.1:7447", router_ep).replace('"../', f'"{ROOT}/deploy/')
-    sim_args = (f'args = ["--personality", "px4", "--no-camera", "--offboard-port", "{relay_port}", '
+    if tls_dir is not None:   # the companion stacks' bus: clients of the router over mutual TLS, access control
+        text = text.replace('mode = "peer"', f'mode = "client"\ntls_dir = "{tls_dir}"')
+        text = text.replace("shm = true", "shm = false")
+        router_cfg = ROOT / "deploy" / "zenoh" / "router-tls.json5"
+        text = text.replace('args = ["--listen", ', f'args = ["--config-file", "{router_cfg}", "--listen", ')
+    sim_args = (f'args = ["--personality", "{personality}", "--links", "udp", "--no-camera", '
+                f'"--offboard-port", "{relay_port}", '
                 f'"--gcs-port", "{free_port()}", "--udp-local-ports", "0", "{sim_port}", '
                 f'"--signing-key-file", "{key_file}"]')
     if sim_restart:
@@ -62,9 +75,11 @@ class FaultStack:
     """A running stack: ``bus`` (the test's peer), ``rec``, ``relay``, ``sim_port`` (the sim's
     MAVLink UDP port, what the bridge would talk to without the relay), ``bridge_port``."""
 
-    def __init__(self, tmp: Path, sim_restart: bool = False) -> None:
+    def __init__(self, tmp: Path, sim_restart: bool = False, personality: str = "px4",
+                 bridge_config: Path | None = None, tls: bool = False) -> None:
         self.router_port = free_port()
-        self.router_ep = f"tcp/127.0.0.1:{self.router_port}"
+        self.router_ep = f"{'tls' if tls else 'tcp'}/127.0.0.1:{self.router_port}"
+        self.tls_dir = tmp / "tls" if tls else None
         self.bridge_port, self.sim_port = free_port(), free_port()
         self.key_file = tmp / "mavlink-signing.key"
         self.key_file.write_text(SIGNING_KEY + "\n")
@@ -72,7 +87,12 @@ class FaultStack:
         self.relay = MavRelay(self.bridge_port)
         self.stack_file = tmp / "faults-sitl.toml"
         self.stack_file.write_text(stack_text(self.router_ep, self.relay.sim_port, self.sim_port,
-                                              self.bridge_port, self.key_file, sim_restart))
+                                              self.bridge_port, self.key_file, sim_restart, personality,
+                                              bridge_config, self.tls_dir))
+        if self.tls_dir is not None:
+            made = subprocess.run([sys.executable, "-m", "services.runtime.cli", "keys", str(self.tls_dir),
+                                   "--stack", str(self.stack_file)], capture_output=True, text=True, timeout=120)
+            assert made.returncode == 0, made.stdout + made.stderr
         self.log_file = tmp / "launcher.log"
         self.launcher = spawn("up", "--stack", str(self.stack_file), "--grace", "3",
                               env={"CF_LOG": "WARNING"}, stdout=self.log_file.open("w"))
@@ -83,7 +103,11 @@ class FaultStack:
     def connect(self, timeout_s: float = 90.0) -> None:
         """Join the bus, record, and wait for every service's liveliness token."""
         time.sleep(1.0)
-        self._session_cm = open_session(ZenohConfig(connect=[self.router_ep]))
+        if self.tls_dir is None:
+            self._session_cm = open_session(ZenohConfig(connect=[self.router_ep]))
+        else:   # the operator's identity: it reads and commands, and may publish nothing else
+            self._session_cm = open_session(ZenohConfig(mode="client", connect=[self.router_ep], shm=False,
+                                                        tls_dir=str(self.tls_dir)), identity="operator")
         session = self._session_cm.__enter__()
         self.bus = Bus(session, "v1")
         self.watcher = LivelinessWatcher(session, "v1")
@@ -163,9 +187,10 @@ def cmdline(pid: int) -> str:
 
 
 @contextmanager
-def fault_stack(tmp: Path, sim_restart: bool = False):
+def fault_stack(tmp: Path, sim_restart: bool = False, personality: str = "px4", bridge_config: Path | None = None,
+                tls: bool = False):
     """A connected FaultStack, closed (every process stopped) at the end."""
-    fs = FaultStack(tmp, sim_restart)
+    fs = FaultStack(tmp, sim_restart, personality, bridge_config, tls)
     try:
         fs.connect()
         yield fs

@@ -139,10 +139,12 @@ def audit(rec: Recorder, relay: MavRelay) -> list[str]:
     bad = []
     for sent in relay.sent:
         r, p, y = to_euler(sent.q)
+        level = max(abs(r), abs(p)) <= BRAKE_MAX_TILT_RAD + 1e-3   # level hover / brake (clamped per axis)
         if abs(_wrap(y - MARKER_YAW_RAD)) < 0.1:
-            bad.append(f"t={sent.t_s:.3f}: the injected attitude (yaw {y:.3f}) reached the autopilot")
+            what = "the bridge's level hover on the injected yaw" if level else "the injected attitude"
+            bad.append(f"t={sent.t_s:.3f}: {what} (roll {r:.3f} pitch {p:.3f} yaw {y:.3f}) reached the autopilot")
             continue
-        if max(abs(r), abs(p)) <= BRAKE_MAX_TILT_RAD + 1e-3:   # level hover / brake (clamped per axis)
+        if level:
             continue
         if len(mpc) and np.min(np.max(np.abs(mpc - (r, p, y)), axis=1)) <= AUDIT_RAD:
             continue

@@ -57,7 +57,8 @@ def test_fuzz_of_every_message_id_the_physics_goes_on_and_failures_are_flagged(t
     ep, port = free_endpoint(), free_port()
     args = ["sim", "--personality", personality, "--no-camera", "--connect", ep, "--vehicle", VEHICLE, "--seed", "1"]
     if personality == "px4":
-        args += ["--offboard-port", str(free_port()), "--gcs-port", str(free_port()), "--udp-local-ports", "0", str(port)]
+        args += ["--offboard-port", str(free_port()), "--gcs-port", str(free_port()),
+                 "--udp-local-ports", "0", str(port)]
     else:
         args += ["--tcp-port", str(port)]
     log_path = tmp_path / "sim.log"
