@@ -27,6 +27,7 @@ from schemas.resources import resolve
 from schemas.stack import RECORDER, ServiceSpec, StackConfig, StackError, load_stack
 from services.runtime.liveliness import LivelinessWatcher
 from services.runtime.node_cli import install_signal_handlers
+from services.runtime.node_lifecycle import BAD_INPUT
 from services.runtime.service_spec import check_stack
 from services.runtime.session import SessionConfigError, open_session
 
@@ -135,6 +136,10 @@ class Launcher:
                 if child.alive() or child.proc is None:
                     continue
                 rc = child.proc.returncode
+                if rc == BAD_INPUT and child.next_start == 0.0:   # restarting cannot fix its input
+                    log.error("%s exited with code %d (its configuration or command line): not restarted",
+                              child.spec.name, rc)
+                    child.next_start = float("inf")
                 if not child.spec.restarts():
                     if child.next_start == 0.0:
                         log.error("%s exited with code %s (not restarted)", child.spec.name, rc)

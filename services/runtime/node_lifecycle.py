@@ -21,16 +21,18 @@ if TYPE_CHECKING:
 
 #: time spent serving already-queued messages after a stop request [s]
 DRAIN_ON_STOP_S = 0.3
-#: exit code of a node process whose setup() failed
-SETUP_FAILED = 1
+#: exit codes of a node process whose setup() failed: on its input (a ValueError: a config
+#: value, a key file; restarting cannot help) or otherwise (a port in use, a device missing)
+BAD_INPUT, SETUP_FAILED = 2, 1
 #: the nodes whose setup() completed (the ones teardown() is for)
 _set_up: weakref.WeakSet[Node] = weakref.WeakSet()
 
 
 def run_process(node: Node) -> int:
     """As a process: open the session, set up, serve until stopped, tear down, close.
-    Returns the exit code: 0 after a stop, 1 when ``setup`` failed (logged as one clear
-    error line naming the service; the traceback only at CF_LOG=DEBUG)."""
+    Returns the exit code: 0 after a stop, 2 or 1 when ``setup`` failed on its input or
+    otherwise (logged as one clear error line naming the service; the traceback only at
+    CF_LOG=DEBUG)."""
     from services.runtime.bus import Bus
     from services.runtime.session import open_session
 
@@ -44,7 +46,7 @@ def run_process(node: Node) -> int:
             except Exception as e:
                 node.log.error("%s cannot start: %s", node.service, describe_error(e),
                                exc_info=node.log.isEnabledFor(logging.DEBUG))
-                return SETUP_FAILED
+                return BAD_INPUT if isinstance(e, ValueError) else SETUP_FAILED
             driver.serve()
             driver.drain(DRAIN_ON_STOP_S)
         finally:

@@ -35,7 +35,7 @@ CASES = {
         1, "bridge cannot start: signing key file '/nonexistent'"),
     "bridge-real-link-without-key": (
         lambda t: ["bridge", "--url", f"udpin:0.0.0.0:{free_port()}"], 1, "bridge cannot start: "),
-    "sim-negative-speed": (lambda t: ["sim", "--speed", "-5", "--no-camera"], 1,
+    "sim-negative-speed": (lambda t: ["sim", "--speed", "-5", "--no-camera"], 2,
                            "sim command line: speed = -5.0"),
     "keys-existing-directory": (lambda t: ["keys", str(t)], 2, "refusing to overwrite keys"),
     "cmd-stack-is-a-directory": (lambda t: ["cmd", "bridge", "ping", "--stack", str(t)], 2,

@@ -119,3 +119,28 @@ def test_router_is_restarted_by_default_shown_in_status_and_commands_go_through(
     assert rc == 0, text
     warnings = [line for line in lines if "NOT authenticated" in line]
     assert len(warnings) == (0 if tls else 1), warnings
+
+
+def test_a_service_refusing_its_input_is_not_restarted_and_says_why(tmp_path):
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    stack = tmp_path / "stack.toml"
+    stack.write_text(f'vehicle = "{VEHICLE}"\n[zenoh]\nconnect = ["{ep}"]\n'
+                     f'[[services]]\nname = "router"\ncommand = "router"\nargs = ["--listen", "{ep}"]\n\n'
+                     '[[services]]\nname = "sim"\ncommand = "sim"\nargs = ["--speed", "-5", "--no-camera"]\n'
+                     'restart = true\n')
+    launcher = spawn("up", "--stack", str(stack), "--grace", "2")
+    lines: list[str] = []
+    reader = _collect(launcher, lines)
+    try:
+        deadline = time.monotonic() + 60
+        while not any("not restarted" in line for line in lines) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(2.0)          # longer than the first back-off (0.5 s): no second start
+    finally:
+        stop(launcher, timeout_s=15)
+        reader.join(5)
+    text = "".join(lines)
+    assert "sim cannot start: sim command line: speed = -5.0" in text, text
+    assert "sim exited with code 2 (its configuration or command line): not restarted" in text, text
+    assert sum("starting sim:" in line for line in lines) == 1, text
+    assert "Traceback" not in text
