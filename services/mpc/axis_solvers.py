@@ -5,7 +5,8 @@ their last primal/dual iterate).
 
 - "daqp": DAQP, a dual active-set solver (exact up to its primal tolerance, 1e-6);
 - "osqp_axis": OSQP (ADMM) on the same condensed QP, with the [solver] settings;
-- "proxsuite": ProxQP dense (proximal augmented Lagrangian), box constraints native;
+- "proxsuite": ProxQP dense (proximal augmented Lagrangian), box constraints native (on
+  the spiral it calls ~3 % of these QPs primal infeasible that DAQP and OSQP solve);
 - "piqp": PIQP dense (proximal interior point).
 
 Only DAQP is a dependency of the project; the others are imported on use (tests/bench).
@@ -76,6 +77,9 @@ class ProxsuiteQP:
         self.n = n
         self.qp = proxsuite.proxqp.dense.QP(n, 0, m, True)
         self.qp.settings.eps_abs = 1e-6
+        self.qp.settings.eps_rel = 0.0
+        self.qp.settings.max_iter = 10000
+        self.qp.settings.compute_timings = True
         lo, hi = np.clip(lo, -1e20, 1e20), np.clip(hi, -1e20, 1e20)
         self.qp.init(h, np.zeros(n), np.zeros((0, n)), np.zeros(0), c, lo[n:], hi[n:],
                      lo[:n], hi[:n])
@@ -105,6 +109,7 @@ class PiqpQP:
         self.solver = piqp.DenseSolver()
         self.solver.settings.eps_abs = 1e-6
         self.solver.settings.eps_rel = 1e-7
+        self.solver.settings.compute_timings = True
         self.solver.setup(np.asfortranarray(h), np.zeros(n), None, None,
                           np.asfortranarray(c), lo[n:], hi[n:], lo[:n], hi[:n])
 
