@@ -35,6 +35,8 @@ log = logging.getLogger(__name__)
 
 #: a restarted service's back-off doubles up to this many times its restart_backoff_s
 BACKOFF_GROWTH = 20.0
+#: a service that ran this long before it died starts again from its restart_backoff_s [s]
+BACKOFF_RESET_AFTER_S = 60.0
 #: how long the router may take to open its endpoint [s]
 ROUTER_WAIT_S = 30.0
 
@@ -52,9 +54,11 @@ class Child:
         self.restarts = 0
         self.backoff_s = spec.restart_backoff_s
         self.next_start = 0.0
+        self.started_at = 0.0
 
     def start(self) -> None:
         log.info("starting %s: %s", self.spec.name, " ".join(self.argv[2:]))
+        self.started_at = time.monotonic()
         cpus = set(self.spec.cpus)
         self.proc = subprocess.Popen(self.argv, env=dict(os.environ, PYTHONUNBUFFERED="1"),
                                      preexec_fn=(lambda: os.sched_setaffinity(0, cpus)) if cpus else None)
@@ -146,6 +150,8 @@ class Launcher:
                         child.next_start = float("inf")
                     continue
                 if child.next_start == 0.0:
+                    if now - child.started_at > BACKOFF_RESET_AFTER_S:
+                        child.backoff_s = child.spec.restart_backoff_s
                     log.warning("%s exited with code %s; restarting in %.1f s", child.spec.name, rc,
                                 child.backoff_s)
                     child.next_start = now + child.backoff_s

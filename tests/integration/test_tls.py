@@ -144,3 +144,24 @@ def test_the_access_control_covers_every_registered_topic():
         granted = [rid for rid in ("publish-telemetry", "publish-setpoint", "send-commands")
                    if any(zenoh.KeyExpr(k).intersects(key) for k in rules[rid])]
         assert granted == [special.get(topic.suffix, "publish-telemetry")], (topic.suffix, granted)
+
+
+@pytest.mark.parametrize("name", ["companion-px4.toml", "companion-ardupilot.toml"])
+def test_the_companion_stacks_are_tls_clients_of_an_access_controlled_router(name):
+    """Every session a TLS client (nothing listens but the router), the router run from
+    router-tls.json5 on tls/ endpoints only, the bridge given its signing key FILE, and the
+    router and the bridge restarted when they die."""
+    from schemas.stack import load_stack
+
+    stack = load_stack(DEPLOY.parent / "stacks" / name)
+    z = stack.zenoh
+    assert z.mode == "client" and not z.listen and z.tls_dir
+    assert z.connect and all(e.startswith("tls/") for e in z.connect)
+    router = stack.service("router")
+    assert router.args[:2] == ["--config-file", "deploy/zenoh/router-tls.json5"]
+    listens = [router.args[i + 1] for i, a in enumerate(router.args) if a == "--listen"]
+    assert listens and all(e.startswith("tls/") for e in listens)
+    bridge = stack.service("bridge")
+    key = bridge.args[bridge.args.index("--signing-key-file") + 1]
+    assert key == f"{z.tls_dir}/mavlink-signing.key" and "--signing-key" not in bridge.args
+    assert router.restarts() and bridge.restarts()
