@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import bisect
 import logging
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +19,7 @@ import numpy as np
 from schemas.messages import AttitudeSetpoint, VehicleStatus
 from schemas.topics import topic_for
 from services.recorder.mcap_reader import RecordingInfo, read_recording, recording_info
+from services.recorder.stack_metadata import mpc_config_of
 
 log = logging.getLogger(__name__)
 
@@ -109,15 +109,9 @@ class RecordedFlight:
     def mpc_config(self, override: str | None = None) -> Any:
         """The MPC config the flight was flown with (recorded), or the file ``override``."""
         from schemas.stack import load_toml_struct
-        from schemas.toml_io import convert
         from services.mpc.config import MpcConfig
 
-        if override:
-            return load_toml_struct(override, MpcConfig)
-        rec = self.info.metadata.get("config/mpc")
-        if rec is None:
-            return None
-        return convert(tomllib.loads(rec["toml"]), MpcConfig, rec["path"], ValueError)
+        return load_toml_struct(override, MpcConfig) if override else mpc_config_of(self.info.metadata)
 
 
 def summarise(flight: RecordedFlight, out_dir: Path | None, mpc_config: str | None = None) -> FlightSummary:

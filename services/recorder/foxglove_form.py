@@ -118,6 +118,13 @@ def static_frames(stamp_ns: int) -> FrameTransform:
                           translation=Vector3(), rotation=Q_ENU_NED)
 
 
+def reference_pose(stamp_ns: int, position_ned_m: Any) -> PoseInFrame:
+    """The MPC's reference position at ``stamp_ns`` as a pose in ``ned``."""
+    return PoseInFrame(timestamp=time_of(stamp_ns), frame_id="ned",
+                       pose=Pose(position=Vector3(x=float(position_ned_m[0]), y=float(position_ned_m[1]),
+                                                  z=float(position_ned_m[2])), orientation=Quaternion()))
+
+
 def derived(suffix: str, msg: m.Message, images: bool = True) -> list[tuple[str, Any]]:
     """(channel suffix, well-known message) shown for one bus message: the true body frame
     and pose from ``sim/truth``, the estimate's pose from ``state/estimate`` and ``vo/estimate``,

@@ -16,6 +16,7 @@ from __future__ import annotations
 import datetime
 import logging
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
@@ -60,7 +61,8 @@ class RecordingWriter:
     """Messages of the bus to one MCAP file (see the module doc)."""
 
     def __init__(self, stream: IO[bytes], path: str | Path = "", chunk_bytes: int = DEFAULT_CHUNK_BYTES,
-                 foxglove: bool = True, images: bool = True, compression: str = "zstd") -> None:
+                 foxglove: bool = True, images: bool = True, reference: Callable[[float], Any] | None = None,
+                 compression: str = "zstd") -> None:
         from mcap.writer import CompressionType, Writer
 
         self.path = Path(path)
@@ -74,7 +76,7 @@ class RecordingWriter:
         self._sync()
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
-        self._encoder = ChannelEncoder(foxglove, images)
+        self._encoder = ChannelEncoder(foxglove, images, reference)
         self.closed = False
 
     # ---- channels -----------------------------------------------------------------------

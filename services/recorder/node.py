@@ -19,8 +19,8 @@ import msgspec
 from msgspec import Meta
 
 from schemas.messages import Message
-from schemas.stack import StackConfig
 from services.recorder.mcap_writer import DEFAULT_CHUNK_BYTES, RecordingWriter, create_file, new_recording_path
+from services.recorder.stack_metadata import reference_of, stack_metadata
 from services.runtime.local_network import key_matches
 from services.runtime.node import Node, run_node
 
@@ -107,8 +107,9 @@ class RecorderNode(Node):
         images = cfg.images and not getattr(a, "no_images", False)
         path, stream = (Path(out), create_file(out)) if out else new_recording_path(out_dir, self.vehicle)
         self.path = path
-        self.writer = RecordingWriter(stream, path, cfg.chunk_bytes, cfg.foxglove, images)
-        for name, data in stack_metadata(self.stack, getattr(a, "stack", None)).items():
+        metadata = stack_metadata(self.stack, getattr(a, "stack", None))
+        self.writer = RecordingWriter(stream, path, cfg.chunk_bytes, cfg.foxglove, images, reference_of(metadata))
+        for name, data in metadata.items():
             self.writer.metadata(name, data)
         tap_selected(self, topics, self._on_message, self._dropped)
         self.every(cfg.flush_period_s, lambda now: self.writer.flush())
@@ -127,22 +128,6 @@ class RecorderNode(Node):
     def teardown(self) -> None:
         self.writer.close()
         self.log.info("wrote %d messages to %s", self.writer.count, self.path)
-
-
-def stack_metadata(stack: StackConfig, stack_file: str | Path | None) -> dict[str, dict[str, str]]:
-    """MCAP metadata records of the stack a recording was made on: ``stack`` (vehicle, clock,
-    the stack as JSON, its file) and ``config/<service>`` (each service's config file and
-    its TOML text, e.g. the MPC's reference and cost for the report)."""
-    out = {"stack": {"vehicle": stack.vehicle, "clock": stack.clock, "stack": msgspec.json.encode(stack).decode(),
-                     "stack_file": str(Path(stack_file).resolve()) if stack_file else ""}}
-    for spec in stack.services:
-        if spec.config and stack_file:
-            path = (Path(stack_file).parent / spec.config).resolve()
-            try:
-                out[f"config/{spec.name}"] = {"path": str(path), "command": spec.command, "toml": path.read_text()}
-            except OSError as e:
-                log.warning("config of %s not recorded: %s", spec.name, e)
-    return out
 
 
 def main(argv: list[str]) -> int:

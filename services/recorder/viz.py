@@ -18,6 +18,7 @@ from msgspec import Meta
 from schemas.messages import Message
 from services.recorder.channel_form import ChannelEncoder
 from services.recorder.node import add_selection_arguments, tap_selected
+from services.recorder.stack_metadata import reference_of, stack_metadata
 from services.runtime.node import Node, run_node
 
 
@@ -55,7 +56,8 @@ class VizNode(Node):
         port = cfg.port if getattr(a, "port", None) is None else a.port
         self._fox = foxglove
         self.server = foxglove.start_server(name=f"contractflight {self.vehicle}", host=host, port=port)
-        self.encoder = ChannelEncoder(cfg.foxglove, cfg.images and not getattr(a, "no_images", False))
+        reference = reference_of(stack_metadata(self.stack, getattr(a, "stack", None)))
+        self.encoder = ChannelEncoder(cfg.foxglove, cfg.images and not getattr(a, "no_images", False), reference)
         self.channels: dict[str, Any] = {}
         tap_selected(self, getattr(a, "topics", None) or cfg.topics, self._on_message)
         self.log.info("Foxglove WebSocket server on ws://%s:%d", host, self.server.port)

@@ -11,7 +11,7 @@ from mcap.reader import make_reader
 
 from schemas.stack import load_stack
 from services.recorder import foxglove_form, json_form
-from services.recorder.mcap_reader import decode_message, recording_info
+from services.recorder.mcap_reader import decode_message, read_recording, recording_info
 
 
 def test_every_published_key_is_a_channel_with_every_message(recorded_flight):
@@ -25,7 +25,19 @@ def test_every_published_key_is_a_channel_with_every_message(recorded_flight):
     assert recorded["cf/v1/control/setpoint"] >= 20 * 20   # 20 s on the reference at 20 Hz
     views = {t for t in info.channels if t.startswith("foxglove/")}
     assert {"foxglove/v1/tf", "foxglove/v1/tf_static", "foxglove/v1/truth/pose",
-            "foxglove/v1/state/estimate/pose"} <= views
+            "foxglove/v1/state/estimate/pose", "foxglove/v1/reference/pose"} <= views
+
+
+def test_the_reference_view_is_the_mpc_reference_where_the_vehicle_flies(recorded_flight):
+    """The reference pose of each frame flown on it is within a few cm of the true position
+    at that frame (the flight tracks its reference to 1.4 cm rms)."""
+    truth = {r.msg.stamp_ns: r.msg.position_ned_m for r in read_recording(recorded_flight.path, ["cf/v1/sim/truth"])}
+    refs = list(read_recording(recorded_flight.path, ["foxglove/v1/reference/pose"]))
+    assert len(refs) > 400
+    for r in refs:
+        p = r.msg.pose.position
+        t = truth[r.publish_time_ns]
+        assert abs(p.x - t[0]) < 0.1 and abs(p.y - t[1]) < 0.1 and abs(p.z - t[2]) < 0.1
 
 
 def test_every_message_decodes_with_its_schema_and_times_are_monotonic_per_channel(recorded_flight):
