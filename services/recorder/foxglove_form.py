@@ -78,7 +78,56 @@ class RawImage(msgspec.Struct, kw_only=True):
     data: bytes
 
 
-WELL_KNOWN: tuple[type, ...] = (PoseInFrame, FrameTransform, RawImage)
+class Color(msgspec.Struct, kw_only=True):
+    r: float = 1.0
+    g: float = 1.0
+    b: float = 1.0
+    a: float = 1.0
+
+
+class Duration(msgspec.Struct, kw_only=True):
+    sec: int = 0
+    nsec: int = 0
+
+
+class TextPrimitive(msgspec.Struct, kw_only=True):
+    pose: Pose
+    billboard: bool = True
+    font_size: float = 14.0
+    scale_invariant: bool = True
+    color: Color = msgspec.field(default_factory=Color)
+    text: str = ""
+
+
+class SceneEntity(msgspec.Struct, kw_only=True):
+    """One entity of a scene; only texts are used here (the other primitive lists empty)."""
+
+    timestamp: Time
+    frame_id: str
+    id: str
+    lifetime: Duration = msgspec.field(default_factory=Duration)
+    frame_locked: bool = True
+    metadata: list[Any] = []
+    arrows: list[Any] = []
+    cubes: list[Any] = []
+    spheres: list[Any] = []
+    cylinders: list[Any] = []
+    lines: list[Any] = []
+    triangles: list[Any] = []
+    texts: list[TextPrimitive] = []
+    models: list[Any] = []
+
+
+class SceneUpdate(msgspec.Struct, kw_only=True):
+    """Entities to show in the 3D panel (foxglove.SceneUpdate)."""
+
+    deletions: list[Any] = []
+    entities: list[SceneEntity] = []
+
+
+WELL_KNOWN: tuple[type, ...] = (PoseInFrame, FrameTransform, RawImage, SceneUpdate)
+#: where the mode label floats, in base_link (FRD: -z is up) [m]
+LABEL_OFFSET_M = Vector3(x=0.0, y=0.0, z=-0.3)
 #: rotation NED -> ENU as seen from enu: x_enu = y_ned, y_enu = x_ned, z_enu = -z_ned
 Q_ENU_NED = Quaternion(x=math.sqrt(0.5), y=math.sqrt(0.5), z=0.0, w=0.0)
 
@@ -128,7 +177,8 @@ def reference_pose(stamp_ns: int, position_ned_m: Any) -> PoseInFrame:
 def derived(suffix: str, msg: m.Message, images: bool = True) -> list[tuple[str, Any]]:
     """(channel suffix, well-known message) shown for one bus message: the true body frame
     and pose from ``sim/truth``, the estimate's pose from ``state/estimate`` and ``vo/estimate``,
-    camera images from ``camera/frame`` and ``sim/camera`` (when ``images``)."""
+    the contract mode the MPC chose as a label on the vehicle from ``vo/contract``, camera
+    images from ``camera/frame`` and ``sim/camera`` (when ``images``)."""
     t = time_of(msg.stamp_ns)
     if isinstance(msg, m.GroundTruth):
         pose = Pose(position=_vec(msg.position_ned_m), orientation=_quat(msg.q_wxyz))
@@ -138,6 +188,11 @@ def derived(suffix: str, msg: m.Message, images: bool = True) -> list[tuple[str,
     if isinstance(msg, (m.StateEstimate, m.VoEstimate)) and suffix in ("state/estimate", "vo/estimate"):
         pose = Pose(position=_vec(msg.position_ned_m), orientation=Quaternion())
         return [(f"{suffix}/pose", PoseInFrame(timestamp=t, frame_id="ned", pose=pose))]
+    if isinstance(msg, m.Contract):
+        label = f"mode {msg.mode_id}: delta {msg.delta_s * 1e3:.1f} ms, eps {msg.epsilon_m * 1e2:.1f} cm"
+        text = TextPrimitive(pose=Pose(position=LABEL_OFFSET_M, orientation=Quaternion()), text=label)
+        return [("mode", SceneUpdate(entities=[SceneEntity(timestamp=t, frame_id="base_link", id="mode",
+                                                           texts=[text])]))]
     if isinstance(msg, m.CameraFrame) and images:
         return [(f"{suffix}/image", RawImage(timestamp=t, frame_id=f"camera_{msg.camera_id}", width=msg.width,
                                              height=msg.height, encoding=msg.encoding, step=msg.step,

@@ -25,7 +25,7 @@ def test_every_published_key_is_a_channel_with_every_message(recorded_flight):
     assert recorded["cf/v1/control/setpoint"] >= 20 * 20   # 20 s on the reference at 20 Hz
     views = {t for t in info.channels if t.startswith("foxglove/")}
     assert {"foxglove/v1/tf", "foxglove/v1/tf_static", "foxglove/v1/truth/pose",
-            "foxglove/v1/state/estimate/pose", "foxglove/v1/reference/pose"} <= views
+            "foxglove/v1/state/estimate/pose", "foxglove/v1/reference/pose", "foxglove/v1/mode"} <= views
 
 
 def test_the_reference_view_is_the_mpc_reference_where_the_vehicle_flies(recorded_flight):
