@@ -24,13 +24,11 @@ from __future__ import annotations
 
 import math
 
-import cv2
 import msgspec
 import numpy as np
 
 from schemas.frames import quat_to_matrix
 from schemas.messages import CameraInfo
-from services.sim.ground_texture import texture_pyramid
 
 #: camera -> body for a downward camera, image top = body forward: 90 deg about z.
 DOWNWARD_Q_BODY_CAM = (math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5))
@@ -100,6 +98,7 @@ class GroundCamera:
         self.K = np.array([[c.fx_px, 0.0, c.cx_px], [0.0, c.fy_px, c.cy_px], [0.0, 0.0, 1.0]])
         self.R_bc = quat_to_matrix(np.asarray(c.q_body_cam))
         self.t_bc = np.asarray(c.t_body_cam_m, dtype=float)
+        from services.sim.ground_texture import texture_pyramid  # cv2 only with a camera
         self._padded = texture_pyramid(c.seed, c.texture_size_px, c.texture_m_per_px, c.shapes_per_m2,
                                        margin_px=max(c.texture_margin_px, 0))
         #: the tiles themselves (views into the padded levels), texel (col, row)
@@ -170,6 +169,7 @@ class GroundCamera:
     def _warp(self, level: int, H_ti: np.ndarray, sky: bool) -> np.ndarray:
         """Warp of pyramid level ``level`` by H_ti (image -> texel), shifted by whole tiles
         so the footprint starts inside the tile; in-bounds fast path when it fits the margin."""
+        import cv2  # here, not at module level: a sim without a camera never loads OpenCV
         c = self.config
         tile = self.pyramid[level]
         n_rows, n_cols = tile.shape
@@ -199,6 +199,7 @@ class GroundCamera:
     def render(self, position_ned_m: np.ndarray, q_wxyz: np.ndarray,
                rng: np.random.Generator | None = None) -> np.ndarray:
         """One frame (H, W) uint8: warp, exposure gain, blur, additive noise."""
+        import cv2
         c = self.config
         rng = self.rng if rng is None else rng
         img = self.render_clean(position_ned_m, q_wxyz)
