@@ -144,3 +144,35 @@ def test_a_service_refusing_its_input_is_not_restarted_and_says_why(tmp_path):
     assert "sim exited with code 2 (its configuration or command line): not restarted" in text, text
     assert sum("starting sim:" in line for line in lines) == 1, text
     assert "Traceback" not in text
+
+
+def test_the_bridge_is_restarted_by_default(tmp_path):
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    bridge_toml = Path(__file__).resolve().parents[2] / "deploy" / "bridge.toml"
+    stack = tmp_path / "stack.toml"
+    stack.write_text(f'vehicle = "{VEHICLE}"\n[zenoh]\nconnect = ["{ep}"]\n'
+                     f'[[services]]\nname = "router"\ncommand = "router"\nargs = ["--listen", "{ep}"]\n\n'
+                     f'[[services]]\nname = "bridge"\ncommand = "bridge"\nconfig = "{bridge_toml}"\n'
+                     f'args = ["--url", "udpin:127.0.0.1:{free_port()}"]\n')
+    launcher = spawn("up", "--stack", str(stack), "--grace", "3")
+    lines: list[str] = []
+    reader = _collect(launcher, lines)
+    pids: list[int] = []
+    try:
+        with _open_when_up(ZenohConfig(connect=[ep])) as session:
+            session.declare_subscriber(f"cf/{VEHICLE}/health/bridge",
+                                       lambda s: pids.append(codec_for(Health).decode(s.payload.to_bytes()).pid))
+            deadline = time.monotonic() + 60
+            while not pids and time.monotonic() < deadline:
+                time.sleep(0.1)
+            assert pids, "".join(lines)
+            first = pids[-1]
+            os.kill(first, signal.SIGKILL)
+            deadline = time.monotonic() + 60
+            while (not pids or pids[-1] == first) and time.monotonic() < deadline:
+                time.sleep(0.1)
+            assert pids[-1] != first, "".join(lines)
+    finally:
+        stop(launcher, timeout_s=15)
+        reader.join(5)
+    assert "bridge exited with code -9; restarting in 0.5 s" in "".join(lines)
