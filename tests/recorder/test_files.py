@@ -10,7 +10,7 @@ from schemas.messages import RangeSample
 from services.recorder.mcap_reader import read_recording
 from services.recorder.mcap_writer import RecordingExists, RecordingWriter, create_file, new_recording_path
 
-NOW = datetime.datetime(2026, 12, 15, 22, 0, 0, tzinfo=datetime.timezone.utc)
+NOW = datetime.datetime(2026, 12, 15, 22, 0, 0, tzinfo=datetime.UTC)
 
 
 def test_new_recordings_in_the_same_second_get_the_next_counter_and_named_ones_are_refused(tmp_path):
