@@ -1,6 +1,7 @@
 """`contractflight record` (services/recorder/node.py) as the profiler's data set recorder:
 in lockstep, every message the bus carries is written and flight_replay reads the flight
-back exactly; as a real process on a real Zenoh session, what reaches it is written whole and the file closes on SIGTERM.
+back exactly; as a real process on a real Zenoh session, what reaches it is written whole
+and the file closes on SIGTERM.
 (Frames are best-effort on Zenoh: a loaded machine may drop some, so the process test
 compares the file with what was sent, not with a count.)"""
 from __future__ import annotations
