@@ -75,12 +75,11 @@ class FusionCore:
             self.counts["attitude_out_of_order"] += 1
 
     def on_imu(self, msg: ImuSample) -> list[StateEstimate]:
-        f = np.asarray(msg.accel_mps2, dtype=float)
-        w = np.asarray(msg.gyro_radps, dtype=float)
+        a, w = msg.accel_mps2, msg.gyro_radps   # checked on floats (numpy on 3-vectors costs more)
         lim = self.cfg.limits
-        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(w))):
+        if not (all(map(math.isfinite, a)) and all(map(math.isfinite, w))):
             return self._drop("imu_nonfinite")
-        if np.max(np.abs(f)) > lim.max_accel_mps2 or np.max(np.abs(w)) > lim.max_gyro_radps:
+        if max(map(abs, a)) > lim.max_accel_mps2 or max(map(abs, w)) > lim.max_gyro_radps:
             return self._drop("imu_absurd")
         last = self.filter.imu.last_ns
         if last is not None and msg.stamp_ns <= last:
@@ -93,7 +92,7 @@ class FusionCore:
         if last is not None and msg.stamp_ns - last > self._max_gap_ns:
             self.counts["imu_gap"] += 1
         rot = quat_to_matrix(q)
-        return self._frames(self.filter.add_imu(int(msg.stamp_ns), rot @ f, rot))
+        return self._frames(self.filter.add_imu(int(msg.stamp_ns), rot @ np.array(a, dtype=float), rot))
 
     def on_vo(self, msg: VoEstimate) -> list[StateEstimate]:
         m = vo_measurement(msg, self.profile, self.cfg, self.trust_vo_covariance,

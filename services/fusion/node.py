@@ -57,6 +57,8 @@ class FusionNode(Node):
             self.pub_frame.put(est)
 
     def tick(self, now_ns: int) -> None:
+        if not self.pub_now.matched:   # nobody reads state/current: skip the propagation
+            return
         est = self.core.current(now_ns)
         if est is not None:
             self.pub_now.put(est)
