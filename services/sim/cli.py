@@ -16,7 +16,7 @@ from schemas.stack import StackError, load_toml_struct
 from services.runtime.node import build_parser, install_signal_handlers, run_node
 from services.sim.assembly import build_endpoint, build_firmware_link, build_simulator, start_firmware
 from services.sim.config import SimConfig
-from services.sim.firmware_links import serve
+from services.sim.firmware_loop import FirmwareLoop
 from services.sim.node import SimNode
 from services.sim.realtime import RealTimeRunner
 from services.sim.sim_args import apply_sim_arguments
@@ -39,15 +39,13 @@ def run_standalone(cfg: SimConfig) -> int:
     if cfg.backend != "builtin":
         server, core = build_firmware_link(cfg, sim)
         log.info("sim physics for %s firmware (no bus); Ctrl-C stops", cfg.backend)
-        firmware = None
+        loop = FirmwareLoop(server, core, discard_frames)
+        loop.start(lambda: start_firmware(cfg, server, sim.vehicle))
         try:
-            firmware = start_firmware(cfg, server, sim.vehicle)
-            serve(server, core, stop, discard_frames)
+            while not stop.wait(0.5) and loop.alive():
+                pass
         finally:
-            if firmware is not None:
-                log.info("firmware stopped (exit %s)", firmware.stop())
-            server.close()
-            log.info("firmware lockstep: %s", core.counters())
+            log.info("firmware stopped (exit %s)", loop.stop())
         log.info("sim stopped at t=%.1f s", sim.now_ns / 1e9)
         return 0
     endpoint = build_endpoint(cfg, sim)

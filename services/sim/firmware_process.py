@@ -25,6 +25,7 @@ import shutil
 import signal
 import subprocess
 import tempfile
+import threading
 from pathlib import Path
 from typing import Annotated
 
@@ -122,7 +123,7 @@ class FirmwareProcess:
 
     def _start(self, argv: list[str]) -> None:
         log.info("starting firmware: %s (log %s)", " ".join(argv), self.log_path)
-        self.proc = subprocess.Popen(argv, cwd=self.run_dir, stdout=self._log, stderr=subprocess.STDOUT,
+        self.proc = subprocess.Popen(_dies_with_us(argv), cwd=self.run_dir, stdout=self._log, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL, env={**os.environ, **(self.env or {})},
                                      start_new_session=True)
         log.info("firmware pid %d", self.proc.pid)
@@ -143,7 +144,7 @@ class FirmwareProcess:
     def alive(self) -> bool:
         return self.proc.poll() is None
 
-    def stop(self, timeout_s: float = 5.0) -> int | None:
+    def stop(self, timeout_s: float = 2.0) -> int | None:
         """End the firmware's process group and close its log (and its run folder when it is
         ours); its exit code (None if it had to be killed)."""
         code = self._end(timeout_s)
@@ -152,7 +153,7 @@ class FirmwareProcess:
             shutil.rmtree(self.run_dir, ignore_errors=True)
         return code
 
-    def _end(self, timeout_s: float = 5.0) -> int | None:
+    def _end(self, timeout_s: float = 2.0) -> int | None:
         """SIGTERM to the process group, SIGKILL after timeout_s; the exit code."""
         code = self.proc.poll()
         if code is None:
@@ -167,6 +168,16 @@ class FirmwareProcess:
                 except subprocess.TimeoutExpired:
                     continue
         return code
+
+
+def _dies_with_us(argv: list[str]) -> list[str]:
+    """argv under ``setpriv --pdeathsig KILL`` when started from the main thread: the firmware
+    is killed if the sim is (a SIGKILLed sim would leave it blocked in its physics wait). Not
+    from another thread: the death signal follows the thread that forked, not the process."""
+    setpriv = shutil.which("setpriv")
+    if setpriv is None or threading.current_thread() is not threading.main_thread():
+        return argv
+    return [setpriv, "--pdeathsig", "KILL", "--", *argv]
 
 
 def run_folder(cfg: FirmwareProcessConfig) -> tuple[Path, bool]:

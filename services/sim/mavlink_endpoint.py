@@ -80,6 +80,7 @@ class MavlinkEndpoint:
         self.rejected_unsigned = 0
         self.ignored = 0
         self.foreign_dropped = 0         # UDP datagrams from an address other than the locked peer's
+        self.overflow = 0                # packets beyond MAX_PACKETS_PER_POLL in one poll, dropped
         self.handler_errors = 0          # messages whose handler raised (the node raises a health flag)
         self.thrust_body_unreadable = 0
         self._handlers = {
@@ -116,7 +117,12 @@ class MavlinkEndpoint:
         """Read and handle everything pending on every link; returns messages handled."""
         n = 0
         for link in self.links:
-            for peer, data, addr in link.receive()[:MAX_PACKETS_PER_POLL]:
+            packets = link.receive()
+            if len(packets) > MAX_PACKETS_PER_POLL:   # a flood: the excess is dropped, counted
+                self.overflow += len(packets) - MAX_PACKETS_PER_POLL
+                _rlog.warning("overflow", "%d MAVLink packets in one poll: %d dropped (%d so far)",
+                              len(packets), len(packets) - MAX_PACKETS_PER_POLL, self.overflow)
+            for peer, data, addr in packets[:MAX_PACKETS_PER_POLL]:
                 n += self.handle_bytes(link, peer, data, addr)
         return n
 

@@ -31,7 +31,7 @@ from schemas.topics import topic_for
 from services.runtime.node import Node
 from services.sim.assembly import build_endpoint, build_firmware_link, build_simulator, start_firmware
 from services.sim.config import SimConfig
-from services.sim.firmware_links import serve
+from services.sim.firmware_loop import FirmwareLoop
 from services.sim.mavlink_endpoint import MavlinkEndpoint
 from services.sim.realtime import RealTimeRunner
 from services.sim.sim_args import add_sim_arguments, apply_sim_arguments
@@ -50,7 +50,7 @@ class SimNode(Node):
     # set before setup runs: teardown works whatever failed
     endpoint: MavlinkEndpoint | None = None
     _runner_thread: threading.Thread | None = None
-    firmware_server = None
+    firmware_loop: FirmwareLoop | None = None
     firmware_process = None
 
     @classmethod
@@ -89,11 +89,10 @@ class SimNode(Node):
         if self.lockstep:
             raise ValueError(f"backend {self.cfg.backend} runs real firmware in real time, not in a lockstep stack")
         self._publishers()
-        self.firmware_server, self.firmware_core = build_firmware_link(self.cfg, self.sim)
-        args = (self.firmware_server, self.firmware_core, self.stop_event, self._publish_firmware_frame)
-        self._runner_thread = threading.Thread(target=serve, args=args, name="sim-firmware", daemon=True)
-        self._runner_thread.start()
-        self.firmware_process = start_firmware(self.cfg, self.firmware_server, self.sim.vehicle)
+        server, core = build_firmware_link(self.cfg, self.sim)
+        self.firmware_loop = FirmwareLoop(server, core, self._publish_firmware_frame)
+        self.firmware_loop.start(lambda: start_firmware(self.cfg, server, self.sim.vehicle))
+        self.firmware_process = self.firmware_loop.process
         self.every(1.0, self._check_firmware)
         self.log.info("sim physics for %s firmware, camera %s", self.cfg.backend,
                       "on" if self.cfg.camera_enabled else "off")
@@ -201,7 +200,8 @@ class SimNode(Node):
         sim.drain_imu()
         h = self.health
         if self.endpoint is None:   # firmware in the loop: its own failsafes, seen on its MAVLink
-            h.flag("firmware_frame_errors", self.firmware_server is not None and self.firmware_server.errors > 0)
+            loop = self.firmware_loop
+            h.flag("firmware_frame_errors", loop is not None and loop.server.errors > 0)
             return
         h.flag("offboard_lost", sim.autopilot.failsafe == "offboard_lost")
         h.flag("guided_timeout", sim.autopilot.failsafe == "guided_timeout")
@@ -230,16 +230,12 @@ class SimNode(Node):
         return True, f"t_ns={self.sim.now_ns}"
 
     def teardown(self) -> None:
+        if self.firmware_loop is not None:   # the firmware first, while its frames are answered
+            code = self.firmware_loop.stop()
+            self.log.info("firmware stopped (exit %s) at t=%.1f s", code, self.sim.now_ns / 1e9)
         self.stop_event.set()
         if self._runner_thread is not None:
             self._runner_thread.join(timeout=2.0)
         if self.endpoint is not None:
             for link in self.endpoint.links:
                 link.close()
-        if self.firmware_process is not None:
-            code = self.firmware_process.stop()
-            self.log.info("firmware stopped (exit %s)", code)
-        if self.firmware_server is not None:
-            self.log.info("firmware lockstep at t=%.1f s: %s", self.sim.now_ns / 1e9, self.firmware_core.counters())
-        if self.firmware_server is not None:
-            self.firmware_server.close()
