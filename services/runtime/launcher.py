@@ -21,6 +21,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from schemas.resources import resolve
@@ -76,13 +77,14 @@ def service_argv(spec: ServiceSpec, stack_path: Path) -> list[str]:
     return argv
 
 
-def wait_for_endpoint(endpoint: str, timeout_s: float) -> bool:
-    """True once a tcp/ or tls/HOST:PORT endpoint accepts a (TCP) connection."""
+def wait_for_endpoint(endpoint: str, timeout_s: float, alive: Callable[[], bool] = lambda: True) -> bool:
+    """True once a tcp/ or tls/HOST:PORT endpoint accepts a (TCP) connection; False after
+    ``timeout_s`` or as soon as ``alive()`` (the process that should open it) is False."""
     if not endpoint.startswith(("tcp/", "tls/")):
         return True
     host, _, port = endpoint[4:].rpartition(":")
     deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
+    while time.monotonic() < deadline and alive():
         try:
             with socket.create_connection((host.strip("[]"), int(port)), timeout=0.5):
                 return True
@@ -109,7 +111,9 @@ class Launcher:
                 raise StartError(f"cannot start {child.spec.name} ({' '.join(child.argv[2:])}): {e}") from None
             if child.spec.command == "router":
                 endpoint = _router_endpoint(child.spec) or (self.stack.zenoh.connect or [""])[0]
-                if not wait_for_endpoint(endpoint, ROUTER_WAIT_S):
+                if not wait_for_endpoint(endpoint, ROUTER_WAIT_S, child.alive):
+                    if not child.alive() and child.proc is not None:
+                        raise StartError(f"router exited with code {child.proc.returncode} before it opened {endpoint}")
                     raise StartError(f"router did not open {endpoint} within {ROUTER_WAIT_S:g} s")
 
     def run(self) -> int:
