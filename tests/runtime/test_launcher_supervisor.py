@@ -176,3 +176,18 @@ def test_the_bridge_is_restarted_by_default(tmp_path):
         stop(launcher, timeout_s=15)
         reader.join(5)
     assert "bridge exited with code -9; restarting in 0.5 s" in "".join(lines)
+
+
+def test_a_companion_stack_without_its_keys_stops_at_the_router_naming_the_file(tmp_path):
+    ep = f"tls/127.0.0.1:{free_port()}"
+    stack = tmp_path / "stack.toml"
+    stack.write_text(f'vehicle = "{VEHICLE}"\n[zenoh]\nmode = "client"\nconnect = ["{ep}"]\n'
+                     f'tls_dir = "{tmp_path / "nokeys"}"\n'
+                     f'[[services]]\nname = "router"\ncommand = "router"\n'
+                     f'args = ["--config-file", "{DEPLOY_ZENOH / "router-tls.json5"}", "--listen", "{ep}"]\n\n'
+                     f'[[services]]\nname = "{PONG}"\ncommand = "selfcheck"\nargs = ["--role", "pong"]\n')
+    r = subprocess.run([sys.executable, "-m", "services.runtime.cli", "up", "--stack", str(stack)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1, r.stderr
+    assert "no ca.pem for identity 'router'" in r.stderr and "router exited with code 2" in r.stderr, r.stderr
+    assert f"starting {PONG}" not in r.stderr and "Traceback" not in r.stderr
