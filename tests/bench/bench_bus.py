@@ -9,6 +9,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 import time
 import timeit
 
@@ -24,33 +25,58 @@ from tests.schemas.samples import sample_messages
 N_PING = 5000
 
 
-def raw_zenoh_roundtrip(n: int) -> np.ndarray:
-    """Reference: the same two-process echo with raw bytes, no codec, no bus layer [us]."""
+#: the typed bus's StateEstimate publisher options (services/runtime/bus.py, QoS.STATE)
+STATE_QOS = dict(reliability=zenoh.Reliability.RELIABLE, express=True,
+                 priority=zenoh.Priority.INTERACTIVE_HIGH,
+                 congestion_control=zenoh.CongestionControl.DROP)
+
+
+def raw_zenoh_roundtrip(n: int, same_harness: bool = False) -> np.ndarray:
+    """Reference: the same two-process echo with raw bytes, no codec, no bus layer [us].
+
+    same_harness: receive as the typed round trip does (selfcheck.measure_roundtrip: a
+    callback on Zenoh's thread stamps the arrival and sets a threading.Event the main
+    thread waits on) and publish with the typed bus's StateEstimate QoS on both sides;
+    otherwise a FifoChannel pulled by the main thread and Zenoh's default QoS (express)."""
     ep = f"tcp/127.0.0.1:{free_port()}"
     conf = zenoh.Config()
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("listen/endpoints", json.dumps([ep]))
+    mode = "--rawpong-qos" if same_harness else "--rawpong"
     with zenoh.open(conf) as s:
-        child = subprocess.Popen([sys.executable, "-m", "tests.bench.bench_bus", "--rawpong", ep])
+        child = subprocess.Popen([sys.executable, "-m", "tests.bench.bench_bus", mode, ep])
         try:
-            sub = s.declare_subscriber("bench/pong", zenoh.handlers.FifoChannel(16))
-            pub = s.declare_publisher("bench/ping", express=True)
+            got, arrival = threading.Event(), [0]
+
+            def on_pong(_sample: zenoh.Sample) -> None:
+                arrival[0] = time.perf_counter_ns()
+                got.set()
+            sub = (s.declare_subscriber("bench/pong", on_pong) if same_harness else
+                   s.declare_subscriber("bench/pong", zenoh.handlers.FifoChannel(16)))
+            pub = s.declare_publisher("bench/ping", **(STATE_QOS if same_harness else
+                                                       {"express": True}))
             payload = codec_for(type(sample_messages()[6])).encode(sample_messages()[6])
             time.sleep(1.5)
             out = []
             for i in range(n + 200):
+                got.clear()
                 t0 = time.perf_counter_ns()
                 pub.put(payload)
-                sub.recv()
+                if same_harness:
+                    got.wait(1.0)
+                    t1 = arrival[0]
+                else:
+                    sub.recv()
+                    t1 = time.perf_counter_ns()
                 if i >= 200:
-                    out.append((time.perf_counter_ns() - t0) / 1e3)
+                    out.append((t1 - t0) / 1e3)
         finally:
             child.terminate()
             child.wait(10)
     return np.array(out)
 
 
-def _rawpong(ep: str) -> None:
+def _rawpong(ep: str, qos: bool = False) -> None:
     conf = zenoh.Config()
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("connect/endpoints", json.dumps([ep]))
@@ -60,7 +86,7 @@ def _rawpong(ep: str) -> None:
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     with zenoh.open(conf) as s:
-        pub = s.declare_publisher("bench/pong", express=True)
+        pub = s.declare_publisher("bench/pong", **(STATE_QOS if qos else {"express": True}))
         s.declare_subscriber("bench/ping", lambda smp: pub.put(smp.payload))
         stop.wait(120)
 
@@ -131,6 +157,7 @@ def _pinned_part() -> None:
 
 def main() -> None:
     raw = raw_zenoh_roundtrip(N_PING)
+    raw_fair = raw_zenoh_roundtrip(N_PING, same_harness=True)
     peer = run_selfcheck("peer", N_PING, 1000, 150.0)
     router = run_selfcheck("router", N_PING, 1000, 150.0)
     flood = run_selfcheck("peer", 200, 1000, 1000.0)
@@ -143,6 +170,13 @@ def main() -> None:
            "|---|---:|---:|---:|---:|---:|---|",
            f"| raw zenoh bytes, peer (reference) | {pct(raw, 50):.0f} | {pct(raw, 90):.0f} | "
            f"{pct(raw, 99):.0f} | 0 | 1.00 | |"]
+    out.append(f"| raw zenoh bytes, peer, the typed round trip's harness and QoS (reference 2) | "
+               f"{pct(raw_fair, 50):.0f} | {pct(raw_fair, 90):.0f} | {pct(raw_fair, 99):.0f} | 0 | "
+               f"{pct(raw_fair, 50) / pct(raw, 50):.2f} | |")
+    f = peer
+    out.append(f"| typed bus, peer, vs reference 2 | {f.rtt_p50_us:.0f} | {f.rtt_p90_us:.0f} | "
+               f"{f.rtt_p99_us:.0f} | {f.rtt_lost} | {f.rtt_p50_us / pct(raw_fair, 50):.2f} (vs 2) | "
+               f"<= 1.05x{' ok' if f.rtt_p50_us <= 1.05 * pct(raw_fair, 50) else ' MISSED'} |")
     for label, f, ref in (("typed bus, peer", peer, raw), ("typed bus, router", router, raw),
                           ("raw zenoh bytes, peer, both processes on CPU 0 (reference)", None, raw_pin),
                           ("typed bus, peer, both processes on CPU 0", peer_pin, raw_pin)):
@@ -174,8 +208,8 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) == 3 and sys.argv[1] == "--rawpong":
-        _rawpong(sys.argv[2])
+    if len(sys.argv) == 3 and sys.argv[1] in ("--rawpong", "--rawpong-qos"):
+        _rawpong(sys.argv[2], qos=sys.argv[1] == "--rawpong-qos")
     elif sys.argv[1:] == ["--pinned-part"]:
         _pinned_part()
     else:
