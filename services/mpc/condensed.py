@@ -106,7 +106,7 @@ class CondensedModes:
         u = w.reshape(3, n_j, n).transpose(1, 2, 0)[:, :, INPUT_AXIS]
         x = s.transpose(1, 2, 3, 0).reshape(n_j, n, 6)
         cost = fval.reshape(3, n_j).sum(axis=0) + const
-        ok_j = ok.reshape(3, n_j).all(axis=0)
+        ok_j = np.all(ok.reshape(3, n_j), axis=0).tolist()
         t_j = time_s.reshape(3, n_j).sum(axis=0)
         return [QpResult(True, float(cost[jj]), u[jj], x[jj], float(t_j[jj]), "solved")
                 if ok_j[jj] else QpResult(False, np.inf, np.zeros((n, 3)), np.zeros((n, 6)),
