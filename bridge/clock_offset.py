@@ -58,7 +58,7 @@ class _DriftLine:
             while self.bins[0].index <= idx - BINS:
                 self.bins.popleft()
         else:                                             # a sample of the open bin, or a late one
-            old = next((p for p in reversed(self.bins) if p.index == idx), None)
+            old = last if idx == last.index else next((p for p in reversed(self.bins) if p.index == idx), None)
             if old is None or score >= old.score:
                 return
             old.remote_ns, old.offset_ns, old.score = remote_ns, offset_ns, score
@@ -152,13 +152,13 @@ class ClockOffset:
         if r is None:
             self.source = "none"
             return None
-        for name, line in (("timesync", self._timesync), ("one_way", self._oneway)):
-            off = line.at(r)
-            if off is not None:
-                self.source = name
-                return off
-        self.source = "none"
-        return None
+        off = self._timesync.at(r)
+        if off is not None:
+            self.source = "timesync"
+            return off
+        off = self._oneway.at(r)
+        self.source = "none" if off is None else "one_way"
+        return off
 
     def to_stack(self, remote_ns: int, arrival_ns: int) -> int:
         """Stack time of an autopilot stamp (arrival time when no estimate yet)."""

@@ -48,6 +48,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from bridge.commands import Pending  # noqa: E402
 from bridge.config import LinkConfig  # noqa: E402
+from bridge.mavlink_parse import parse_chunk  # noqa: E402
 from bridge.param_sync import ParamOut, ParamWrite  # noqa: E402
 from bridge.setpoint_map import MavSetpoint  # noqa: E402
 from bridge.tlog import TlogWriter  # noqa: E402
@@ -354,7 +355,7 @@ class MavLink:
         handler failure is counted in ``handler_errors`` and the rest is still delivered."""
         data, addr, arrival_ns = item
         try:
-            msgs = self.mav.parse_buffer(data) or []
+            msgs = parse_chunk(self.mav, data)
         except Exception as e:  # pymavlink raises on some malformed input
             self.errors += 1
             _rlog.warning("recv", "MAVLink parse error: %r", e)

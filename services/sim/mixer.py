@@ -19,12 +19,16 @@ from services.sim.vehicle import AirframeConfig
 def _room(base: list[float], part: list[float], t_max: float) -> float:
     """Largest s in [0, 1] with 0 <= base_i + s part_i <= t_max for every rotor."""
     s = 1.0
-    for b, p in zip(base, part, strict=False):
+    for b, p in zip(base, part):
         if p > 1e-12:
-            s = min(s, (t_max - b) / p)
+            r = (t_max - b) / p
         elif p < -1e-12:
-            s = min(s, (0.0 - b) / p)
-    return max(0.0, s)
+            r = (0.0 - b) / p
+        else:
+            continue
+        if r < s:
+            s = r
+    return s if s > 0.0 else 0.0
 
 
 class Mixer:
@@ -42,14 +46,11 @@ class Mixer:
     def mix(self, thrust_n: float, tau_nm: tuple[float, float, float]) -> tuple[list[float], bool, bool]:
         t_max = self.t_max
         c = min(max(thrust_n / 6.0, 0.0), t_max)
-        base = [c] * 6
-        rp = [self._roll[i] * tau_nm[0] + self._pitch[i] * tau_nm[1] for i in range(6)]
-        s_rp = _room(base, rp, t_max)
-        base = [b + s_rp * r for b, r in zip(base, rp, strict=False)]
-        yaw = [k * tau_nm[2] for k in self._yaw]
+        tx, ty, tz = tau_nm
+        rp = [r * tx + p * ty for r, p in zip(self._roll, self._pitch)]
+        s_rp = _room([c] * 6, rp, t_max)
+        base = [c + s_rp * r for r in rp]
+        yaw = [k * tz for k in self._yaw]
         s_y = _room(base, yaw, t_max)
-        cmds = []
-        for b, y in zip(base, yaw, strict=False):
-            t = min(max(b + s_y * y, 0.0), t_max)
-            cmds.append(math.sqrt(t / t_max))
+        cmds = [math.sqrt(min(max(b + s_y * y, 0.0), t_max) / t_max) for b, y in zip(base, yaw)]
         return cmds, s_rp < 1.0 - 1e-9, s_y < 1.0 - 1e-9
