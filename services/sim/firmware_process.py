@@ -144,6 +144,14 @@ class FirmwareProcess:
     def alive(self) -> bool:
         return self.proc.poll() is None
 
+    def log_tail(self, lines: int = 15) -> str:
+        """The last lines of the firmware's output (its log file)."""
+        self._log.flush()
+        try:
+            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-lines:])
+        except OSError as e:
+            return f"(log unreadable: {e})"
+
     def stop(self, timeout_s: float = 2.0) -> int | None:
         """End the firmware's process group and close its log (and its run folder when it is
         ours); its exit code (None if it had to be killed)."""

@@ -52,6 +52,7 @@ class SimNode(Node):
     _runner_thread: threading.Thread | None = None
     firmware_loop: FirmwareLoop | None = None
     firmware_process = None
+    _firmware_down_logged = False
 
     @classmethod
     def add_arguments(cls, parser) -> None:
@@ -109,7 +110,11 @@ class SimNode(Node):
 
     def _check_firmware(self, _now_ns: int) -> None:
         fw = self.firmware_process
-        self.health.flag("firmware_down", fw is not None and not fw.alive())
+        down = fw is not None and not fw.alive()
+        if down and not self._firmware_down_logged and fw is not None:
+            self.log.error("firmware exited (code %s); its last output:\n%s", fw.proc.returncode, fw.log_tail())
+        self._firmware_down_logged = down
+        self.health.flag("firmware_down", down)
 
     def _publish_firmware_frame(self) -> None:
         self._stamp_offset_ns = self.clock.now_ns() - self.sim.now_ns
