@@ -25,6 +25,8 @@ def add_sim_arguments(parser: argparse.ArgumentParser) -> None:
                         "or 'default' ($CF_ARDUPILOT_SITL / $CF_PX4_SITL, else ~/.cache/contractflight/...)")
     g.add_argument("--firmware-instance", type=int, metavar="N",
                    help="SITL instance of the started firmware (ArduPilot: MAVLink TCP 5760 + 10 N; default 3)")
+    g.add_argument("--firmware-run-dir", metavar="DIR",
+                   help="where the started firmware runs and logs (firmware.log; kept); default a temporary folder")
     g.add_argument("--no-bus", action="store_true",
                    help="MAVLink only: do not open a Zenoh session (no truth/camera topics)")
     g.add_argument("--lockstep", action="store_true",
@@ -62,6 +64,8 @@ def apply_sim_arguments(cfg: SimConfig, args: argparse.Namespace) -> SimConfig:
         cfg = rep(cfg, firmware=rep(cfg.firmware, binary=args.firmware))
     if get("firmware_instance") is not None:
         cfg = rep(cfg, firmware=rep(cfg.firmware, instance=args.firmware_instance))
+    if get("firmware_run_dir"):
+        cfg = rep(cfg, firmware=rep(cfg.firmware, run_dir=args.firmware_run_dir))
     if get("lockstep"):
         cfg = rep(cfg, clock="lockstep")
     if get("speed"):
