@@ -16,7 +16,8 @@ class FlightResult(msgspec.Struct, kw_only=True):
     """Per-frame arrays of one run. pos_err (N, 3) [m], vel_err (N, 3) [m/s] (NaN where the
     estimate had no velocity or was LOST), compute_s (N,) [s] and cpu_s (N,) [s] on the VO's
     compute clock (wall + thread CPU time, or both the cost model's figure),
-    quality (N,), deadline_met (N,) bool, n_features (N,)."""
+    quality (N,), deadline_met (N,) bool, n_features (N,), sigma_m (N, 3): the position
+    std the estimate reported [m]."""
 
     pos_err: np.ndarray
     vel_err: np.ndarray
@@ -26,6 +27,7 @@ class FlightResult(msgspec.Struct, kw_only=True):
     deadline_met: np.ndarray
     n_features: np.ndarray
     mode_id: np.ndarray
+    sigma_m: np.ndarray
 
 
 class _Run:
@@ -47,13 +49,15 @@ class _Run:
         ve = np.asarray(est.velocity_ned_mps) - f.truth_velocity_ned_mps
         if not est.has_velocity or est.quality == QUALITY_LOST:
             ve = np.full(3, np.nan)
-        self.rows.append((pe, ve, est.compute_time_s, cpu, est.quality, est.deadline_met, est.n_features, est.mode_id))
+        sigma = np.sqrt(np.asarray(est.covariance).reshape(6, 6).diagonal()[:3])
+        self.rows.append((pe, ve, est.compute_time_s, cpu, est.quality, est.deadline_met, est.n_features, est.mode_id,
+                          sigma))
 
     def result(self) -> FlightResult:
         cols = list(zip(*self.rows, strict=True))
         return FlightResult(pos_err=np.array(cols[0]), vel_err=np.array(cols[1]), compute_s=np.array(cols[2]),
                             cpu_s=np.array(cols[3]), quality=np.array(cols[4]), deadline_met=np.array(cols[5]),
-                            n_features=np.array(cols[6]), mode_id=np.array(cols[7]))
+                            n_features=np.array(cols[6]), mode_id=np.array(cols[7]), sigma_m=np.array(cols[8]))
 
 
 def run_vo_on_flight(flight: Flight, modes: dict[int, VoMode], mode_id: int,

@@ -3,7 +3,9 @@ Sec. III "anytime" estimator and Sec. VII-A contract SVO, DESIGN.md §1).
 
 Per frame, under the mode m = (knobs, delta_m) the last Contract selected:
 
-1. frame check (blank / saturated / frozen -> flagged estimate, tracking reset);
+1. frame check, whole-frame and per cell (blank / saturated / frozen -> flagged estimate,
+   tracking reset; low texture -> tracked, DEGRADED, sigma inflated); an exposure step
+   scales the last frame by the mean ratio before KLT;
 2. altitude h = range * (R_wb e_z)_z (flat ground) from the range finder;
 3. KLT (cv2.calcOpticalFlowPyrLK, knobs: pyramid levels, window, iterations) of the map's
    ground points from the last frame, seeded by projecting them at the predicted position;
@@ -12,6 +14,12 @@ Per frame, under the mode m = (knobs, delta_m) the last Contract selected:
 5. Gauss-Newton refinement of p (refine_iterations) with a range prior on p_z;
 6. keyframe: when fewer than replenish_fraction * #C corners remain, new corners are
    detected cell by cell (cap #C) and back-projected to the ground at the new estimate.
+
+Honest quality: DEGRADED below good_inlier_fraction * #C inliers, on low texture, a
+truncated track or no range; the reported std grows as sqrt(#C / inliers) and with
+1 / textured fraction, so it rises with the loss of support, before the error does.
+A restart keeps the motion prior: the new map is placed at the predicted position
+(constant velocity from the last fit, at most max_coast_s) and the velocity fit is kept.
 
 Anytime contract: the frame's budget is delta_m from its arrival. Stage costs are learnt
 (EMA); KLT tracks only as many points as fit, RANSAC is skipped when it would not fit,
@@ -34,7 +42,7 @@ from schemas.messages import QUALITY_DEGRADED, QUALITY_LOST, QUALITY_OK, CameraI
 from services.vo.contract_switch import ContractSwitch
 from services.vo.corner_detect import detect_corners
 from services.vo.deadline import ComputeClock, FrameBudget, StageCost, WallComputeClock
-from services.vo.frame_quality import FrameVerdict, check_frame
+from services.vo.frame_quality import FrameCheck, FrameVerdict, check_frame
 from services.vo.ground_geometry import GroundCameraModel
 from services.vo.pose_solve import PosePrior, linear_position, refine_pose
 from services.vo.velocity_fit import VelocityFit
@@ -106,6 +114,8 @@ class ContractVo:
         self._velocity_fit = VelocityFit(self.config.velocity_window)
         self._track = _Track()
         self._prev_image: np.ndarray | None = None
+        self._prev_mean = math.nan
+        self._check = FrameCheck(FrameVerdict.OK, math.nan, 1.0)
         self._last_stamp_ns: int | None = None
         self._last_altitude_m = max(-self.position[2], self.config.min_range_m)
         self.clock: ComputeClock = clock or WallComputeClock()
@@ -131,11 +141,13 @@ class ContractVo:
         budget = FrameBudget(self.mode.deadline_s, frame.arrival_s, self.config.deadline_margin_s, self.clock)
         self.clock.charge("frame", 1)
         self.stats.frames += 1
-        verdict = check_frame(frame.image, self._prev_image, self.config.frame_check)
+        self._check = check_frame(frame.image, self._prev_image, self.config.frame_check)
+        verdict = self._check.verdict
         frozen = verdict is FrameVerdict.FROZEN
-        if verdict is not FrameVerdict.OK:
+        if verdict not in (FrameVerdict.OK, FrameVerdict.LOW_TEXTURE):
             return self._flagged(frame, budget, QUALITY_DEGRADED if frozen else QUALITY_LOST, reset=not frozen)
         self._prev_image = frame.image
+        self._compensate_exposure(self._check.mean_gray)
         R_wb = quat_to_matrix(frame.q_wxyz)
         altitude_m, range_ok = self._altitude(frame.range_m, R_wb)
         levels = self.mode.knobs.pyramid_levels
@@ -153,7 +165,8 @@ class ContractVo:
         self._accept(frame.stamp_ns, p)
         self._replenish(frame.image, self._R_wb, budget)
         self._track.pyramid = pyramid
-        degraded = (truncated or not range_ok or n_inliers < self.config.good_inliers
+        degraded = (truncated or not range_ok or verdict is FrameVerdict.LOW_TEXTURE
+                    or n_inliers < self.config.good_inlier_fraction * self.mode.knobs.n_corners
                     or (iterations == 0 and self.mode.knobs.refine_iterations > 0))
         return self._estimate_msg(frame, budget, QUALITY_DEGRADED if degraded else QUALITY_OK,
                                   n_inliers, rms, altitude_m)
@@ -167,11 +180,23 @@ class ContractVo:
             return self._last_altitude_m, True
         return self._last_altitude_m, False
 
+    def _compensate_exposure(self, mean_gray: float) -> None:
+        """Brightness constancy across an exposure step: scale the last frame (KLT's
+        template) by the ratio of the frame means when it differs by > brightness_step."""
+        prev, self._prev_mean = self._prev_mean, mean_gray
+        tr = self._track
+        if tr.pyramid is None or not math.isfinite(prev) or prev <= 0.0:
+            return
+        ratio = mean_gray / prev
+        if abs(ratio - 1.0) > self.config.brightness_step:
+            tr.pyramid = cv2.convertScaleAbs(tr.pyramid, alpha=ratio)
+
     def _predicted_position(self, stamp_ns: int) -> np.ndarray:
+        """Constant-velocity prediction p + v dt, dt capped at max_coast_s."""
         if self._last_stamp_ns is None or self._velocity_fit.velocity() is None:
             return self.position.copy()
         dt = max((stamp_ns - self._last_stamp_ns) * 1e-9, 0.0)
-        return self.position + self.velocity * min(dt, 0.2)
+        return self.position + self.velocity * min(dt, self.config.max_coast_s)
 
     def _track_points(self, pyramid, win, levels, R_wb, altitude_m, frame, budget) -> tuple[int, bool]:
         """KLT of the map points into this frame; returns (points kept, truncated)."""
@@ -282,7 +307,7 @@ class ContractVo:
         first = len(tr) == 0
         new = detect_corners(
             image, tr.pixels, n_c - len(tr), c.detect_cells_x, c.detect_cells_y, c.quality_level,
-            c.min_distance_px, lambda: self._may_detect_cell(first, budget),
+            c.min_distance_px, c.min_eigen, lambda: self._may_detect_cell(first, budget),
             lambda s: self._detect_cost.update(s, 1), self.clock.now_s)
         if len(new) == 0:
             return
@@ -302,8 +327,10 @@ class ContractVo:
         """Tracking lost (or first frame): new map at the last position; LOST estimate."""
         first = self._last_stamp_ns is None
         self._track = _Track()
-        self.position = np.array([self.position[0], self.position[1], -altitude_m])
-        self._velocity_fit.reset()
+        p = self._predicted_position(frame.stamp_ns)  # the motion prior carries the map on
+        self.position = np.array([p[0], p[1], -altitude_m])
+        if not first:
+            self._last_stamp_ns = frame.stamp_ns
         self._replenish(frame.image, R_wb, budget)
         self._track.pyramid = pyramid
         if first:
@@ -315,10 +342,10 @@ class ContractVo:
 
     def _flagged(self, frame, budget, quality: int, reset: bool) -> VoEstimate:
         """Estimate for a frame that could not be tracked: last position, flagged."""
-        if reset:
+        if reset:  # the map goes, the motion prior stays (a restart carries it on)
             self._track = _Track()
-            self._velocity_fit.reset()
             self._prev_image = None
+            self._prev_mean = math.nan
         return self._estimate_msg(frame, budget, quality, 0, math.nan, self._last_altitude_m,
                                   has_velocity=False)
 
@@ -329,7 +356,8 @@ class ContractVo:
         else:
             rms = c.pixel_sigma_px if not math.isfinite(rms_px) else rms_px
             meas = rms * altitude_m / self.model.K[0, 0] / math.sqrt(max(n, 1))
-            sp = np.maximum(np.maximum(np.asarray(m.sigma_m), c.sigma_floor_m), meas)
+            support = math.sqrt(max(m.knobs.n_corners / max(n, 1), 1.0)) / max(self._check.textured_fraction, 0.1)
+            sp = np.maximum(np.maximum(np.asarray(m.sigma_m), c.sigma_floor_m) * support, meas)
             sv = np.maximum(np.asarray(m.sigma_vel_mps), c.sigma_vel_floor_mps)
         return np.diag(np.concatenate((sp, sv)) ** 2).ravel().tolist()
 

@@ -1,5 +1,10 @@
 """Anytime corner detection: cv2.goodFeaturesToTrack cell by cell on a grid, cells with
-the fewest tracked corners first, until #C is reached or the frame budget runs out."""
+the fewest tracked corners first, until #C is reached or the frame budget runs out.
+
+A corner must pass two thresholds on the Shi-Tomasi response (the smaller eigenvalue of
+the gradient structure tensor, cv2.cornerMinEigenVal): quality_level times the best in
+its cell (OpenCV's relative one) and an absolute floor min_eigen, so a blank cell, whose
+best response is sensor noise, gives no corners at all."""
 from __future__ import annotations
 
 import time
@@ -7,6 +12,9 @@ from collections.abc import Callable
 
 import cv2
 import numpy as np
+
+
+_BLOCK = 5  # structure tensor window [px]
 
 
 def _cell_counts(points: np.ndarray, width: int, height: int, nx: int, ny: int) -> np.ndarray:
@@ -18,8 +26,18 @@ def _cell_counts(points: np.ndarray, width: int, height: int, nx: int, ny: int) 
     return counts
 
 
+def _cell_corners(cell: np.ndarray, mask: np.ndarray, want: int, quality_level: float,
+                  min_distance_px: float, min_eigen: float) -> np.ndarray | None:
+    """Corners of one cell above max(quality_level * best, min_eigen), or None."""
+    best = float(cv2.cornerMinEigenVal(cell, _BLOCK).max())
+    if best < min_eigen:
+        return None
+    level = min(max(quality_level, min_eigen / best), 1.0)
+    return cv2.goodFeaturesToTrack(cell, want, level, min_distance_px, mask=mask, blockSize=_BLOCK)
+
+
 def detect_corners(image: np.ndarray, existing: np.ndarray, n_wanted: int, nx: int, ny: int,
-                   quality_level: float, min_distance_px: float,
+                   quality_level: float, min_distance_px: float, min_eigen: float,
                    may_detect_cell: Callable[[], bool],
                    on_cell_done: Callable[[float], None],
                    now_s: Callable[[], float] = time.perf_counter) -> np.ndarray:
@@ -27,6 +45,7 @@ def detect_corners(image: np.ndarray, existing: np.ndarray, n_wanted: int, nx: i
 
     ``may_detect_cell()`` is asked before each cell; ``on_cell_done(seconds)`` reports
     each cell's cost on the clock ``now_s`` from that question on (for the stage-cost model).
+    min_eigen: the absolute floor of the Shi-Tomasi response (cv2.cornerMinEigenVal units).
     """
     height, width = image.shape
     if n_wanted <= 0:
@@ -49,8 +68,8 @@ def detect_corners(image: np.ndarray, existing: np.ndarray, n_wanted: int, nx: i
             break
         x0, x1 = ix * width // nx, (ix + 1) * width // nx
         y0, y1 = iy * height // ny, (iy + 1) * height // ny
-        pts = cv2.goodFeaturesToTrack(image[y0:y1, x0:x1], want, quality_level, min_distance_px,
-                                      mask=mask[y0:y1, x0:x1], blockSize=5)
+        pts = _cell_corners(image[y0:y1, x0:x1], mask[y0:y1, x0:x1], want, quality_level,
+                            min_distance_px, min_eigen)
         on_cell_done(now_s() - t0)
         if pts is not None:
             pts = pts.reshape(-1, 2) + np.array([x0, y0], np.float32)

@@ -13,6 +13,8 @@ class VoConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """Tunables of the VO core that are not mode knobs.
 
     quality_level: cv2.goodFeaturesToTrack quality relative to the best corner of a cell.
+    min_eigen: absolute floor of a corner's Shi-Tomasi response (cv2.cornerMinEigenVal,
+    blockSize 5; sensor noise of std 2 gray levels gives ~1e-4, the sim mat 2e-2..8e-2).
     min_distance_px: minimum spacing of corners [px]. detect_cells_x/_y: detection grid.
     replenish_fraction: detect new corners when tracked < fraction * #C.
     border_px: tracked points closer than this to the image edge are dropped [px].
@@ -24,7 +26,11 @@ class VoConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     attitude_sigma_rad: autopilot attitude error std (prior of the refinement) [rad].
     range_scale_gain: per-frame gain pulling the map's scale toward the range finder
     (0: the scale of the keyframe that placed the points is kept) [1].
-    min_inliers: below this the frame is LOST; good_inliers: below this DEGRADED.
+    min_inliers: below this the frame is LOST; good_inlier_fraction: below this fraction
+    of the mode's #C inliers the frame is DEGRADED [1].
+    brightness_step: a frame mean differing from the last frame's by more than this ratio
+    has the last frame scaled by the ratio before KLT (exposure change) [1].
+    max_coast_s: longest a lost VO carries its position on the motion prior [s].
     max_jump_m: a position change beyond this from the prediction is rejected [m].
     min_range_m/max_range_m: valid range finder readings [m].
     velocity_window: positions in the velocity line fit.
@@ -36,6 +42,7 @@ class VoConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """
 
     quality_level: float = 0.01
+    min_eigen: float = 1e-3
     min_distance_px: float = 8.0
     detect_cells_x: int = 4
     detect_cells_y: int = 3
@@ -50,7 +57,9 @@ class VoConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     attitude_sigma_rad: float = 0.003
     range_scale_gain: float = 0.05
     min_inliers: int = 8
-    good_inliers: int = 20
+    good_inlier_fraction: float = 0.5
+    brightness_step: float = 0.05
+    max_coast_s: float = 1.0
     max_jump_m: float = 0.5
     min_range_m: float = 0.1
     max_range_m: float = 20.0
