@@ -53,6 +53,8 @@ class CameraRenderConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=Tru
         that footprints up to tile + margin wide warp without border handling (speed
         only, the image is the same; memory (tile + margin)^2 bytes per level). A nadir
         640x480 footprint is < 1280 texels wide at any altitude below the top level.
+    texture_cache_dir: directory keeping the drawn mat between processes ("" = none;
+        services/sim/ground_texture.py; speed only, the same texels).
     """
 
     fx_px: float = 400.0
@@ -73,6 +75,7 @@ class CameraRenderConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=Tru
     min_altitude_m: float = 0.05
     sky_gray: int = 255
     texture_margin_px: int = 1536
+    texture_cache_dir: str = "~/.cache/contractflight/texture"
 
 
 def _k9(K: np.ndarray) -> tuple[float, float, float, float, float, float, float, float, float]:
@@ -100,7 +103,7 @@ class GroundCamera:
         self.t_bc = np.asarray(c.t_body_cam_m, dtype=float)
         from services.sim.ground_texture import texture_pyramid  # cv2 only with a camera
         self._padded = texture_pyramid(c.seed, c.texture_size_px, c.texture_m_per_px, c.shapes_per_m2,
-                                       margin_px=max(c.texture_margin_px, 0))
+                                       margin_px=max(c.texture_margin_px, 0), cache_dir=c.texture_cache_dir)
         #: the tiles themselves (views into the padded levels), texel (col, row)
         self.pyramid = tuple(lvl[:lvl.shape[0] - max(c.texture_margin_px, 0),
                                  :lvl.shape[1] - max(c.texture_margin_px, 0)] for lvl in self._padded)

@@ -9,13 +9,23 @@ With ``margin_px > 0`` each level also carries, right of and below the tile, mar
 texels of its own wrap-around: a window that starts inside the tile and is at most
 margin_px wider than the tile then reads real texels only, and OpenCV's remap keeps to
 its vectorised in-bounds path (its per-pixel BORDER_WRAP path costs ~5x more).
+With ``cache_dir`` the mat itself (``make_texture``, the ~1 s part) is also kept as a .npy
+file, keyed by its parameters, this module's source and the cv2/numpy versions, so that
+every flight process of an experiment loads it instead of drawing it again (the same
+texels: a file is only ever written from ``make_texture``).
 """
 from __future__ import annotations
 
 import functools
+import hashlib
+import logging
+import os
+from pathlib import Path
 
 import cv2
 import numpy as np
+
+log = logging.getLogger(__name__)
 
 
 def _smooth_background(rng: np.random.Generator, size_px: int) -> np.ndarray:
@@ -82,15 +92,46 @@ def make_texture(seed: int, size_px: int, m_per_px: float, shapes_per_m2: float)
     return np.clip(img.astype(np.float32) + grain, 0, 255).astype(np.uint8)
 
 
+def texture_key(seed: int, size_px: int, m_per_px: float, shapes_per_m2: float) -> str:
+    """Hex digest of everything the mat's texels depend on."""
+    blob = repr((seed, size_px, m_per_px, shapes_per_m2, cv2.__version__, np.__version__,
+                 Path(__file__).read_bytes())).encode()
+    return hashlib.sha256(blob).hexdigest()[:24]
+
+
+def cached_texture(seed: int, size_px: int, m_per_px: float, shapes_per_m2: float, cache_dir: str) -> np.ndarray:
+    """``make_texture``, loaded from / stored to ``cache_dir`` ("" = no file)."""
+    if not cache_dir:
+        return make_texture(seed, size_px, m_per_px, shapes_per_m2)
+    path = Path(cache_dir).expanduser() / f"mat-{texture_key(seed, size_px, m_per_px, shapes_per_m2)}.npy"
+    try:
+        img = np.load(path)
+        if img.shape == (size_px, size_px) and img.dtype == np.uint8:
+            return img
+    except (OSError, ValueError) as e:
+        if path.exists():
+            log.warning("ignoring unreadable texture cache %s: %s", path, e)
+    img = make_texture(seed, size_px, m_per_px, shapes_per_m2)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        with tmp.open("wb") as f:
+            np.save(f, img)
+        tmp.replace(path)
+    except OSError as e:
+        log.warning("texture cache %s not written: %s", path, e)
+    return img
+
+
 @functools.lru_cache(maxsize=4)
 def texture_pyramid(seed: int, size_px: int, m_per_px: float, shapes_per_m2: float,
-                    levels: int = 6, margin_px: int = 0) -> tuple[np.ndarray, ...]:
+                    levels: int = 6, margin_px: int = 0, cache_dir: str = "") -> tuple[np.ndarray, ...]:
     """Level 0 is the texture; level L has texel size m_per_px * 2**L (cv2.pyrDown).
 
     Level L is (n_L + margin_px, n_L + margin_px) uint8, n_L = size_px >> L: the tile
     is ``level[:n_L, :n_L]`` and the rest repeats it (``np.pad`` mode "wrap").
     """
-    pyr = [make_texture(seed, size_px, m_per_px, shapes_per_m2)]
+    pyr = [cached_texture(seed, size_px, m_per_px, shapes_per_m2, cache_dir)]
     for _ in range(levels - 1):
         if pyr[-1].shape[0] < 64:
             break
