@@ -51,8 +51,9 @@ def raw_zenoh_roundtrip(n: int, same_harness: bool = False) -> np.ndarray:
             def on_pong(_sample: zenoh.Sample) -> None:
                 arrival[0] = time.perf_counter_ns()
                 got.set()
-            sub = (s.declare_subscriber("bench/pong", on_pong) if same_harness else
-                   s.declare_subscriber("bench/pong", zenoh.handlers.FifoChannel(16)))
+            # same harness: a callback sets `got`; else a FIFO channel pulled here
+            _pong_sub = s.declare_subscriber("bench/pong", on_pong) if same_harness else None  # held
+            fifo = None if same_harness else s.declare_subscriber("bench/pong", zenoh.handlers.FifoChannel(16))
             pub = s.declare_publisher("bench/ping", **(STATE_QOS if same_harness else
                                                        {"express": True}))
             payload = codec_for(type(sample_messages()[6])).encode(sample_messages()[6])
@@ -66,7 +67,8 @@ def raw_zenoh_roundtrip(n: int, same_harness: bool = False) -> np.ndarray:
                     got.wait(1.0)
                     t1 = arrival[0]
                 else:
-                    sub.recv()
+                    assert fifo is not None
+                    fifo.recv()
                     t1 = time.perf_counter_ns()
                 if i >= 200:
                     out.append((t1 - t0) / 1e3)
@@ -173,10 +175,10 @@ def main() -> None:
     out.append(f"| raw zenoh bytes, peer, the typed round trip's harness and QoS (reference 2) | "
                f"{pct(raw_fair, 50):.0f} | {pct(raw_fair, 90):.0f} | {pct(raw_fair, 99):.0f} | 0 | "
                f"{pct(raw_fair, 50) / pct(raw, 50):.2f} | |")
-    f = peer
-    out.append(f"| typed bus, peer, vs reference 2 | {f.rtt_p50_us:.0f} | {f.rtt_p90_us:.0f} | "
-               f"{f.rtt_p99_us:.0f} | {f.rtt_lost} | {f.rtt_p50_us / pct(raw_fair, 50):.2f} (vs 2) | "
-               f"<= 1.05x{' ok' if f.rtt_p50_us <= 1.05 * pct(raw_fair, 50) else ' MISSED'} |")
+    typed = peer
+    out.append(f"| typed bus, peer, vs reference 2 | {typed.rtt_p50_us:.0f} | {typed.rtt_p90_us:.0f} | "
+               f"{typed.rtt_p99_us:.0f} | {typed.rtt_lost} | {typed.rtt_p50_us / pct(raw_fair, 50):.2f} (vs 2) | "
+               f"<= 1.05x{' ok' if typed.rtt_p50_us <= 1.05 * pct(raw_fair, 50) else ' MISSED'} |")
     for label, f, ref in (("typed bus, peer", peer, raw), ("typed bus, router", router, raw),
                           ("raw zenoh bytes, peer, both processes on CPU 0 (reference)", None, raw_pin),
                           ("typed bus, peer, both processes on CPU 0", peer_pin, raw_pin)):

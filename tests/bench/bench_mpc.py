@@ -103,7 +103,7 @@ def main() -> None:
     trajs = {"spiral": spiral(), "hourglass": hourglass()}
     paths = [p for p in PATHS if importlib.util.find_spec(MODULE[p]) is not None]
     ctls: dict[tuple[str, str], tuple[ContractController, MpcConfig]] = {}
-    exact: dict[tuple[str, str], tuple[float, int, int]] = {}
+    exact: dict[tuple[str, str, str], tuple[float, int, int]] = {}
     for name, kind in (("RAMPC", "rampc"), ("SAMPC", "sampc")):
         cfg = msgspec.structs.replace(config, controller=kind)
         design = load_design(profile, cfg, DESIGN_KIND[kind])
