@@ -13,38 +13,45 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import msgspec
 
 from services.experiment import sensitivity_report
 from services.experiment.config import STACK_FOR_ESTIMATOR, FlightConfig, Setting, default_grid
-from services.experiment.flight import fly, quiet_nodes, stack_profile
+from services.experiment.flight import quiet_nodes, stack_profile
+from services.experiment.parallel import Job, run_jobs
 from services.experiment.report import aggregate, markdown_table, plot_flight, plot_performance
 from services.experiment.sensitivity import SensitivityRun, run_study, study_settings
 
 
-def run_grid(settings: list[Setting], trajectories: list[str], seeds: list[int], out: Path,
-             base: FlightConfig) -> list:
-    out.mkdir(parents=True, exist_ok=True)
-    scores, total, t0 = [], len(settings) * len(trajectories) * len(seeds), time.monotonic()
-    done = 0
+def grid_jobs(settings: list[Setting], trajectories: list[str], seeds: list[int], out: Path,
+              base: FlightConfig) -> list[Job]:
+    """Every (trajectory, setting, seed) flight, in the scores file's order; the first seed
+    of RAMPC and SAMPC at alpha = 0.001 also writes its tracking plot."""
+    jobs = []
     for traj in trajectories:
         for setting in settings:
             for seed in seeds:
                 cfg = msgspec.structs.replace(base, trajectory=traj, seed=seed)
-                score, log = fly(setting, cfg)
-                scores.append(score)
-                done += 1
-                eta = (time.monotonic() - t0) / done * (total - done)
-                print(f"[{done}/{total}] {Path(traj).stem:<10} {setting.label:<24} seed {seed}: "
-                      f"J_true {score.j_true:.3f}  energy {score.energy_j:.2f} J  "
-                      f"rms {score.rms_pos_m * 100:.1f} cm{_vo_summary(score)}  (eta {eta:.0f} s)", flush=True)
-                if seed == seeds[0] and setting.controller in ("rampc", "sampc") and setting.alpha == 0.001:
-                    plot_flight(log.arrays(), f"{setting.label}, {Path(traj).stem}",
-                                out / f"flight-{Path(traj).stem}-{setting.controller}.png")
-    return scores
+                plot = (seed == seeds[0] and setting.controller in ("rampc", "sampc")
+                        and setting.alpha == 0.001)
+                jobs.append(Job(setting, cfg, str(out / f"flight-{Path(traj).stem}-{setting.controller}.png")
+                                if plot else "", f"{setting.label}, {Path(traj).stem}"))
+    return jobs
+
+
+def run_grid(settings: list[Setting], trajectories: list[str], seeds: list[int], out: Path,
+             base: FlightConfig, workers: int = 0, cluster: str = "", quiet: bool = False) -> list:
+    """Fly the grid (parallel.run_jobs: local processes, or a Dask cluster); scores in grid order."""
+    out.mkdir(parents=True, exist_ok=True)
+
+    def line(job: Job, score) -> None:
+        if not quiet:
+            print(f"{Path(job.config.trajectory).stem:<10} {job.setting.label:<26} seed {job.config.seed}: "
+                  f"J_true {score.j_true:.3f}  energy {score.energy_j:.2f} J  "
+                  f"rms {score.rms_pos_m * 100:.1f} cm{_vo_summary(score)}", flush=True)
+    return run_jobs(grid_jobs(settings, trajectories, seeds, out, base), workers, cluster, quiet, line)
 
 
 def _vo_summary(score) -> str:
@@ -110,7 +117,12 @@ def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="contractflight experiment", description=__doc__.splitlines()[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--trajectory", action="append", help="trajectory files (default: hourglass and spiral)")
-    p.add_argument("--seeds", type=int, default=2, help="flights per setting (the report flew 2)")
+    p.add_argument("--seeds", type=int, default=10, help="paired flights per setting (seeds 0..n-1, the "
+                   "same for every setting; the report flew 2)")
+    p.add_argument("--workers", type=int, default=0, help="local processes (0 = every core, 1 = serial)")
+    p.add_argument("--cluster", default="", metavar="ADDRESS", help="fly on this Dask distributed "
+                   "scheduler (tcp://host:8786) instead of locally; needs contractflight[cluster]")
+    p.add_argument("--quiet", action="store_true", help="no per-flight lines and no progress bar")
     p.add_argument("--alphas", type=float, nargs="+", default=[0.0, 0.001, 0.01, 0.1, 1.0],
                    help="alpha values [1/W] for RAMPC / SAMPC / error-aware")
     p.add_argument("--controllers", nargs="+", help="only these controller kinds")
@@ -137,7 +149,7 @@ def main(argv: list[str]) -> int:
     if args.controllers:
         grid = [s for s in grid if s.controller in args.controllers]
     out = Path(args.out)
-    scores = run_grid(grid, trajs, list(range(args.seeds)), out, base)
+    scores = run_grid(grid, trajs, list(range(args.seeds)), out, base, args.workers, args.cluster, args.quiet)
     note = (f"{len(scores)} lockstep SITL flights ({args.seeds} seeds per setting) of the stack {base.stack} "
             f"(estimator: {scores[0].estimator if scores else '?'}), profile {profile.name}: the stack's real "
             "nodes (sim, bridge with its LET scheduler, estimator, UKF fusion, contract MPC) on the in-process "

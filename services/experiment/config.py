@@ -19,11 +19,11 @@ STACK_FOR_ESTIMATOR = {"injected": "deploy/stacks/lockstep-injected.toml",
 class Setting(msgspec.Struct, forbid_unknown_fields=True, kw_only=True, frozen=True):
     """One controller setting of the grid.
 
-    controller: rampc | sampc | error_aware | fixed_rmpc | classical (services/mpc).
+    controller: rampc | sampc | error_aware | latency_aware | fixed_rmpc | classical (services/mpc).
     alpha: weight of estimator power in the cost [1/W]. fixed_mode: for the baselines.
     """
 
-    controller: Literal["rampc", "sampc", "error_aware", "fixed_rmpc", "classical"]
+    controller: Literal["rampc", "sampc", "error_aware", "latency_aware", "fixed_rmpc", "classical"]
     alpha: NonNeg = 0.0
     fixed_mode: int = 3
 
@@ -59,9 +59,13 @@ class FlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     volume_scale: Annotated[float, Meta(gt=0.0, le=1.0)] = 1.0
 
 
+#: the controllers that choose the mode (the rest fly one fixed mode)
+SELECTION_RULES = ("rampc", "sampc", "error_aware", "latency_aware")
+
+
 def default_grid(alphas: tuple[float, ...] = (0.0, 0.001, 0.01, 0.1, 1.0),
                  modes: tuple[int, ...] = (0, 1, 2, 3)) -> list[Setting]:
-    """DESIGN.md §7: both baselines at each fixed mode, RAMPC / SAMPC / error-aware at each alpha."""
+    """DESIGN.md §7: both baselines at each fixed mode, the selection rules at each alpha."""
     grid = [Setting(controller=c, fixed_mode=m) for c in ("fixed_rmpc", "classical") for m in modes]
-    grid += [Setting(controller=c, alpha=a) for c in ("rampc", "sampc", "error_aware") for a in alphas]
+    grid += [Setting(controller=c, alpha=a) for c in SELECTION_RULES for a in alphas]
     return grid

@@ -14,13 +14,15 @@ from services.mpc.config import MpcConfig
 from services.mpc.modesets import Design, Kind, build_design
 
 log = logging.getLogger(__name__)
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 
 
 def design_key(profile: ContractProfile, config: MpcConfig, kind: str) -> str:
-    """Hex digest over everything the sets depend on (not the cost weights or alpha)."""
+    """Hex digest over everything the sets depend on (Q and R too: gain ties and the
+    classical LQR gain use them; not alpha)."""
+    c = config.cost
     relevant = (config.horizon_steps, config.gravity_mps2, config.volume, config.inputs,
-                config.errors, config.gains, config.sampc if kind == "stochastic" else None)
+                config.errors, config.gains, (c.q_pos, c.q_vel, c.r_input), config.sampc if kind == "stochastic" else None)
     blob = msgspec.json.encode([FORMAT_VERSION, kind, profile, relevant])
     return hashlib.sha256(blob).hexdigest()[:24]
 

@@ -108,7 +108,7 @@ class MpcConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """The whole MPC config.
 
     horizon_steps: N (the QP has inputs u_0..u_N, states x_1..x_{N+1}).
-    controller: "rampc", "sampc", "error_aware", "fixed_rmpc", "classical".
+    controller: "rampc", "sampc", "error_aware", "fixed_rmpc", "classical", "latency_aware".
     fixed_mode: the mode of the two baselines. initial_mode: (delta_0, eps_0).
     profile_path: contract profile (relative to the working directory).
     cache_dir: where the offline sets are cached ("" disables the cache).
@@ -118,7 +118,7 @@ class MpcConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 
     profile_path: str = "deploy/profiles/paper-odroid-svo.toml"
     horizon_steps: Annotated[int, Meta(ge=2, le=60)] = 15
-    controller: Literal["rampc", "sampc", "error_aware", "fixed_rmpc", "classical"] = "rampc"
+    controller: Literal["rampc", "sampc", "error_aware", "fixed_rmpc", "classical", "latency_aware"] = "rampc"
     fixed_mode: Annotated[int, Meta(ge=0)] = 3
     initial_mode: Annotated[int, Meta(ge=0)] = 3
     trajectory: str = "deploy/trajectories/hourglass.toml"

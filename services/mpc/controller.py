@@ -25,13 +25,14 @@ from services.mpc.error_aware import error_costs
 from services.mpc.fallback import Plan, clamp_input, estimate_is_valid, feedback_input, input_bounds, shifted_input
 from services.mpc.modesets import Design, Kind, build_design
 from services.mpc.rampc import ModeSelector
-from services.mpc.reference import MinJerkTrajectory, load_trajectory
+from services.mpc.reference import MinJerkTrajectory, load_trajectory, reference_positions
 from services.mpc.sampc import sampc_margins
+from services.mpc.selection import latency_costs
 
 log = logging.getLogger(__name__)
 
 DESIGN_KIND: dict[str, Kind] = {"rampc": "robust", "error_aware": "robust", "fixed_rmpc": "robust",
-               "sampc": "stochastic", "classical": "classical"}
+               "sampc": "stochastic", "classical": "classical", "latency_aware": "robust"}
 
 
 def load_design(profile: ContractProfile, config: MpcConfig, kind: Kind) -> Design:
@@ -42,13 +43,17 @@ def load_design(profile: ContractProfile, config: MpcConfig, kind: Kind) -> Desi
     return cached_design(profile, config, kind, builder)
 
 
-def make_selector(design: Design, profile: ContractProfile, config: MpcConfig) -> ModeSelector:
+def make_selector(design: Design, profile: ContractProfile, config: MpcConfig,
+                  reference_ned_m: np.ndarray | None = None) -> ModeSelector:
     kind = config.controller
     if kind == "fixed_rmpc":
         return fixed_rmpc_selector(design, config, config.fixed_mode)
     if kind == "classical":
-        return classical_selector(design, config, config.fixed_mode)
-    extra = error_costs(design, profile.usable_modes(), config) if kind == "error_aware" else None
+        return classical_selector(design, config, config.fixed_mode, reference_ned_m)
+    if kind == "latency_aware":
+        extra = latency_costs(design, profile.usable_modes(), config)
+    else:
+        extra = error_costs(design, profile.usable_modes(), config) if kind == "error_aware" else None
     return ModeSelector(design, config, extra_cost=extra)
 
 
@@ -70,8 +75,8 @@ class ContractController:
         self.profile = profile
         self.modes = profile.usable_modes()
         self.design = design or load_design(profile, config, DESIGN_KIND[config.controller])
-        self.selector = make_selector(self.design, profile, config)
         self.trajectory = trajectory or load_trajectory(config.trajectory)
+        self.selector = make_selector(self.design, profile, config, reference_positions(self.trajectory))
         self.start_ns = start_ns
         self.plan: Plan | None = None
         self.period_s = profile.frame_period_s

@@ -8,6 +8,12 @@ response. So the closed-loop poles (0, r1, r2) of the 3-state augmented axis mod
 placed by Ackermann's formula and (r1, r2) chosen on a grid to maximise the smallest
 remaining fraction of the p, v and u ranges after the tightening over the horizon and
 the terminal tail (r1 = r2 = 0 is the nilpotent gain).
+
+Ties are broken deliberately, not by grid order: when two gains leave the same fraction
+(e.g. with no disturbance every stable gain scores 1.0), the one with the smaller
+infinite-horizon LQ cost trace(P_K) under the MPC's own (Q, R) wins (lq_cost). The
+classical (delay-unaware, disturbance-free) baseline has nothing to tighten, so it takes
+the LQR gain of the discrete algebraic Riccati equation (lqr_gain) outright.
 """
 from __future__ import annotations
 
@@ -64,16 +70,48 @@ def gain_score(am: AxisModel, k: np.ndarray, w: GeneratorSet, half_widths: np.nd
     return float(np.min((half_widths - total) / half_widths))
 
 
+#: two gain scores closer than this are a tie (broken by lq_cost)
+SCORE_TIE = 1e-9
+
+
+def stage_weights(q_pv: tuple[float, float], r: float) -> tuple[np.ndarray, float]:
+    """(Q~, R) of the augmented axis z = (p, v, u_prev): diag(q_p, q_v, 0) and r."""
+    return np.diag([q_pv[0], q_pv[1], 0.0]), float(r)
+
+
+def lqr_gain(am: AxisModel, q_t: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:
+    """(K, P) of the DARE P = A'PA - A'PB (R + B'PB)^-1 B'PA + Q~, u = K z (K = -(R + B'PB)^-1 B'PA)."""
+    from scipy.linalg import solve_discrete_are
+    a, b = am.a_hat, am.b_hat[:, None]
+    p = solve_discrete_are(a, b, q_t, np.array([[r]]))
+    k = -np.linalg.solve(np.array([[r]]) + b.T @ p @ b, b.T @ p @ a)[0]
+    return k, p
+
+
+def lq_cost(am: AxisModel, k: np.ndarray, q_t: np.ndarray, r: float) -> float:
+    """trace(P_K), P_K = Phi' P_K Phi + Q~ + r K'K (the Lyapunov cost of u = K z); inf if unstable."""
+    from scipy.linalg import solve_discrete_lyapunov
+    phi = closed_loop(am, k)
+    if np.max(np.abs(np.linalg.eigvals(phi))) >= 1.0:
+        return np.inf
+    return float(np.trace(solve_discrete_lyapunov(phi.T, q_t + r * np.outer(k, k))))
+
+
 def choose_gain(am: AxisModel, w: GeneratorSet, half_widths: np.ndarray, e_r: np.ndarray,
                 grid: list[float], tail_steps: int = 200,
-                switches: tuple[GeneratorSet, ...] = ()) -> tuple[np.ndarray, float]:
-    """Best (K, score) over poles (0, r1, r2), r1 <= r2 from the grid."""
-    best_k, best_score = None, -np.inf
+                switches: tuple[GeneratorSet, ...] = (),
+                weights: tuple[np.ndarray, float] | None = None) -> tuple[np.ndarray, float]:
+    """Best (K, score) over poles (0, r1, r2), r1 <= r2 from the grid; ties (SCORE_TIE)
+    go to the smaller lq_cost under ``weights`` = stage_weights(...) (else to the first)."""
+    best_k, best_score, best_lq = None, -np.inf, np.inf
     for r1, r2 in itertools.combinations_with_replacement(sorted(grid), 2):
         k = ackermann(am.a_hat, am.b_hat, (0.0, r1, r2))
         score = gain_score(am, k, w, half_widths, e_r, tail_steps, switches)
-        if score > best_score:
-            best_k, best_score = k, score
+        if not np.isfinite(score):
+            continue
+        lq = lq_cost(am, k, *weights) if weights is not None else 0.0
+        if score > best_score + SCORE_TIE or (abs(score - best_score) <= SCORE_TIE and lq < best_lq):
+            best_k, best_score, best_lq = k, score, lq
     if best_k is None:
-        raise ValueError("choose_gain: the pole grid is empty")
+        raise ValueError("choose_gain: the pole grid is empty or no gain is stable")
     return best_k, best_score

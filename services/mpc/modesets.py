@@ -18,9 +18,9 @@ import numpy as np
 from schemas.profile import ContractProfile, Mode
 from services.mpc.config import MpcConfig
 from services.mpc.discretisation import DelayModel, discretise
-from services.mpc.gains import choose_gain, closed_loop
+from services.mpc.gains import choose_gain, closed_loop, lqr_gain, stage_weights
 from services.mpc.invariant import EmptySetError, robust_invariant, terminal_set
-from services.mpc.model import continuous_model
+from services.mpc.model import AXIS_INPUT, continuous_model
 from services.mpc.polytope import GeneratorSet, HPolytope
 from services.mpc.sets import AXES, AxisModel, axis_model, error_box, w_hat, z_box
 from services.mpc.tightening import margins
@@ -97,7 +97,13 @@ def _mode_design(config: MpcConfig, kind: Kind, mode: Mode, period_s: float,
         e_r = np.zeros(2) if kind == "classical" else error_box(mode, axis)[0]
         sw = tuple(_w_pair(config, kind, am, mk, mode, axis, period_s) for mk in others
                    if mk.id != mode.id)
-        k, _ = choose_gain(am, w, (hi - lo) / 2.0, e_r, config.gains.pole_grid, switches=sw)
+        weights = stage_weights((config.cost.q_pos[axis], config.cost.q_vel[axis]),
+                                config.cost.r_input[AXIS_INPUT[axis]])
+        if kind == "classical":
+            k, _ = lqr_gain(am, *weights)
+        else:
+            k, _ = choose_gain(am, w, (hi - lo) / 2.0, e_r, config.gains.pole_grid, switches=sw,
+                               weights=weights)
         axes.append(am)
         gains.append(k)
     return ModeDesign(mode.id, delta, mode.power_w, model, axes, np.array(gains), [])
@@ -108,6 +114,14 @@ def hover_point(config: MpcConfig, axis: int) -> np.ndarray:
     law kappa(z) = K (z - z_c) of eq. (17) regulates to (an equilibrium of eq. 10)."""
     lo, hi = z_box(config, axis)
     return np.array([(lo[0] + hi[0]) / 2.0, 0.0, 0.0])
+
+
+def nominal_terminal(config: MpcConfig) -> list[HPolytope]:
+    """The classical baseline's terminal "set": Z itself per axis (x_{N+1} in X, u_N in U),
+    no invariance constraint. A maximal invariant set of a disturbance-free design around
+    one hover point is no terminal ingredient for tracking: with the deadbeat gain it was a
+    +-3 cm cube at the room centre, so the classical MPC had to plan to end there."""
+    return [HPolytope.box(*z_box(config, axis)) for axis in range(3)]
 
 
 def _check_boxes(lo: np.ndarray, hi: np.ndarray, mk: Mode, m: Mode) -> None:
@@ -131,6 +145,9 @@ def build_design(profile: ContractProfile, config: MpcConfig, kind: Kind,
     for m, d in zip(modes, designs, strict=True):
         lo, hi = _pair_boxes(config, d, fn, m, m)
         _check_boxes(lo, hi, m, m)
+        if kind == "classical":
+            d.invariant = nominal_terminal(config)
+            continue
         for axis, am in enumerate(d.axes):
             phi = closed_loop(am, d.gains[axis])
             l_n = np.linalg.matrix_power(phi, n)

@@ -140,3 +140,9 @@ def spiral(radius_m: float = 1.5, turns: float = 2.0, height_m: float = 1.0,
     times = s * duration_s
     vel = derived_velocities(times, pos)
     return MinJerkTrajectory(times, pos, vel, "spiral")
+
+
+def reference_positions(trajectory: MinJerkTrajectory, dt_s: float = 0.01) -> np.ndarray:
+    """(n, 3) positions of the reference sampled every dt_s [s] (its reachable region)."""
+    ts = np.arange(trajectory.times[0], trajectory.times[-1] + dt_s, dt_s)
+    return np.array([trajectory.sample(float(t))[:3] for t in ts])
