@@ -55,9 +55,14 @@ class ImuHistory:
 
     def prune_before(self, t_ns: int) -> None:
         """Drop samples no longer needed to propagate from t_ns on (keeps the one holding at t_ns)."""
-        t = self._t[self._lo:self._hi]
-        k = int(np.searchsorted(t, t_ns, side="left"))
-        self._lo += max(0, k - 1)
+        t, lo, hi = self._t, self._lo, self._hi
+        for _ in range(4):                        # usually one sample per call: no searchsorted
+            if lo + 1 >= hi or t[lo + 1] >= t_ns:
+                self._lo = lo
+                return
+            lo += 1
+        k = int(np.searchsorted(t[lo:hi], t_ns, side="left"))
+        self._lo = lo + max(0, k - 1)
 
     def preintegrate(self, t_a_ns: int, t_b_ns: int) -> Preintegrated:
         """IMU motion over [t_a, t_b] (model.preintegrate); needs at least one sample."""

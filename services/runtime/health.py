@@ -43,6 +43,8 @@ class HealthState:
         self.last_error = text[:500]
 
     def flag(self, name: str, on: bool = True) -> None:
+        if (name in self._flags) == on:   # unchanged (a set membership test is atomic): no lock
+            return
         with self._lock:
             (self._flags.add if on else self._flags.discard)(name)
 
