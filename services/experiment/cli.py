@@ -20,6 +20,7 @@ import msgspec
 from services.experiment import sensitivity_report
 from services.experiment.config import STACK_FOR_ESTIMATOR, FlightConfig, Setting, default_grid
 from services.experiment.flight import quiet_nodes, stack_profile
+from services.experiment.metrics import FlightScore
 from services.experiment.parallel import Job, run_jobs
 from services.experiment.report import aggregate, markdown_table, plot_flight, plot_performance
 from services.experiment.sensitivity import SensitivityRun, run_study, study_settings
@@ -46,12 +47,17 @@ def run_grid(settings: list[Setting], trajectories: list[str], seeds: list[int],
     """Fly the grid (parallel.run_jobs: local processes, or a Dask cluster); scores in grid order."""
     out.mkdir(parents=True, exist_ok=True)
 
+    partial = (out / "scores-partial.jsonl").open("wb")
+
     def line(job: Job, score) -> None:
+        partial.write(msgspec.json.encode(score) + b"\n")
+        partial.flush()
         if not quiet:
             print(f"{Path(job.config.trajectory).stem:<10} {job.setting.label:<26} seed {job.config.seed}: "
                   f"J_true {score.j_true:.3f}  energy {score.energy_j:.2f} J  "
                   f"rms {score.rms_pos_m * 100:.1f} cm{_vo_summary(score)}", flush=True)
-    return run_jobs(grid_jobs(settings, trajectories, seeds, out, base), workers, cluster, quiet, line)
+    with partial:
+        return run_jobs(grid_jobs(settings, trajectories, seeds, out, base), workers, cluster, quiet, line)
 
 
 def _vo_summary(score) -> str:
@@ -61,16 +67,17 @@ def _vo_summary(score) -> str:
             f"{score.vo_lost}, X/U viol. {score.violations}")
 
 
-def write_report(scores: list, out: Path, note: str) -> Path:
+def write_report(scores: list, out: Path, note: str, write_scores: bool = True) -> Path:
     agg = aggregate(scores)
     trajs = sorted({s.trajectory for s in scores})
     parts = ["# Experiment report", "", note, ""]
     for traj in trajs:
-        parts += [markdown_table(agg, traj), ""]
+        parts += [markdown_table(agg, traj, scores), ""]
         png = out / f"performance-{traj}.png"
         plot_performance(agg, traj, png)
         parts += [f"![J_true vs energy, {traj}]({png.name})", ""]
-    (out / "scores.json").write_bytes(msgspec.json.format(msgspec.json.encode(scores)))
+    if write_scores:
+        (out / "scores.json").write_bytes(msgspec.json.format(msgspec.json.encode(scores)))
     path = out / "REPORT.md"
     path.write_text("\n".join(parts))
     return path
@@ -139,7 +146,14 @@ def main(argv: list[str]) -> int:
     p.add_argument("--volume-scale", type=float, default=1.0,
                    help="shrink X toward its centre by V (0 < V <= 1), and the speed limit")
     p.add_argument("--out", default="out/experiment", help="report directory")
+    p.add_argument("--from-json", type=Path, help="do not fly: rewrite REPORT.md and the plots from the "
+                   "scores.json of an earlier run")
     args = p.parse_args(argv)
+    if args.from_json:
+        scores = msgspec.json.decode(args.from_json.read_bytes(), type=list[FlightScore])
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+        print(f"report: {write_report(scores, Path(args.out), f'{len(scores)} flights from {args.from_json.name}.', False)}")
+        return 0
     trajs = args.trajectory or DEFAULT_TRAJECTORIES
     base = FlightConfig(stack=args.stack or STACK_FOR_ESTIMATOR[args.estimator], time_scale=args.time_scale,
                         volume_scale=args.volume_scale)

@@ -104,13 +104,24 @@ def run_jobs(jobs: list[Job], workers: int = 0, cluster: str = "", quiet: bool =
     return [s for s in scores if s is not None]
 
 
+#: imported once by the forkserver, so a flight's fresh process starts with them
+PRELOAD = ["services.experiment.flight", "services.experiment.report", "services.mpc.node", "services.sim.node",
+           "services.fusion.node", "services.vo.node", "bridge.node"]
+
+
+def seed_major(jobs: list[Job]) -> list[int]:
+    """Job indices, every setting's first seed before any second one: a run stopped early
+    has paired flights of every setting (the scores keep the jobs' order)."""
+    return sorted(range(len(jobs)), key=lambda i: (jobs[i].config.seed, i))
+
+
 def _pool(jobs: list[Job], workers: int) -> Iterable[tuple[int, FlightScore]]:
     """A forkserver pool (the flight modules preloaded once), a fresh process per flight."""
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["services.experiment.flight", "services.experiment.report"])
+    ctx.set_forkserver_preload(PRELOAD)
     with ProcessPoolExecutor(max_workers=min(workers, len(jobs)) or 1, mp_context=ctx,
                              max_tasks_per_child=1) as pool:
-        futures = {pool.submit(fly_job, j): i for i, j in enumerate(jobs)}
+        futures = {pool.submit(fly_job, jobs[i]): i for i in seed_major(jobs)}
         for f in as_completed(futures):
             yield futures[f], f.result()
 
@@ -122,7 +133,8 @@ def _dask(jobs: list[Job], address: str) -> Iterable[tuple[int, FlightScore]]:
     except ImportError as e:
         raise SystemExit("--cluster needs Dask distributed: pip install 'contractflight[cluster]'") from e
     with Client(address) as client:
-        futures = client.map(fly_job, jobs, pure=False)
-        index = {f.key: i for i, f in enumerate(futures)}
+        order = seed_major(jobs)
+        futures = client.map(fly_job, [jobs[i] for i in order], pure=False)
+        index = {f.key: i for i, f in zip(order, futures, strict=True)}
         for f in dask_completed(futures):
             yield index[f.key], f.result()

@@ -7,10 +7,11 @@ from pathlib import Path
 import numpy as np
 
 from services.experiment.metrics import FlightScore
+from services.experiment.paired import comparisons, sample_std
 
 
 def aggregate(scores: list[FlightScore]) -> dict[tuple[str, str], dict]:
-    """Mean over seeds per (trajectory, setting label)."""
+    """Mean over seeds per (trajectory, setting label); j_std the sample std (ddof = 1)."""
     groups: dict[tuple[str, str], list[FlightScore]] = {}
     for s in scores:
         groups.setdefault((s.trajectory, s.label), []).append(s)
@@ -19,7 +20,7 @@ def aggregate(scores: list[FlightScore]) -> dict[tuple[str, str], dict]:
         modes = sorted(ss[0].mode_fraction)
         out[key] = {
             "j_true": float(np.mean([s.j_true for s in ss])),
-            "j_std": float(np.std([s.j_true for s in ss])),
+            "j_std": sample_std([s.j_true for s in ss]),
             "energy_j": float(np.mean([s.energy_j for s in ss])),
             "rms_pos_m": float(np.mean([s.rms_pos_m for s in ss])),
             "max_pos_m": float(max(s.max_pos_m for s in ss)),
@@ -44,26 +45,32 @@ VO_COLUMNS = (("deadline miss", "deadline_missed", "{}"), ("late setpoints", "la
               ("VO p50 (ms)", "vo_compute_p50_ms", "{:.2f}"))
 
 
-def markdown_table(agg: dict[tuple[str, str], dict], trajectory: str) -> str:
-    """One trajectory's table; flights with the real VO get VO_COLUMNS (counts summed
-    over seeds, scored frames only)."""
+def markdown_table(agg: dict[tuple[str, str], dict], trajectory: str,
+                   scores: list[FlightScore] | None = None) -> str:
+    """One trajectory's table; with ``scores``, the paired 95 % t-intervals (paired.py) on
+    the relative J_true difference to the best fixed mode and to the fixed modes'
+    equal-energy frontier (* = significant). Flights with the real VO get VO_COLUMNS
+    (counts summed over seeds, scored frames only)."""
     rows = [(label, v) for (traj, label), v in agg.items() if traj == trajectory]
     if not rows:
         return ""
+    cmp = comparisons([s for s in scores or [] if s.trajectory == trajectory])
     vo = [c for c in VO_COLUMNS if any(v.get("vo") for _, v in rows)]
     modes = sorted(rows[0][1]["modes"])
-    best_base = min((v["j_true"] for label, v in rows if label.startswith(("fixed_rmpc", "classical"))), default=None)
-    head = ("| setting | J_true | ± | vs best baseline | energy (J) | rms err (m) | max err (m) | "
-            + " | ".join(f"mode {m}" for m in modes) + " | X/U viol. | fallbacks |"
+    head = ("| setting | J_true | s | vs best fixed (95 % CI) | vs equal-energy frontier | energy (J) | "
+            "rms err (m) | max err (m) | " + " | ".join(f"mode {m}" for m in modes) + " | X/U viol. | fallbacks |"
             + "".join(f" {h} |" for h, _, _ in vo))
-    lines = [f"### {trajectory}", "", head, "|" + "---|" * (9 + len(modes) + len(vo))]
+    lines = [f"### {trajectory}", "", head, "|" + "---|" * (10 + len(modes) + len(vo))]
     for label, v in sorted(rows, key=lambda r: r[0]):
-        rel = f"{100 * (v['j_true'] / best_base - 1):+.1f} %" if best_base else ""
-        lines.append(f"| {label} | {v['j_true']:.3f} | {v['j_std']:.3f} | {rel} | {v['energy_j']:.2f} | "
+        best, front = (c.text() for c in cmp[label]) if label in cmp else ("", "")
+        lines.append(f"| {label} | {v['j_true']:.3f} | {v['j_std']:.3f} | {best} | {front} | {v['energy_j']:.2f} | "
                      f"{v['rms_pos_m']:.3f} | {v['max_pos_m']:.3f} | "
                      + " | ".join(f"{v['modes'][m]:.2f}" for m in modes)
                      + f" | {v['violations']} | {v['fallbacks']} |"
                      + "".join(f" {fmt.format(v[key])} |" for _, key, fmt in vo))
+    n = max((v["flights"] for _, v in rows), default=0)
+    lines += ["", f"s: sample std (ddof = 1) over {n} seeds; intervals: paired by seed, Student t; "
+              "* = the 95 % interval excludes 0."]
     return "\n".join(lines)
 
 
