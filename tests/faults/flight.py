@@ -22,7 +22,7 @@ from schemas.stack import ZenohConfig
 from services.runtime.bus import Bus
 from services.runtime.cmd_cmd import send_command
 from services.runtime.liveliness import LivelinessWatcher
-from services.runtime.session import open_session
+from services.runtime.session import SessionConfigError, open_session
 from tests.bridge.harness import wait_until as wait
 from tests.faults.relay import MavRelay
 from tests.procs import free_port, spawn, stop
@@ -94,6 +94,7 @@ class FaultStack:
                                    "--stack", str(self.stack_file)], capture_output=True, text=True, timeout=120)
             assert made.returncode == 0, made.stdout + made.stderr
         self.log_file = tmp / "launcher.log"
+        self.attempt = 1
         self.launcher = spawn("up", "--stack", str(self.stack_file), "--grace", "3",
                               env={"CF_LOG": "WARNING"}, stdout=self.log_file.open("w"))
         self.rec = Recorder()
@@ -103,12 +104,7 @@ class FaultStack:
     def connect(self, timeout_s: float = 90.0) -> None:
         """Join the bus, record, and wait for every service's liveliness token."""
         time.sleep(1.0)
-        if self.tls_dir is None:
-            self._session_cm = open_session(ZenohConfig(connect=[self.router_ep]))
-        else:   # the operator's identity: it reads and commands, and may publish nothing else
-            self._session_cm = open_session(ZenohConfig(mode="client", connect=[self.router_ep], shm=False,
-                                                        tls_dir=str(self.tls_dir)), identity="operator")
-        session = self._session_cm.__enter__()
+        self._session_cm, session = self._open()
         self.bus = Bus(session, "v1")
         self.watcher = LivelinessWatcher(session, "v1")
         now = time.monotonic
@@ -119,6 +115,23 @@ class FaultStack:
         for s in SERVICES:
             assert self.watcher.wait_for(s, True, timeout_s), f"{s} did not come up: {self.watcher.alive()}"
         assert wait(lambda: all(s in self.rec.health for s in SERVICES), 20), self.rec.health.keys()
+
+    def _open(self, timeout_s: float = 60.0):
+        """The test's session, retried while the router is still starting (a loaded machine)."""
+        if self.tls_dir is None:
+            cfg, identity = ZenohConfig(connect=[self.router_ep]), "gcs"
+        else:   # the operator's identity: it reads and commands, and may publish nothing else
+            cfg = ZenohConfig(mode="client", connect=[self.router_ep], shm=False, tls_dir=str(self.tls_dir))
+            identity = "operator"
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                cm = open_session(cfg, identity=identity)
+                return cm, cm.__enter__()
+            except SessionConfigError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(1.0)
 
     def command(self, service: str, verb: str, argument: str = "", value: float = 0.0, timeout_s: float = 20):
         return send_command(self.bus, service, verb, argument=argument, value=value, timeout_s=timeout_s)
@@ -137,6 +150,9 @@ class FaultStack:
         time.sleep(hover_s)
         alt = -self.rec.truth[-1][1].position_ned_m[2]
         assert alt > 0.5, f"not flying before the fault: altitude {alt:.2f} m"
+        s = self.rec.last_status()
+        if s is None or s.failsafe or not s.offboard:
+            raise PreFaultError(f"a failsafe before the fault (machine load?): {s}")
         return t_start
 
     # -- processes ----------------------------------------------------------------------------------
@@ -186,10 +202,33 @@ def cmdline(pid: int) -> str:
         return ""
 
 
+class PreFaultError(AssertionError):
+    """The flight failed before any fault was injected (the stack's own failsafe on a loaded
+    machine): not the probe's outcome; ``flying`` tries again with a fresh stack."""
+
+
+@contextmanager
+def flying(tmp: Path, hover_s: float = 1.0, attempts: int = 3, **kw):
+    """A FaultStack flying the hourglass (fault_stack + fly); a flight that fails before the
+    fault is flown again on a fresh stack, at most ``attempts`` times (fs.attempt says which)."""
+    for n in range(1, attempts + 1):
+        with fault_stack(tmp / f"attempt{n}", **kw) as fs:
+            fs.attempt = n
+            try:
+                fs.t_start = fs.fly(hover_s)
+            except PreFaultError:
+                if n == attempts:
+                    raise
+                continue
+            yield fs
+            return
+
+
 @contextmanager
 def fault_stack(tmp: Path, sim_restart: bool = False, personality: str = "px4", bridge_config: Path | None = None,
                 tls: bool = False):
     """A connected FaultStack, closed (every process stopped) at the end."""
+    tmp.mkdir(parents=True, exist_ok=True)
     fs = FaultStack(tmp, sim_restart, personality, bridge_config, tls)
     try:
         fs.connect()

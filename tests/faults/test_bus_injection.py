@@ -15,7 +15,7 @@ import time
 import pytest
 
 from schemas.messages import StateEstimate, VoEstimate
-from tests.faults.flight import fault_stack, wait
+from tests.faults.flight import flying, wait
 from tests.faults.rogue import flood_setpoints
 from tests.faults.score import score
 
@@ -23,8 +23,7 @@ pytestmark = pytest.mark.slow
 
 
 def test_far_future_setpoints_are_refused_and_the_stale_failsafe_fires(tmp_path, report):
-    with fault_stack(tmp_path) as fs:
-        fs.fly()
+    with flying(tmp_path) as fs:
         t_fault = time.monotonic()
         fs.signal("mpc", signal.SIGSTOP)
         sent = flood_setpoints(fs.bus, 20.0, 3.0, ahead_s=3600.0, first_seq=10**7)
@@ -46,8 +45,7 @@ def _forged_state(last) -> StateEstimate:
 
 
 def test_forged_frame_seq_does_not_silence_the_mpc_and_wrong_covariances_are_refused(tmp_path, report):
-    with fault_stack(tmp_path) as fs:
-        fs.fly()
+    with flying(tmp_path) as fs:
         mpc_errors = fs.rec.health["mpc"].decode_errors
         fusion_errors = fs.rec.health["fusion"].decode_errors
         t_fault = time.monotonic()

@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from tests.faults.flight import fault_stack
+from tests.faults.flight import flying
 from tests.faults.rogue import flood_setpoints
 from tests.faults.score import score
 
@@ -19,8 +19,7 @@ pytestmark = pytest.mark.slow
 
 
 def test_flood_of_plausible_setpoints_on_the_unauthenticated_loopback_bus(tmp_path, report):
-    with fault_stack(tmp_path) as fs:
-        fs.fly(hover_s=0.5)
+    with flying(tmp_path, hover_s=0.5) as fs:
         t_fault = time.monotonic()
         sent = flood_setpoints(fs.bus, 500.0, 0.3, ahead_s=0.02, first_seq=10**7)
         time.sleep(6.0)

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from tests.faults.flight import fault_stack
+from tests.faults.flight import flying
 from tests.faults.rogue import flood_setpoints
 from tests.faults.score import score
 
@@ -17,8 +17,7 @@ pytestmark = pytest.mark.slow
 
 
 def test_flood_from_an_identity_without_the_right_is_refused_by_the_router(tmp_path, report):
-    with fault_stack(tmp_path, tls=True) as fs:
-        fs.fly(hover_s=0.5)
+    with flying(tmp_path, hover_s=0.5, tls=True) as fs:
         t_fault = time.monotonic()
         sent = flood_setpoints(fs.bus, 500.0, 0.3, ahead_s=0.02, first_seq=10**7)
         sent += flood_setpoints(fs.bus, 20.0, 1.0, ahead_s=3600.0, first_seq=2 * 10**7)

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from tests.faults.flight import children, cmdline, fault_stack, wait
+from tests.faults.flight import children, cmdline, flying, wait
 from tests.faults.score import score
 
 pytestmark = pytest.mark.slow
@@ -17,8 +17,7 @@ pytestmark = pytest.mark.slow
 
 @pytest.mark.parametrize("service", ["mpc", "vo", "fusion", "bridge"])
 def test_kill_9_in_flight_ends_safe_inside_the_volume(tmp_path, report, service):
-    with fault_stack(tmp_path) as fs:
-        fs.fly()
+    with flying(tmp_path) as fs:
         t_fault = time.monotonic()
         fs.signal(service, signal.SIGKILL)
         time.sleep(8.0)
@@ -30,8 +29,7 @@ def test_kill_9_in_flight_ends_safe_inside_the_volume(tmp_path, report, service)
 
 
 def test_kill_9_of_the_router_in_flight_the_flight_goes_on_and_the_router_restarts(tmp_path, report):
-    with fault_stack(tmp_path) as fs:
-        fs.fly()
+    with flying(tmp_path) as fs:
         t_fault = time.monotonic()
         old = fs.signal("router", signal.SIGKILL)
         assert wait(lambda: any(" router " in f" {cmdline(c)} " and c != old for c in children(fs.launcher.pid)), 15), \

@@ -20,7 +20,7 @@ import pytest
 
 from schemas.frames import to_euler
 from tests.faults import mavlink_forge as forge
-from tests.faults.flight import fault_stack
+from tests.faults.flight import flying
 from tests.faults.score import MARKER_YAW_RAD, score
 
 pytestmark = pytest.mark.slow
@@ -34,8 +34,7 @@ def _burst(send, frames: list[bytes], times: int = 20, period_s: float = 0.02) -
 
 
 def test_spoofed_unsigned_and_poisoned_mavlink_are_refused_in_flight(tmp_path, report):
-    with fault_stack(tmp_path) as fs:
-        fs.fly(hover_s=0.5)
+    with flying(tmp_path, hover_s=0.5) as fs:
         rogue = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         rogue.bind(("127.0.0.1", 0))
         gcs = forge.packer(255, 190)

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from tests.faults.flight import ROOT, fault_stack
+from tests.faults.flight import ROOT, flying
 from tests.faults.netns import cli_in, listening_sockets, other_host, run_in
 from tests.faults.score import score
 
@@ -47,8 +47,7 @@ with open_session(ZenohConfig(connect=[{ep!r}], multicast_scouting=True)) as ses
 
 
 def test_injection_from_another_namespace_reaches_nothing(tmp_path, report):
-    with other_host() as (ns, host), fault_stack(tmp_path) as fs:
-        fs.fly(hover_s=0.5)
+    with other_host() as (ns, host), flying(tmp_path, hover_s=0.5) as fs:
         sockets = listening_sockets(fs.launcher.pid)
         assert sockets, "no listening socket found for the stack"
         exposed = [s for s in sockets if not s[1].startswith("127.")]

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from tests.faults.flight import fault_stack, wait
+from tests.faults.flight import flying, wait
 from tests.faults.score import GROUND_M, score
 
 pytestmark = pytest.mark.slow
@@ -17,8 +17,7 @@ pytestmark = pytest.mark.slow
 
 @pytest.mark.parametrize("stop_s", [0.5, 3.0])
 def test_sigstop_of_the_mpc_ends_safe(tmp_path, report, stop_s):
-    with fault_stack(tmp_path) as fs:
-        fs.fly()
+    with flying(tmp_path) as fs:
         t_fault = time.monotonic()
         fs.signal("mpc", signal.SIGSTOP)
         time.sleep(stop_s)
@@ -34,8 +33,7 @@ def test_sigstop_of_the_mpc_ends_safe(tmp_path, report, stop_s):
 
 @pytest.mark.parametrize("cut_s", [2.0, 10.0])
 def test_link_cut_ends_safe(tmp_path, report, cut_s):
-    with fault_stack(tmp_path) as fs:
-        fs.fly()
+    with flying(tmp_path) as fs:
         t_fault = time.monotonic()
         fs.relay.cut(cut_s)
         time.sleep(cut_s + 7.0)
@@ -49,8 +47,7 @@ def test_link_cut_ends_safe(tmp_path, report, cut_s):
 
 
 def test_autopilot_restart_is_rediscovered_and_the_new_vehicle_stays_on_the_ground(tmp_path, report):
-    with fault_stack(tmp_path, sim_restart=True) as fs:
-        fs.fly()
+    with flying(tmp_path, sim_restart=True) as fs:
         t_fault = time.monotonic()
         old = fs.signal("sim", signal.SIGKILL)
         assert wait(lambda: fs.rec.health.get("sim") and fs.rec.health["sim"].pid != old, 30), "sim not restarted"
