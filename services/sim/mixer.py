@@ -19,7 +19,7 @@ from services.sim.vehicle import AirframeConfig
 def _room(base: list[float], part: list[float], t_max: float) -> float:
     """Largest s in [0, 1] with 0 <= base_i + s part_i <= t_max for every rotor."""
     s = 1.0
-    for b, p in zip(base, part):
+    for b, p in zip(base, part, strict=False):
         if p > 1e-12:
             r = (t_max - b) / p
         elif p < -1e-12:
@@ -47,10 +47,10 @@ class Mixer:
         t_max = self.t_max
         c = min(max(thrust_n / 6.0, 0.0), t_max)
         tx, ty, tz = tau_nm
-        rp = [r * tx + p * ty for r, p in zip(self._roll, self._pitch)]
+        rp = [r * tx + p * ty for r, p in zip(self._roll, self._pitch, strict=False)]
         s_rp = _room([c] * 6, rp, t_max)
         base = [c + s_rp * r for r in rp]
         yaw = [k * tz for k in self._yaw]
         s_y = _room(base, yaw, t_max)
-        cmds = [math.sqrt(min(max(b + s_y * y, 0.0), t_max) / t_max) for b, y in zip(base, yaw)]
+        cmds = [math.sqrt(min(max(b + s_y * y, 0.0), t_max) / t_max) for b, y in zip(base, yaw, strict=False)]
         return cmds, s_rp < 1.0 - 1e-9, s_y < 1.0 - 1e-9

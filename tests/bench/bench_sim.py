@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import cProfile
 import logging
+import os
 import pstats
 import time
 from collections import defaultdict
@@ -34,13 +35,15 @@ TARGET_RTF_STACK = {"injected": 50.0, "vo": 25.0}
 STACK_SETTING = Setting(controller="rampc", alpha=0.0)
 
 
-def stack_rtf(stack: str) -> tuple[float, float, float]:
-    """(real-time factor, simulated s, wall s) of one experiment flight of ``stack``."""
+def stack_rtf(stack: str) -> tuple[float, float, float, float]:
+    """(real-time factor, simulated s, wall s, CPU-time factor) of one experiment flight of
+    ``stack``. The CPU-time factor (simulated s per CPU s of this process) is what the
+    wall factor would be on an otherwise idle core: on a shared machine it is the steadier one."""
     flight = Flight(STACK_SETTING, FlightConfig(stack=stack))
-    t0 = time.perf_counter()
+    c0, t0 = time.process_time(), time.perf_counter()
     flight.run()
-    wall = time.perf_counter() - t0
-    return flight.sim_seconds / wall, flight.sim_seconds, wall
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return flight.sim_seconds / wall, flight.sim_seconds, wall, flight.sim_seconds / cpu
 
 
 #: source path fragment -> who owns that time (first match wins)
@@ -140,12 +143,14 @@ def stack_section(bare_rtf: float) -> None:
           "arm, 3 s take-off, 1.5 s hover, the 14 s hourglass + 0.5 s, RAMPC alpha = 0): "
           f"{', '.join(STACK_FOR_ESTIMATOR.values())}. Beside it, the bare simulated vehicle's factor of the "
           f"same run ({bare_rtf:.0f}x, camera off, below): the stack's share of a loaded machine.\n")
-    print("| stack | simulated | wall | real-time factor | bare sim / stack | target |")
-    print("|---|---|---|---|---|---|")
+    print(f"Load average at the start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs.\n")
+    print("| stack | simulated | wall | real-time factor | CPU-time factor | bare sim / stack | target |")
+    print("|---|---|---|---|---|---|---|")
     for kind, stack in STACK_FOR_ESTIMATOR.items():
-        rtf, sim_s, wall_s = stack_rtf(stack)
+        rtf, sim_s, wall_s, cpu_rtf = stack_rtf(stack)
         target = TARGET_RTF_STACK[kind]
-        print(f"| {stack} | {sim_s:.1f} s | {wall_s:.1f} s | {rtf:.1f}x | {bare_rtf / rtf:.1f} | >= {target:.0f}x: "
+        print(f"| {stack} | {sim_s:.1f} s | {wall_s:.1f} s | {rtf:.1f}x | {cpu_rtf:.1f}x | {bare_rtf / rtf:.1f} | "
+              f">= {target:.0f}x: "
               f"{'met' if rtf >= target else 'NOT met'} |")
     for stack in STACK_FOR_ESTIMATOR.values():
         rows = time_by_package(stack)
