@@ -1,0 +1,187 @@
+"""A shipped firmware-in-the-loop stack (deploy/stacks/sitl-ardupilot*.toml, sitl-px4*.toml) as
+real processes: `contractflight up` on a copy with this run's free firmware instance, ports and
+router, and the test as a Zenoh client of its router (tests/containers/observer.py's Observer:
+truth, fcu/status, the MPC's status, operator commands).
+
+Only the instance-dependent numbers change (ArduCopter -I N: SERIAL0 TCP 5760 + 10 N, JSON
+UDP 9002 + 10 N; PX4 instance N: offboard UDP 14540 + N); the services, configs and
+arguments are the shipped file's.
+"""
+from __future__ import annotations
+
+import re
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from schemas.messages import StateEstimate, VoEstimate
+from services.mpc.config import load_mpc_config
+from services.mpc.reference import MinJerkTrajectory, load_trajectory
+from services.runtime.session import SessionConfigError
+from tests.containers.observer import Observer, tracking_error_m
+from tests.procs import free_port, spawn, stop
+
+ROOT = Path(__file__).resolve().parents[2]
+STACKS = ROOT / "deploy" / "stacks"
+CLIMB_S = 3.0          # `cmd bridge takeoff --value`: the MPC's climb time to the reference's start [s]
+
+
+def stack_copy(name: str, tmp: Path, instance: int, firmware: Path, router_port: int) -> Path:
+    """deploy/stacks/<name> with this run's instance, ports, router and firmware path."""
+    text = (STACKS / name).read_text()
+    text = text.replace("tcp/127.0.0.1:7447", f"tcp/127.0.0.1:{router_port}").replace('"../', f'"{ROOT}/deploy/')
+    text = text.replace('"--firmware", "default"', f'"--firmware", "{firmware}"')
+    text = re.sub(r'"--firmware-instance", "\d+"', f'"--firmware-instance", "{instance}"', text)
+    text = re.sub(r'"--json-port", "\d+"', f'"--json-port", "{9002 + 10 * instance}"', text)
+    text = re.sub(r'"tcp:127\.0\.0\.1:57\d0"', f'"tcp:127.0.0.1:{5760 + 10 * instance}"', text)
+    text = re.sub(r'"udpin:127\.0\.0\.1:145\d\d"', f'"udpin:127.0.0.1:{14540 + instance}"', text)
+    out = tmp / name
+    out.write_text(text)
+    return out
+
+
+def services_of(stack_file: Path) -> tuple[str, ...]:
+    """The node services of a stack file (every [[services]] name but the router)."""
+    names = re.findall(r'^name = "([^"]+)"', stack_file.read_text(), flags=re.M)
+    return tuple(n for n in names if n != "router")
+
+
+@dataclass
+class Flight:
+    """The figures of one hourglass flight."""
+
+    samples: int
+    rms_m: float
+    max_m: float
+    late_setpoints: int
+    setpoints: int
+
+
+class StackRun:
+    """A running `contractflight up` and the test's Observer on its router (``obs``)."""
+
+    def __init__(self, name: str, tmp: Path, instance: int, firmware: Path) -> None:
+        self.router_ep = f"tcp/127.0.0.1:{free_port()}"
+        self.stack_file = stack_copy(name, tmp, instance, firmware, int(self.router_ep.rsplit(":", 1)[1]))
+        self.services = services_of(self.stack_file)
+        self.log_file = tmp / "launcher.log"
+        self.launcher = spawn("up", "--stack", str(self.stack_file), "--grace", "5",
+                              env={"CF_LOG": "WARNING"}, stdout=self.log_file.open("w"))
+        self.obs = self._observer(60.0)
+        self.vo: list[VoEstimate] = []
+        self.state: list[StateEstimate] = []
+        self.obs.bus.subscribe(VoEstimate, self.vo.append)
+        self.obs.bus.subscribe(StateEstimate, self.state.append)
+
+    def _observer(self, timeout_s: float) -> Observer:
+        """The Observer, once the launcher's router accepts it (a loaded machine starts it late)."""
+        end = time.monotonic() + timeout_s
+        while True:
+            time.sleep(1.0)
+            try:
+                return Observer(self.router_ep)
+            except SessionConfigError:
+                if time.monotonic() > end or self.launcher.poll() is not None:
+                    raise
+
+    def log_tail(self, n: int = 6000) -> str:
+        return self.log_file.read_text()[-n:]
+
+    def trace(self, since_ns: int, every_s: float = 1.0) -> str:
+        """Truth position, the MPC's frame/mode/fallback/flags and the bridge's status each
+        ``every_s`` since ``since_ns``: what a failed flight did."""
+        rows, next_ns = [], since_ns
+        mpc = list(self.obs.mpc)
+        status = list(self.obs.status)
+        for g in self.obs.truth_since(0):
+            if g.stamp_ns < next_ns:
+                continue
+            next_ns = g.stamp_ns + int(every_s * 1e9)
+            m = next((c for c in reversed(mpc) if c.stamp_ns <= g.stamp_ns), None)
+            s = next((v for v in reversed(status) if v.stamp_ns <= g.stamp_ns), None)
+            v = next((e for e in reversed(self.vo) if e.stamp_ns <= g.stamp_ns), None)
+            x = next((e for e in reversed(self.state) if e.stamp_ns <= g.stamp_ns), None)
+            rows.append(f"{(g.stamp_ns - since_ns) * 1e-9:6.1f} s  p={np.round(g.position_ned_m, 2)}  "
+                        f"vo={v and (np.round(v.position_ned_m, 2), v.quality)}  "
+                        f"x={x and (np.round(x.position_ned_m, 2), x.quality)}  "
+                        f"mpc={m and (m.frame_seq, m.chosen_mode, m.fallback, m.flags)}  "
+                        f"fcu={s and (s.mode, s.armed, s.failsafe, s.late_setpoints, s.rejected_setpoints, round(s.setpoint_age_s, 2))}")
+        return "\n".join(rows)
+
+    def command(self, verb: str, value: float = 0.0, service: str = "bridge"):
+        return self.obs.command(service, verb, value=value)
+
+    def wait_ready(self, timeout_s: float = 120.0) -> None:
+        """Every service alive and the bridge connected to the firmware."""
+        missing = self.obs.wait_alive(self.services, timeout_s)
+        assert not missing, (missing, self.log_tail())
+        assert self.obs.wait_until(lambda: (s := self.obs.last_status()) is not None and s.connected, 90.0), \
+            (self.obs.last_status(), self.log_tail())
+
+    def take_off(self, arm_timeout_s: float = 60.0) -> float:
+        """offboard, arm (re-tried while the firmware's pre-arm checks refuse), take-off; the
+        seconds from the first arm request to the vehicle above 0.9 m."""
+        t0 = time.monotonic()
+        reply = None
+        while time.monotonic() - t0 < arm_timeout_s:
+            reply = self.command("offboard")
+            if reply is not None and reply.ok:
+                reply = self.command("arm")
+                if reply is not None and reply.ok:
+                    break
+            time.sleep(2.0)
+        assert reply is not None and reply.ok, ("arm", reply, self.obs.last_status(), self.log_tail())
+        reply = self.command("takeoff", CLIMB_S)
+        assert reply is not None and reply.ok, ("takeoff", reply, self.obs.last_status())
+        assert self.obs.wait_until(lambda: self.obs.altitude_m() > 0.9, 15.0), \
+            (self.obs.altitude_m(), self.obs.last_status(), self.log_tail())
+        return time.monotonic() - t0
+
+    def hourglass(self) -> Flight:
+        """`cmd bridge start`, the reference flown; its tracking error against truth."""
+        reference: MinJerkTrajectory = load_trajectory(load_mpc_config(str(ROOT / "deploy" / "mpc.toml")).trajectory)
+        time.sleep(1.5)
+        start_ns, n, n_mpc = self.obs.truth[-1].stamp_ns, len(self.obs.truth), len(self.obs.mpc)
+        before = self.obs.last_status()
+        reply = self.command("start")
+        assert reply is not None and reply.ok, (reply, self.obs.last_status())
+        time.sleep(reference.duration_s + 1.0)
+        t0_ns = self.obs.reference_start_ns(start_ns)
+        assert t0_ns is not None, "the MPC never flew the reference"
+        err = tracking_error_m(self.obs.truth_since(n), reference, t0_ns)
+        after = self.obs.last_status()
+        assert before is not None and after is not None
+        sent = len(self.obs.mpc) - n_mpc   # one setpoint per MPC frame (ControllerStatus)
+        return Flight(int(err.size), float(np.sqrt(np.mean(err ** 2))), float(err.max()),
+                      after.late_setpoints - before.late_setpoints, sent)
+
+    def land(self, timeout_s: float = 40.0) -> float:
+        """`cmd bridge land`; the seconds until the firmware reports disarmed on the ground."""
+        t0 = time.monotonic()
+        reply = self.command("land")
+        assert reply is not None and reply.ok, (reply, self.obs.last_status())
+        assert self.obs.wait_until(lambda: self.obs.altitude_m() < 0.1, timeout_s), self.obs.altitude_m()
+        assert self.obs.wait_until(lambda: (s := self.obs.last_status()) is not None and not s.armed, timeout_s), \
+            self.obs.last_status()
+        return time.monotonic() - t0
+
+    def close(self) -> int:
+        self.obs.__exit__(None, None, None)
+        rc, _ = stop(self.launcher, timeout_s=30)
+        return rc
+
+
+@contextmanager
+def stack_run(name: str, tmp: Path, instance: int, firmware: Path) -> Iterator[StackRun]:
+    run = StackRun(name, tmp, instance, firmware)
+    try:
+        yield run
+    except BaseException:
+        print(run.log_tail())
+        raise
+    finally:
+        run.close()
