@@ -8,6 +8,7 @@ fault in flight and score what followed (score.py).
 """
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -216,12 +217,22 @@ def flying(tmp: Path, hover_s: float = 1.0, attempts: int = 3, **kw):
             fs.attempt = n
             try:
                 fs.t_start = fs.fly(hover_s)
-            except PreFaultError:
+            except PreFaultError as e:
+                log_retry(tmp, n, str(e))
                 if n == attempts:
                     raise
                 continue
             yield fs
             return
+
+
+def log_retry(tmp: Path, attempt: int, why: str) -> None:
+    """One line per flight that failed before its fault, in out/faults/retries.jsonl."""
+    path = ROOT / "out" / "faults" / "retries.jsonl"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("a") as f:
+        f.write(json.dumps({"test": tmp.name, "attempt": attempt, "why": why[:300],
+                            "time": time.strftime("%Y-%m-%dT%H:%M:%S")}) + "\n")
 
 
 @contextmanager
