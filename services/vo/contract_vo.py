@@ -21,10 +21,16 @@ truncated track or no range; the reported std grows as sqrt(#C / inliers) and wi
 A restart keeps the motion prior: the new map is placed at the predicted position
 (constant velocity from the last fit, at most max_coast_s) and the velocity fit is kept.
 
-Anytime contract: the frame's budget is delta_m from its arrival. Stage costs are learnt
-(EMA); KLT tracks only as many points as fit, RANSAC is skipped when it would not fit,
-refinement stops when the next iteration would not fit and detection stops between
-cells. The estimate reports the compute time used, deadline_met and the mode.
+Anytime contract, scheduled within the budget: the frame's budget is delta_m from its
+arrival. Every frame's schedule holds KLT + RANSAC for the points that fit, one refinement
+iteration and one detection cell: KLT tracks only as many points as leave room for the
+rest, RANSAC is skipped when it would not fit, refinement stops when the next iteration
+would not fit, and replenishment (whenever the map is below replenish_fraction * #C, the
+emptiest cells first, each cell's quota raised so that the cells that fit can refill the
+map) stops between cells. A restart re-detects within the budget too (at least one cell);
+only the very first map is detected whole. Stage costs are fitted online per mode
+(StageCost: fixed and per-unit parts). While the velocity is unknown (first frames, after
+a restart) KLT runs with at least acquire_pyramid_levels levels and acquire_window_px. The estimate reports the compute time used, deadline_met and the mode.
 Time is passed in (stamp_ns); compute time comes from the ComputeClock the VO is given
 (services/vo/deadline.py: the wall clock, or a cost model for deterministic runs).
 """
@@ -41,7 +47,7 @@ from schemas.frames import quat_to_matrix, vec3
 from schemas.messages import QUALITY_DEGRADED, QUALITY_LOST, QUALITY_OK, CameraInfo, VoEstimate
 from services.vo.contract_switch import ContractSwitch
 from services.vo.corner_detect import detect_corners
-from services.vo.deadline import ComputeClock, FrameBudget, StageCost, WallComputeClock
+from services.vo.deadline import ComputeClock, CostModel, FrameBudget, StageCost, WallComputeClock
 from services.vo.frame_quality import FrameCheck, FrameVerdict, check_frame
 from services.vo.ground_geometry import GroundCameraModel
 from services.vo.pose_solve import PosePrior, linear_position, refine_pose
@@ -93,6 +99,16 @@ class _Track:
         return len(self.ground)
 
 
+class _ModeCosts:
+    """The learnt stage costs of one mode (its knobs set the per-point KLT cost)."""
+
+    def __init__(self, prior: CostModel) -> None:
+        self.klt = StageCost.from_model(prior.klt)
+        self.detect = StageCost.from_model(prior.detect)
+        self.ransac = StageCost.from_model(prior.ransac)
+        self.refine = StageCost.from_model(prior.refine)
+
+
 class ContractVo:
     """The VO core. ``process(VoFrame) -> VoEstimate``; ``request_mode`` switches the mode
     from a given frame on (a Contract's from_frame_seq). ``clock``: where compute time is
@@ -119,11 +135,16 @@ class ContractVo:
         self._last_stamp_ns: int | None = None
         self._last_altitude_m = max(-self.position[2], self.config.min_range_m)
         self.clock: ComputeClock = clock or WallComputeClock()
-        prior = self.config.cost_model
-        self._klt_cost = StageCost.from_model(prior.klt)
-        self._detect_cost = StageCost.from_model(prior.detect)
-        self._ransac_cost = StageCost.from_model(prior.ransac)
-        self._refine_cost = StageCost.from_model(prior.refine)
+        self._mode_costs: dict[int, _ModeCosts] = {}
+        self._acquiring = True
+
+    @property
+    def costs(self) -> _ModeCosts:
+        """The current mode's learnt stage costs."""
+        mode_id = self.mode.mode_id
+        if mode_id not in self._mode_costs:
+            self._mode_costs[mode_id] = _ModeCosts(self.config.cost_model)
+        return self._mode_costs[mode_id]
 
     # -- contract -----------------------------------------------------------------------
     def request_mode(self, mode_id: int, from_frame_seq: int = 0) -> None:
@@ -150,8 +171,10 @@ class ContractVo:
         self._compensate_exposure(self._check.mean_gray)
         R_wb = quat_to_matrix(frame.q_wxyz)
         altitude_m, range_ok = self._altitude(frame.range_m, R_wb)
-        levels = self.mode.knobs.pyramid_levels
-        win = (self.mode.knobs.klt_window_px, self.mode.knobs.klt_window_px)
+        levels, win_px = self.mode.knobs.pyramid_levels, self.mode.knobs.klt_window_px
+        if self._acquiring:
+            levels, win_px = max(levels, self.config.acquire_pyramid_levels), max(win_px, self.config.acquire_window_px)
+        win = (win_px, win_px)
         pyramid = frame.image  # OpenCV 5's Python binding takes images, not built pyramids
         n_tracked, truncated = self._track_points(pyramid, win, levels, R_wb, altitude_m, frame, budget)
         if n_tracked < self.config.min_inliers:
@@ -163,6 +186,7 @@ class ContractVo:
         if range_ok:
             p = self._rescale_map(p, altitude_m)
         self._accept(frame.stamp_ns, p)
+        self._acquiring = self._velocity_fit.velocity() is None
         self._replenish(frame.image, self._R_wb, budget)
         self._track.pyramid = pyramid
         degraded = (truncated or not range_ok or verdict is FrameVerdict.LOW_TEXTURE
@@ -203,8 +227,7 @@ class ContractVo:
         tr = self._track
         if tr.pyramid is None or len(tr) == 0:
             return 0, False
-        reserve = self._refine_cost.predict(1) + 2e-4
-        n_fit = self._klt_cost.affordable_units(budget.remaining_s() - reserve)
+        n_fit = self._trackable_points(budget)
         truncated = n_fit < len(tr)
         if truncated:
             self.stats.truncated_tracking += 1
@@ -219,7 +242,7 @@ class ContractVo:
             tr.pyramid, pyramid, tr.pixels.reshape(-1, 1, 2), guess.reshape(-1, 1, 2).copy(),
             winSize=win, maxLevel=levels, criteria=criteria, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
         self.clock.charge("klt", len(tr))
-        self._klt_cost.update(self.clock.now_s() - t0, len(tr))
+        self.costs.klt.update(self.clock.now_s() - t0, len(tr))
         nxt = np.asarray(nxt, np.float32).reshape(-1, 2)
         b = self.config.border_px
         inside = ((nxt[:, 0] >= b) & (nxt[:, 0] < self.model.width - b)
@@ -229,16 +252,26 @@ class ContractVo:
         tr.keep(ok)
         return len(tr), truncated
 
+    def _trackable_points(self, budget: FrameBudget) -> int:
+        """Points KLT may track this frame: KLT and RANSAC of n points plus the reserve
+        (one refinement iteration, one detection cell) fit in the remaining budget."""
+        c = self.costs
+        reserve = c.refine.predict(1) + c.detect.predict(1) + c.ransac.fixed_s + c.klt.fixed_s
+        per_point = c.klt.per_unit_s + c.ransac.per_unit_s
+        if per_point <= 0.0:
+            return 1 << 30
+        return max(int((budget.remaining_s() - reserve) / per_point), 0)
+
     def _ransac_inliers(self, budget: FrameBudget) -> None:
         tr = self._track
-        if not budget.fits(self._ransac_cost.predict(len(tr)) + self._refine_cost.predict(1)):
+        if not budget.fits(self.costs.ransac.predict(len(tr)) + self.costs.refine.predict(1)):
             self.stats.skipped_ransac += 1
             return
         t0 = self.clock.now_s()
         H, mask = cv2.findHomography(tr.ground, tr.pixels, cv2.RANSAC, self.config.ransac_reproj_px,
                                      maxIters=200, confidence=0.99)
         self.clock.charge("ransac", len(tr))
-        self._ransac_cost.update(self.clock.now_s() - t0, len(tr))
+        self.costs.ransac.update(self.clock.now_s() - t0, len(tr))
         if H is not None and mask is not None and int(mask.sum()) >= self.config.min_inliers:
             tr.keep(mask.ravel().astype(bool))
 
@@ -255,7 +288,7 @@ class ContractVo:
         t0 = self.clock.now_s()
 
         def keep_going() -> bool:  # asked before each iteration: charge the one it allows
-            if not budget.fits(self._refine_cost.predict(1)):
+            if not budget.fits(self.costs.refine.predict(1)):
                 return False
             self.clock.charge("refine", 1)
             return True
@@ -264,7 +297,7 @@ class ContractVo:
         p, R_wb, iterations, rms = refine_pose(
             self.model, tr.pixels.astype(float), tr.ground, R_wb, p0, prior,
             c.pixel_sigma_px, c.huber_px, self.mode.knobs.refine_iterations, keep_going)
-        self._refine_cost.update(self.clock.now_s() - t0, iterations)
+        self.costs.refine.update(self.clock.now_s() - t0, iterations)
         self._R_wb = R_wb
         uv, _ = self.model.project(tr.ground, R_wb, p)
         tr.keep(np.linalg.norm(uv - tr.pixels, axis=1) <= c.gate_px)
@@ -304,11 +337,14 @@ class ContractVo:
         if len(tr) >= c.replenish_fraction * n_c:
             return
         self.stats.keyframes += 1
-        first = len(tr) == 0
+        cells = c.detect_cells_x * c.detect_cells_y
+        free = cells if self._last_stamp_ns is None else (1 if len(tr) == 0 else 0)  # first map; restart
+        fit = min(max(self.costs.detect.affordable_units(budget.remaining_s()), free, 1), cells)
+        done = [0]
         new = detect_corners(
             image, tr.pixels, n_c - len(tr), c.detect_cells_x, c.detect_cells_y, c.quality_level,
-            c.min_distance_px, c.min_eigen, lambda: self._may_detect_cell(first, budget),
-            lambda s: self._detect_cost.update(s, 1), self.clock.now_s)
+            c.min_distance_px, c.min_eigen, lambda: self._may_detect_cell(done, free, budget),
+            lambda s: self.costs.detect.update(s, 1), self.clock.now_s, max_cells=fit)
         if len(new) == 0:
             return
         ground = self.model.back_project(new.astype(float), R_wb, self.position)
@@ -316,10 +352,12 @@ class ContractVo:
         tr.ground = np.concatenate((tr.ground, ground[ok]))
         tr.pixels = np.concatenate((tr.pixels, new[ok])).astype(np.float32)
 
-    def _may_detect_cell(self, first: bool, budget: FrameBudget) -> bool:
-        """The anytime check before a detection cell (a first map is always detected)."""
-        if not (first or budget.fits(self._detect_cost.predict(1))):
+    def _may_detect_cell(self, done: list[int], free: int, budget: FrameBudget) -> bool:
+        """The anytime check before a detection cell: it fits, or it is one of the ``free``
+        cells (the whole first map; the first cell of a restart)."""
+        if not (done[0] < free or budget.fits(self.costs.detect.predict(1))):
             return False
+        done[0] += 1
         self.clock.charge("detect", 1)
         return True
 
@@ -331,6 +369,7 @@ class ContractVo:
         self.position = np.array([p[0], p[1], -altitude_m])
         if not first:
             self._last_stamp_ns = frame.stamp_ns
+        self._acquiring = True
         self._replenish(frame.image, R_wb, budget)
         self._track.pyramid = pyramid
         if first:

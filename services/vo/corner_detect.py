@@ -40,18 +40,22 @@ def detect_corners(image: np.ndarray, existing: np.ndarray, n_wanted: int, nx: i
                    quality_level: float, min_distance_px: float, min_eigen: float,
                    may_detect_cell: Callable[[], bool],
                    on_cell_done: Callable[[float], None],
-                   now_s: Callable[[], float] = time.perf_counter) -> np.ndarray:
+                   now_s: Callable[[], float] = time.perf_counter, max_cells: int | None = None) -> np.ndarray:
     """New corners (M, 2) float32 away from ``existing`` (N, 2), at most n_wanted.
 
     ``may_detect_cell()`` is asked before each cell; ``on_cell_done(seconds)`` reports
     each cell's cost on the clock ``now_s`` from that question on (for the stage-cost model).
     min_eigen: the absolute floor of the Shi-Tomasi response (cv2.cornerMinEigenVal units).
+    max_cells: cells the caller expects to afford; each cell's quota is raised to
+    n_wanted / max_cells so that those cells alone can refill the map.
     """
     height, width = image.shape
     if n_wanted <= 0:
         return np.empty((0, 2), np.float32)
     counts = _cell_counts(existing, width, height, nx, ny)
     per_cell = int(np.ceil((len(existing) + n_wanted) / (nx * ny)))
+    if max_cells:
+        per_cell = max(per_cell, int(np.ceil(n_wanted / max_cells)))
     mask = np.full(image.shape, 255, np.uint8)
     radius = max(int(min_distance_px), 1)
     for x, y in existing.astype(int):

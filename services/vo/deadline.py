@@ -8,8 +8,9 @@ The VO reads compute time from a ComputeClock it is given:
   work, by a CostModel (per stage: fixed_s + per_unit_s * units). Tests assert the
   anytime mechanism exactly with it, and a lockstep run stays bit-identical.
 
-Stage costs are learnt as exponential moving averages (StageCost, its prior the CostModel)
-so a stage is skipped or shrunk when it would not fit.
+Stage costs are learnt online per mode (StageCost: a forgetting least-squares fit of the
+fixed and per-unit parts, its prior the CostModel) so a stage is skipped or shrunk when it
+would not fit.
 """
 from __future__ import annotations
 
@@ -129,14 +130,28 @@ class FrameBudget:
 
 
 class StageCost:
-    """EMA of a stage's cost per unit of work (per point, per cell, per iteration) [s]."""
+    """Online fit of a stage's cost y = fixed_s + per_unit_s * units [s] (exponentially
+    weighted least squares, forgetting factor 1 - alpha): both parts are re-fitted, so a
+    wrong fixed part does not leak into the per-unit cost as the unit count changes.
 
-    __slots__ = ("per_unit_s", "alpha", "fixed_s")
+    The prior (the CostModel's figures) enters as two pseudo-observations, at 0 and at
+    ``prior_units`` units, that are forgotten like any sample, plus a ridge of weight
+    ``ridge`` on the fixed part towards the prior's that keeps the 2x2 system solvable when
+    every sample has the same unit count (then the fixed part stays at the prior's and the
+    per-unit part is fitted)."""
 
-    def __init__(self, initial_per_unit_s: float, fixed_s: float = 0.0, alpha: float = 0.1) -> None:
+    __slots__ = ("per_unit_s", "fixed_s", "alpha", "_prior", "_ridge", "_s")
+
+    def __init__(self, initial_per_unit_s: float, fixed_s: float = 0.0, alpha: float = 0.1,
+                 prior_units: float = 100.0, ridge: float = 1e-6) -> None:
         self.per_unit_s = initial_per_unit_s
         self.fixed_s = fixed_s
         self.alpha = alpha
+        self._prior = (fixed_s, initial_per_unit_s)
+        self._ridge = ridge
+        self._s = [0.0] * 5  # weighted sums: w, w u, w u^2, w y, w u y
+        for u in (0.0, prior_units):
+            self._add(fixed_s + initial_per_unit_s * u, u)
 
     @classmethod
     def from_model(cls, model: StageCostModel, alpha: float = 0.1) -> StageCost:
@@ -145,10 +160,27 @@ class StageCost:
     def predict(self, units: float) -> float:
         return self.fixed_s + self.per_unit_s * units
 
+    def _add(self, y: float, u: float) -> None:
+        for k, v in enumerate((1.0, u, u * u, y, u * y)):
+            self._s[k] += v
+
     def update(self, measured_s: float, units: float) -> None:
-        if units > 0:
-            sample = max(measured_s - self.fixed_s, 0.0) / units
-            self.per_unit_s += self.alpha * (sample - self.per_unit_s)
+        """One measured run of ``units`` units that took measured_s [s]."""
+        if units <= 0:
+            return
+        self._s = [v * (1.0 - self.alpha) for v in self._s]
+        self._add(measured_s, units)
+        w, su, suu, sy, suy = self._s
+        a0 = self._prior[0]
+        lam = self._ridge
+        # normal equations of sum w (y - a - b u)^2 + lam (a - a0)^2
+        m00, m01, m11 = w + lam, su, suu
+        r0, r1 = sy + lam * a0, suy
+        det = m00 * m11 - m01 * m01
+        a, b = (r0 * m11 - m01 * r1) / det, (m00 * r1 - m01 * r0) / det
+        if a < 0.0:  # a cost is never negative: refit the per-unit part through 0
+            a, b = 0.0, r1 / max(m11, 1e-300)
+        self.fixed_s, self.per_unit_s = a, max(b, 0.0)
 
     def affordable_units(self, budget_s: float) -> int:
         """Units that fit in budget_s (0 if none)."""

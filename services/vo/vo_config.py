@@ -17,6 +17,9 @@ class VoConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     blockSize 5; sensor noise of std 2 gray levels gives ~1e-4, the sim mat 2e-2..8e-2).
     min_distance_px: minimum spacing of corners [px]. detect_cells_x/_y: detection grid.
     replenish_fraction: detect new corners when tracked < fraction * #C.
+    acquire_pyramid_levels / acquire_window_px: KLT's least pyramid levels and window [px]
+    while the velocity is unknown (first frames, after a restart): the prediction is then
+    the last position, and the image may have moved by v * T.
     border_px: tracked points closer than this to the image edge are dropped [px].
     klt_max_error: KLT error above which a track is dropped (cv2 err, gray levels).
     ransac_reproj_px: RANSAC homography inlier threshold [px].
@@ -46,7 +49,9 @@ class VoConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     min_distance_px: float = 8.0
     detect_cells_x: int = 4
     detect_cells_y: int = 3
-    replenish_fraction: float = 0.7
+    replenish_fraction: float = 0.9
+    acquire_pyramid_levels: int = 3
+    acquire_window_px: int = 11
     border_px: int = 8
     klt_max_error: float = 30.0
     ransac_reproj_px: float = 2.0

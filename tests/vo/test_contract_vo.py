@@ -89,7 +89,8 @@ def test_a_freshly_profiled_deadline_is_met_on_every_frame_that_keeps_its_map(fl
 def test_the_anytime_cut_off_runs_a_stage_only_when_its_cost_fits_the_deadline(flight_short):
     """From the charge trace of the cost-model clock: every refinement iteration and every
     detection cell of a map that is being kept started with its cost inside the frame's
-    budget, and KLT tracked exactly what fitted (never fewer than min_inliers)."""
+    budget, and KLT tracked exactly what left room for RANSAC, one refinement iteration and
+    one detection cell (never fewer than min_inliers)."""
     cfg, trace = VoConfig(), list[Charge]()
     deadline = 0.0015
     vo = _vo(flight_short, _modes(400, deadline_s=deadline), trace)
@@ -106,9 +107,11 @@ def test_the_anytime_cut_off_runs_a_stage_only_when_its_cost_fits_the_deadline(f
             if c.stage == "refine" or (c.stage == "detect" and k not in rebuilt):
                 assert c.t_s + COST.stage(c.stage).cost_s(1) - t0 <= limit + 1e-12, (k, c)
         for c in (c for c in charges if c.stage == "klt"):
-            reserve = COST.refine.cost_s(1) + 2e-4
-            fit = COST.klt.per_unit_s and int((limit - (c.t_s - t0) - reserve - COST.klt.fixed_s) / COST.klt.per_unit_s)
-            assert c.units == min(tracked[k], max(fit, cfg.min_inliers)), (k, c, tracked[k], fit)
+            # KLT + RANSAC of n points, one refinement iteration and one detection cell fit
+            reserve = COST.refine.cost_s(1) + COST.detect.cost_s(1) + COST.ransac.fixed_s + COST.klt.fixed_s
+            fit = int((limit - (c.t_s - t0) - reserve) / (COST.klt.per_unit_s + COST.ransac.per_unit_s))
+            # the VO budgets by its online fit of the costs: exact up to float rounding (+-1 point)
+            assert abs(c.units - min(tracked[k], max(fit, cfg.min_inliers))) <= 1, (k, c, tracked[k], fit)
             cut += c.units < tracked[k]
     assert cut > 0 and vo.stats.truncated_tracking == cut
 

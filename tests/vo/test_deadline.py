@@ -41,10 +41,24 @@ def test_learnt_stage_cost_converges_to_the_measured_cost_and_budgets_by_it():
     cost = StageCost.from_model(StageCostModel(fixed_s=1e-4, per_unit_s=1e-6))
     for _ in range(200):
         cost.update(1e-4 + 50 * 4e-6, 50)
-    assert cost.per_unit_s == pytest.approx(4e-6, rel=1e-6)
-    assert cost.affordable_units(1e-4 + 10 * 4e-6 + 1e-9) == 10
-    assert cost.affordable_units(5e-5) == 0
+    assert cost.per_unit_s == pytest.approx(4e-6, rel=1e-2)
+    assert cost.fixed_s == pytest.approx(1e-4, rel=1e-2)
+    assert cost.affordable_units(1e-4 + 9 * 4.1e-6) == 9
+    exact = StageCost.from_model(StageCostModel(fixed_s=1e-4, per_unit_s=4e-6))
+    assert exact.affordable_units(1e-4 + 10 * 4e-6 + 1e-9) == 10
+    assert exact.affordable_units(5e-5) == 0
     assert StageCost(0.0).affordable_units(0.0) == 1 << 30
+
+
+def test_the_online_fit_finds_both_the_fixed_and_the_per_unit_cost_as_the_map_shrinks():
+    """A wrong fixed part in the prior (2e-4 against a true 5e-4) must not inflate the
+    per-unit cost when the unit count changes: both parts are fitted."""
+    cost = StageCost.from_model(StageCostModel(fixed_s=2e-4, per_unit_s=2e-6))
+    for k in range(300):
+        units = 100 - (k % 90)  # a map decaying from 100 to 11 points, again and again
+        cost.update(5e-4 + 3e-6 * units, units)
+    assert cost.fixed_s == pytest.approx(5e-4, rel=1e-3)
+    assert cost.per_unit_s == pytest.approx(3e-6, rel=1e-3)
 
 
 def test_the_wall_clock_ignores_charges_and_moves_by_itself():
