@@ -31,20 +31,28 @@ STATE_QOS = dict(reliability=zenoh.Reliability.RELIABLE, express=True,
                  congestion_control=zenoh.CongestionControl.DROP)
 
 
-def raw_zenoh_roundtrip(n: int, same_harness: bool = False) -> np.ndarray:
+#: Zenoh's low-latency unicast transport (no batching, no priorities: QoS must be off)
+LOW_LATENCY = {"transport/unicast/lowlatency": "true", "transport/unicast/qos/enabled": "false"}
+
+
+def raw_zenoh_roundtrip(n: int, same_harness: bool = False, low_latency: bool = False) -> np.ndarray:
     """Reference: the same two-process echo with raw bytes, no codec, no bus layer [us].
 
     same_harness: receive as the typed round trip does (selfcheck.measure_roundtrip: a
     callback on Zenoh's thread stamps the arrival and sets a threading.Event the main
     thread waits on) and publish with the typed bus's StateEstimate QoS on both sides;
-    otherwise a FifoChannel pulled by the main thread and Zenoh's default QoS (express)."""
+    otherwise a FifoChannel pulled by the main thread and Zenoh's default QoS (express).
+    low_latency: both sessions on Zenoh's low-latency transport (LOW_LATENCY)."""
     ep = f"tcp/127.0.0.1:{free_port()}"
     conf = zenoh.Config()
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("listen/endpoints", json.dumps([ep]))
+    for key, value in (LOW_LATENCY.items() if low_latency else ()):
+        conf.insert_json5(key, value)
     mode = "--rawpong-qos" if same_harness else "--rawpong"
     with zenoh.open(conf) as s:
-        child = subprocess.Popen([sys.executable, "-m", "tests.bench.bench_bus", mode, ep])
+        child = subprocess.Popen([sys.executable, "-m", "tests.bench.bench_bus", mode, ep]
+                                 + (["--low-latency"] if low_latency else []))
         try:
             got, arrival = threading.Event(), [0]
 
@@ -78,10 +86,12 @@ def raw_zenoh_roundtrip(n: int, same_harness: bool = False) -> np.ndarray:
     return np.array(out)
 
 
-def _rawpong(ep: str, qos: bool = False) -> None:
+def _rawpong(ep: str, qos: bool = False, low_latency: bool = False) -> None:
     conf = zenoh.Config()
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("connect/endpoints", json.dumps([ep]))
+    for key, value in (LOW_LATENCY.items() if low_latency else ()):
+        conf.insert_json5(key, value)
     import signal
     import threading
 
@@ -160,6 +170,7 @@ def _pinned_part() -> None:
 def main() -> None:
     raw = raw_zenoh_roundtrip(N_PING)
     raw_fair = raw_zenoh_roundtrip(N_PING, same_harness=True)
+    raw_ll = raw_zenoh_roundtrip(N_PING, low_latency=True)
     peer = run_selfcheck("peer", N_PING, 1000, 150.0)
     router = run_selfcheck("router", N_PING, 1000, 150.0)
     flood = run_selfcheck("peer", 200, 1000, 1000.0)
@@ -175,6 +186,9 @@ def main() -> None:
     out.append(f"| raw zenoh bytes, peer, the typed round trip's harness and QoS (reference 2) | "
                f"{pct(raw_fair, 50):.0f} | {pct(raw_fair, 90):.0f} | {pct(raw_fair, 99):.0f} | 0 | "
                f"{pct(raw_fair, 50) / pct(raw, 50):.2f} | |")
+    out.append(f"| raw zenoh bytes, peer, low-latency transport (unicast lowlatency, QoS off) | "
+               f"{pct(raw_ll, 50):.0f} | {pct(raw_ll, 90):.0f} | {pct(raw_ll, 99):.0f} | 0 | "
+               f"{pct(raw_ll, 50) / pct(raw, 50):.2f} | |")
     typed = peer
     out.append(f"| typed bus, peer, vs reference 2 | {typed.rtt_p50_us:.0f} | {typed.rtt_p90_us:.0f} | "
                f"{typed.rtt_p99_us:.0f} | {typed.rtt_lost} | {typed.rtt_p50_us / pct(raw_fair, 50):.2f} (vs 2) | "
@@ -210,8 +224,9 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) == 3 and sys.argv[1] in ("--rawpong", "--rawpong-qos"):
-        _rawpong(sys.argv[2], qos=sys.argv[1] == "--rawpong-qos")
+    if len(sys.argv) in (3, 4) and sys.argv[1] in ("--rawpong", "--rawpong-qos"):
+        _rawpong(sys.argv[2], qos=sys.argv[1] == "--rawpong-qos",
+                 low_latency=sys.argv[3:] == ["--low-latency"])
     elif sys.argv[1:] == ["--pinned-part"]:
         _pinned_part()
     else:
