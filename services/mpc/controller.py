@@ -50,10 +50,11 @@ def make_selector(design: Design, profile: ContractProfile, config: MpcConfig,
         return fixed_rmpc_selector(design, config, config.fixed_mode)
     if kind == "classical":
         return classical_selector(design, config, config.fixed_mode, reference_ned_m)
+    extra: np.ndarray | None = None
     if kind == "latency_aware":
         extra = latency_costs(design, profile.usable_modes(), config)
-    else:
-        extra = error_costs(design, profile.usable_modes(), config) if kind == "error_aware" else None
+    elif kind == "error_aware":
+        extra = error_costs(design, profile.usable_modes(), config)
     return ModeSelector(design, config, extra_cost=extra)
 
 
