@@ -13,6 +13,9 @@ $(BIN)/python:
 
 $(STAMP): $(BIN)/python pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test]'
+	# MAVProxy, the stock ground station the tests talk to, without its map/terrain extras:
+	# its requirements pull the non-headless opencv-python over opencv-python-headless
+	$(BIN)/python -m pip install --quiet --no-deps 'MAVProxy>=1.8.70' 'pyserial>=3.5'
 	touch $(STAMP)
 
 install: $(STAMP)
