@@ -8,6 +8,7 @@ logged at most once per second.
 """
 from __future__ import annotations
 
+import functools
 import logging
 from collections.abc import Callable
 from typing import Any
@@ -127,8 +128,14 @@ class Bus:
         self.session = session
         self.vehicle = vehicle
         self.stats = stats or Stats()
-        self.shm_provider = _make_shm_provider() if shm else None
+        self._shm = shm
         self._entities: list[Any] = []   # Publisher, Subscription, a tap's subscriber
+
+    @functools.cached_property
+    def shm_provider(self) -> Any:
+        """The shared-memory pool, made by the first frame publisher that asks (None when off
+        or unavailable): a process that never publishes frames does not pay its 32 MiB."""
+        return _make_shm_provider() if self._shm else None
 
     def publisher(self, what: type | str | Topic, service: str = "") -> Publisher:
         p = Publisher(self, topic_for(what), service)
