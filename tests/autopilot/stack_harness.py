@@ -18,7 +18,7 @@ from typing import Iterator
 
 import numpy as np
 
-from schemas.messages import StateEstimate, VoEstimate
+from schemas.messages import Health, StateEstimate, VoEstimate
 from services.mpc.config import load_mpc_config
 from services.mpc.reference import MinJerkTrajectory, load_trajectory
 from services.runtime.session import SessionConfigError
@@ -59,6 +59,8 @@ class Flight:
     max_m: float
     late_setpoints: int
     setpoints: int
+    lag_s: float          # the shift of r(t - t0 - lag) that fits truth best (the loop's delay)
+    rms_at_lag_m: float   # the rms at that shift
 
 
 class StackRun:
@@ -71,11 +73,18 @@ class StackRun:
         self.log_file = tmp / "launcher.log"
         self.launcher = spawn("up", "--stack", str(self.stack_file), "--grace", "5",
                               env={"CF_LOG": "WARNING"}, stdout=self.log_file.open("w"))
-        self.obs = self._observer(60.0)
+        try:
+            self.obs = self._observer(60.0)
+        except BaseException:
+            stop(self.launcher, timeout_s=30)
+            raise
         self.vo: list[VoEstimate] = []
         self.state: list[StateEstimate] = []
         self.obs.bus.subscribe(VoEstimate, self.vo.append)
         self.obs.bus.subscribe(StateEstimate, self.state.append)
+        self.errors: list[tuple[str, str]] = []   # (service, Health.last_error) as it changes
+        self.health: dict[str, Health] = {}
+        self.obs.bus.subscribe("health/{service}", self._on_health, service="*")
 
     def _observer(self, timeout_s: float) -> Observer:
         """The Observer, once the launcher's router accepts it (a loaded machine starts it late)."""
@@ -87,6 +96,11 @@ class StackRun:
             except SessionConfigError:
                 if time.monotonic() > end or self.launcher.poll() is not None:
                     raise
+
+    def _on_health(self, h: Health) -> None:
+        if h.last_error and (not self.errors or self.errors[-1] != (h.service, h.last_error)):
+            self.errors.append((h.service, h.last_error))
+        self.health[h.service] = h
 
     def log_tail(self, n: int = 6000) -> str:
         return self.log_file.read_text()[-n:]
@@ -110,7 +124,7 @@ class StackRun:
                         f"x={x and (np.round(x.position_ned_m, 2), x.quality)}  "
                         f"mpc={m and (m.frame_seq, m.chosen_mode, m.fallback, m.flags)}  "
                         f"fcu={s and (s.mode, s.armed, s.failsafe, s.late_setpoints, s.rejected_setpoints, round(s.setpoint_age_s, 2))}")
-        return "\n".join(rows)
+        return "\n".join(rows + [f"{s}: {e}" for s, e in self.errors[-30:]])
 
     def command(self, verb: str, value: float = 0.0, service: str = "bridge"):
         return self.obs.command(service, verb, value=value)
@@ -156,8 +170,12 @@ class StackRun:
         after = self.obs.last_status()
         assert before is not None and after is not None
         sent = len(self.obs.mpc) - n_mpc   # one setpoint per MPC frame (ControllerStatus)
+        truth = self.obs.truth_since(n)
+        fits = [(float(np.sqrt(np.mean(tracking_error_m(truth, reference, t0_ns + int(lag * 1e9)) ** 2))), lag)
+                for lag in np.arange(-0.1, 0.61, 0.02)]
+        best_rms, best_lag = min(fits)
         return Flight(int(err.size), float(np.sqrt(np.mean(err ** 2))), float(err.max()),
-                      after.late_setpoints - before.late_setpoints, sent)
+                      after.late_setpoints - before.late_setpoints, sent, best_lag, best_rms)
 
     def land(self, timeout_s: float = 40.0) -> float:
         """`cmd bridge land`; the seconds until the firmware reports disarmed on the ground."""

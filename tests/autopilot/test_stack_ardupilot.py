@@ -2,7 +2,8 @@
 deploy/stacks/sitl-ardupilot.toml`): the sim serves ArduCopter's JSON physics with our hexrotor
 and downward camera, camera -> VO -> fusion -> MPC -> bridge -> ArduCopter GUIDED_NOGPS (thrust
 semantics, GUID_OPTIONS set by the bridge) -> motors -> our physics. Take-off, the hourglass
-within 5 cm rms of the reference (truth against r(t)), land, ArduCopter disarms itself."""
+within 5 cm rms of the reference (truth against r(t)), land, ArduCopter disarms itself. The same with deploy/stacks/sitl-ardupilot-fcu.toml: no camera,
+ArduCopter's own EKF (LOCAL_POSITION_NED through the bridge's fcu_estimate) is the position source."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -13,16 +14,19 @@ from tests.autopilot.test_firmware_boots import free_ardupilot_instance
 RMS_MAX_M = 0.05
 
 
-def fly_the_hourglass(stack: str, tmp_path: Path, firmware: Path, capsys) -> None:
+def fly_the_hourglass(stack: str, tmp_path: Path, firmware: Path, capsys, estimate_timeout_s: float = 0.0) -> None:
     with stack_run(stack, tmp_path, free_ardupilot_instance(), firmware) as run:
         run.wait_ready()
+        if estimate_timeout_s:   # the autopilot's EKF: LOCAL_POSITION_NED once its GPS checks pass
+            assert run.obs.wait_until(lambda: len(run.vo) > 50, estimate_timeout_s), (len(run.vo), run.log_tail())
         t0_ns = run.obs.truth[-1].stamp_ns
         arm_s = run.take_off()
         flight = run.hourglass()
         land_s = run.land()
         with capsys.disabled():
             print(f"\n{stack}: arm+climb {arm_s:.1f} s, hourglass rms {flight.rms_m * 100:.2f} cm, "
-                  f"max {flight.max_m * 100:.1f} cm ({flight.samples} truth samples), late setpoints "
+                  f"max {flight.max_m * 100:.1f} cm, best fit {flight.rms_at_lag_m * 100:.2f} cm at a lag of "
+                  f"{flight.lag_s * 1000:.0f} ms ({flight.samples} truth samples), late setpoints "
                   f"{flight.late_setpoints}/{flight.setpoints}, land+disarm {land_s:.1f} s")
             if flight.rms_m > RMS_MAX_M:
                 print(run.trace(t0_ns))
@@ -32,3 +36,8 @@ def fly_the_hourglass(stack: str, tmp_path: Path, firmware: Path, capsys) -> Non
 
 def test_arducopter_flies_the_hourglass_from_camera_frames(tmp_path: Path, ardupilot_sitl_bin: Path, capsys) -> None:
     fly_the_hourglass("sitl-ardupilot.toml", tmp_path, ardupilot_sitl_bin, capsys)
+
+
+def test_arducopter_flies_the_hourglass_on_its_own_ekf_without_a_camera(tmp_path: Path, ardupilot_sitl_bin: Path,
+                                                                        capsys) -> None:
+    fly_the_hourglass("sitl-ardupilot-fcu.toml", tmp_path, ardupilot_sitl_bin, capsys, estimate_timeout_s=90.0)
