@@ -169,6 +169,28 @@ class StateEstimate(Message, kw_only=True):
     nis: float = 0.0
 
 
+class ContractViolation(Message, kw_only=True):
+    """The VO's contract monitor on mode ``mode_id`` (services/vo/contract_monitor.py).
+
+    violated: True when the mode is breaking its contract (delivered delay over delta, or
+    innovation error over epsilon, on more than the allowed share of its recent frames);
+    False when a blocked mode is shown good again. reason: "delay", "error" or "cleared".
+    frame_seq: the frame that decided it. delay_s / delta_s: delivered delay and the
+    contract's delta [s]; error_m / epsilon_m: innovation error and the contract's epsilon
+    [m]; broken_fraction: share of the window's frames that broke the contract [0..1].
+    """
+
+    mode_id: NonNegInt
+    violated: bool
+    reason: str
+    frame_seq: NonNegInt = 0
+    delay_s: float = 0.0
+    delta_s: float = 0.0
+    error_m: float = 0.0
+    epsilon_m: float = 0.0
+    broken_fraction: float = 0.0
+
+
 class Contract(Message, kw_only=True):
     """The estimator mode the MPC asks for, effective from frame ``from_frame_seq``.
 
@@ -315,6 +337,6 @@ class CommandReply(Message, kw_only=True):
 
 ALL_MESSAGES: tuple[type[Message], ...] = (
     CameraFrame, CameraInfo, ImuSample, AttitudeSample, RangeSample, VoEstimate,
-    StateEstimate, Contract, AttitudeSetpoint, ControllerStatus, VehicleStatus,
+    StateEstimate, Contract, ContractViolation, AttitudeSetpoint, ControllerStatus, VehicleStatus,
     GroundTruth, ClockTick, Health, Command, CommandReply,
 )

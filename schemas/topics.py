@@ -53,6 +53,7 @@ TOPICS: tuple[Topic, ...] = (
     Topic("fcu/status", m.VehicleStatus, QoS.STATUS, "bridge view of the autopilot"),
     Topic("vo/estimate", m.VoEstimate, QoS.STATE, "VO / injected estimator output"),
     Topic("vo/contract", m.Contract, QoS.CONTROL, "mode for the next frame, from the MPC"),
+    Topic("vo/violation", m.ContractViolation, QoS.CONTROL, "contract monitor: a mode breaking / kept again"),
     Topic("state/estimate", m.StateEstimate, QoS.STATE, "fused state at the frame instant"),
     Topic("state/current", m.StateEstimate, QoS.STATE, "fused state propagated to now"),
     Topic("control/setpoint", m.AttitudeSetpoint, QoS.CONTROL, "MPC input u_k with apply_at_ns"),

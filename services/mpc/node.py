@@ -10,10 +10,11 @@ from __future__ import annotations
 import msgspec
 import numpy as np
 
-from schemas.messages import AttitudeSetpoint, Command, Contract, ControllerStatus, StateEstimate
+from schemas.messages import AttitudeSetpoint, Command, Contract, ContractViolation, ControllerStatus, StateEstimate
 from schemas.profile import load_profile
 from services.mpc.config import MpcConfig
 from services.mpc.controller import ContractController
+from services.mpc.mode_gate import ModeGate
 from services.mpc.phases import IDLE, TAKEOFF, TAKEOFF_FLAG, FlightPhases, no_estimate_setpoint
 from services.runtime.node import Node, run_node
 
@@ -52,6 +53,8 @@ class MpcNode(Node):
         self.pub_contract = self.publisher(Contract)
         self.pub_status = self.publisher(ControllerStatus)
         self.subscribe(StateEstimate, self.on_estimate, latest=True)
+        self.gate = ModeGate()  # modes the VO's contract monitor reports broken are not chosen
+        self.subscribe(ContractViolation, self.gate.on_violation)
 
     def on_command(self, cmd: Command) -> tuple[bool, str] | None:
         if cmd.verb == "takeoff":
@@ -86,6 +89,7 @@ class MpcNode(Node):
         else:
             self.core.start_ns = self.phases.start_ns
         out = self.core.step(x_hat, msg.stamp_ns, msg.frame_seq, mode_k, self.u_prev, ref=ref)
+        out = self.gate.apply(out, [m.mode_id for m in self.core.design.modes], self.profile)
         status = out.status
         if phase == TAKEOFF:
             status = msgspec.structs.replace(status, flags=[*status.flags, TAKEOFF_FLAG])

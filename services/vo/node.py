@@ -1,6 +1,8 @@
 """VO node: CameraFrame + fcu attitude/range + Contract -> VoEstimate (the contract VO),
 or GroundTruth + Contract -> VoEstimate (the truth-injected estimator, released at
-exactly stamp + delta on the stack clock)."""
+exactly stamp + delta on the stack clock). The contract VO's estimates are judged in
+flight by the contract monitor (delivered delay, innovation against the fused state);
+a mode that breaks its contract is published on vo/violation (ContractViolation)."""
 from __future__ import annotations
 
 import math
@@ -11,9 +13,20 @@ import numpy as np
 from msgspec import Meta
 
 from schemas.image import frame_to_image
-from schemas.messages import AttitudeSample, CameraFrame, CameraInfo, Contract, GroundTruth, RangeSample, VoEstimate
+from schemas.messages import (
+    AttitudeSample,
+    CameraFrame,
+    CameraInfo,
+    Contract,
+    ContractViolation,
+    GroundTruth,
+    RangeSample,
+    StateEstimate,
+    VoEstimate,
+)
 from schemas.profile import load_profile
 from services.runtime.node import Node, run_node
+from services.vo.contract_monitor import ContractMonitor, MonitorConfig
 from services.vo.contract_vo import ContractVo, VoFrame
 from services.vo.deadline import ModelComputeClock, WallComputeClock
 from services.vo.injected import InjectedConfig, InjectedEstimator
@@ -30,7 +43,8 @@ class VoNodeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     (the contract's delta spans frame -> actuation, DESIGN.md §1): release at
     stamp + delta - budget [s].
     compute_clock: the VO's compute time: "wall" (measured) or "model" (vo.cost_model:
-    deterministic, for a lockstep run that must repeat bit for bit)."""
+    deterministic, for a lockstep run that must repeat bit for bit).
+    monitor: the online contract monitor (services/vo/contract_monitor.py)."""
 
     estimator: Literal["vo", "injected"] = "vo"
     profile: str = "deploy/profiles/sim-vo.toml"
@@ -43,6 +57,7 @@ class VoNodeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     compute_clock: Literal["wall", "model"] = "wall"
     vo: VoConfig = msgspec.field(default_factory=VoConfig)
     injected: InjectedConfig = msgspec.field(default_factory=InjectedConfig)
+    monitor: MonitorConfig = msgspec.field(default_factory=MonitorConfig)
 
 
 class VoNode(Node):
@@ -69,6 +84,10 @@ class VoNode(Node):
                              "load and a run does not repeat (compute_clock = \"model\" repeats)")
         self.attitude: AttitudeSample | None = None
         self.range_m = math.nan
+        self.monitor = ContractMonitor(self.profile, c.monitor)
+        self.pub_violation = self.publisher(ContractViolation)
+        self.reference: StateEstimate | None = None
+        self.subscribe(StateEstimate, self.on_reference, latest=True)
         self.subscribe(c.info_topic, self.on_info, latest=True)
         self.subscribe(AttitudeSample, self.on_attitude, latest=True)
         self.subscribe(RangeSample, self.on_range, latest=True)
@@ -93,6 +112,10 @@ class VoNode(Node):
             if self._early_contract is not None:
                 self.on_contract(self._early_contract)
 
+    def on_reference(self, msg: StateEstimate) -> None:
+        if msg.kind == "frame":
+            self.reference = msg
+
     def on_attitude(self, msg: AttitudeSample) -> None:
         self.attitude = msg
 
@@ -109,6 +132,15 @@ class VoNode(Node):
                                       q_wxyz=self.attitude.q_wxyz, range_m=self.range_m, arrival_s=arrival))
         self.pub.put(est)
         self.health.flag("deadline_missed", not est.deadline_met)
+        self._monitor(est, self.vo.clock.now_s() - arrival - est.compute_time_s)
+
+    def _monitor(self, est: VoEstimate, publish_delay_s: float) -> None:
+        """Judge the estimate against its contract; publish what the monitor decides."""
+        verdicts = self.monitor.tick(est.stamp_ns)
+        violation = self.monitor.on_estimate(est, max(publish_delay_s, 0.0), self.reference)
+        for v in [*verdicts, *([violation] if violation is not None else [])]:
+            self.pub_violation.put(v)
+        self.health.flag("contract_violated", bool(self.monitor.blocked))
 
     def on_truth(self, truth: GroundTruth) -> None:
         assert self.injected is not None  # subscribed only for the injected estimator

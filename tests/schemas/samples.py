@@ -30,4 +30,6 @@ def sample_messages() -> list[m.Message]:
         m.Health(service="mpc", state="running", topics=[m.TopicStats(key="cf/v1/a", direction="in", count=3)]),
         m.Command(target="bridge", verb="arm", request_id=4),
         m.CommandReply(request_id=4, ok=True, message="armed"),
+        m.ContractViolation(mode_id=2, violated=True, reason="delay", frame_seq=9, delay_s=0.004, delta_s=0.0018,
+                            error_m=0.01, epsilon_m=0.0064, broken_fraction=0.4),
     ]
