@@ -35,6 +35,9 @@ class _Run:
 
     def __init__(self, flight: Flight, modes: dict[int, VoMode], mode_id: int, config: VoConfig | None,
                  cost_model: CostModel | None) -> None:
+        if not flight.frames:
+            raise ValueError(f"flight {flight.name!r} has no frame with attitude and ground truth on its clock "
+                             "(services/profiler/dataset_check.py lists what a data set must hold)")
         clock = ModelComputeClock(cost_model) if cost_model is not None else WallComputeClock()
         self.vo = ContractVo(flight.camera, modes, config, initial_mode=mode_id,
                              initial_position_ned_m=flight.frames[0].truth_position_ned_m, clock=clock)

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from schemas.profile import save_profile
 from schemas.stack import load_toml_struct
+from services.profiler.dataset_check import MissingStreams, require_streams
 from services.profiler.flight_replay import load_flight
 from services.profiler.profile_plots import plot_compute_cdf, plot_error_delay
 from services.profiler.profiler import ProfilerConfig, profile_flights
@@ -31,13 +32,23 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="ProfilerConfig TOML (knob grid, watts per core)")
     p.add_argument("--watts-per-core", type=float, help="CPU power while computing [W] (overrides config)")
     p.add_argument("--name", default="sim-vo", help="profile name")
-    p.add_argument("--out", default="deploy/profiles/sim-vo.toml", help="profile TOML to write")
+    p.add_argument("--out", default="", help="profile TOML to write (default build/profiles/<name>.toml)")
+    p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     p.add_argument("--plots", default="", help="directory for the PNG figures (default: beside --out)")
     return p
 
 
-_KINDS_NOTE = (" (synth-*: kinematic synthetic flights, services/profiler/synth_flight.py; sitl-*: closed-loop "
-               "lockstep sim flights, MPC on the truth-injected estimator, services/profiler/sitl_flight.py)")
+_KINDS = {"synth": "kinematic synthetic flights, services/profiler/synth_flight.py",
+          "sitl": "closed-loop lockstep sim flights, MPC on the truth-injected estimator, "
+                  "services/profiler/sitl_flight.py",
+          "recorded": "data sets given on the command line (recorded flights)"}
+
+
+def _dataset_label(generated: dict[str, list[Path]], given: list[Path], n_frames: int) -> str:
+    """What the data sets are: each file by its kind (generated ones by how, given ones as recorded)."""
+    groups = {**generated, "recorded": given}
+    parts = [f"{kind}: {', '.join(p.name for p in paths)} ({_KINDS[kind]})" for kind, paths in groups.items() if paths]
+    return f"{sum(map(len, groups.values()))} flights, {n_frames} frames; " + "; ".join(parts)
 
 
 def _record(args: argparse.Namespace, n: int, kind: str, record: Callable[[Path, int], int]) -> list[Path]:
@@ -58,22 +69,33 @@ def main(argv: list[str]) -> int:
     config = load_toml_struct(args.config, ProfilerConfig) if args.config else ProfilerConfig()
     if args.watts_per_core is not None:
         config.watts_per_core_w = args.watts_per_core
-    paths = [Path(d) for d in args.datasets]
+    given = [Path(d) for d in args.datasets]
+    out = Path(args.out or f"build/profiles/{args.name}.toml")
+    if out.exists() and not args.force:
+        print(f"contractflight profile: {out} exists; not overwritten (give --force)", file=sys.stderr)
+        return 2
+    try:
+        for p in given:
+            for w in require_streams(p).warnings:
+                print(f"{p}: {w}", file=sys.stderr)
+    except MissingStreams as e:
+        print(f"contractflight profile: {e}", file=sys.stderr)
+        return 2
     synth = SynthFlightConfig(duration_s=args.duration)
-    paths += _record(args, args.synthetic, "synth", lambda path, seed: record_synthetic_flight(path, synth, seed))
+    generated = {"synth": _record(args, args.synthetic, "synth",
+                                  lambda path, seed: record_synthetic_flight(path, synth, seed))}
     if args.sitl:  # imported here: profiling recorded flights needs neither the sim nor the experiment
         from services.profiler.sitl_flight import SitlFlightConfig, record_sitl_flight
         sitl = SitlFlightConfig(duration_s=args.sitl_duration)
-        paths += _record(args, args.sitl, "sitl", lambda path, seed: record_sitl_flight(path, sitl, seed))
+        generated["sitl"] = _record(args, args.sitl, "sitl", lambda path, seed: record_sitl_flight(path, sitl, seed))
+    paths = [p for ps in generated.values() for p in ps] + given
     if not paths:
         print("contractflight profile: give data set files, --synthetic N or --sitl N", file=sys.stderr)
         return 2
     flights = [load_flight(p) for p in paths]
-    dataset = (f"{len(flights)} flights, {sum(len(f.frames) for f in flights)} frames: "
-               + ", ".join(p.name for p in paths) + _KINDS_NOTE)
+    dataset = _dataset_label(generated, given, sum(len(f.frames) for f in flights))
     profile, runs = profile_flights(flights, config, args.name, dataset,
                                     progress=lambda s: print(s, file=sys.stderr, flush=True))
-    out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     save_profile(profile, out)
     plots = Path(args.plots) if args.plots else out.parent
