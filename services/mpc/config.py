@@ -73,7 +73,7 @@ class GainSearch(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 class SampcConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """Chance constraints (Sec. VI / XI): risk zeta split evenly over the rows of Z."""
 
-    zeta: Annotated[float, Meta(gt=0.0, le=1.0)] = 0.82
+    zeta: Annotated[float, Meta(gt=0.0, le=1.0)] = 0.05
     bound: Literal["chebyshev", "hoeffding", "bernstein"] = "hoeffding"
 
 
