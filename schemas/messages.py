@@ -133,7 +133,8 @@ class VoEstimate(Message, kw_only=True):
     quality: 0 ok, 1 degraded (few features, early stop), 2 lost (do not fuse).
     n_features: corners tracked / inliers used.
     source: "vo" for the visual odometry, "injected" for the truth-injected estimator,
-    "autopilot" for the autopilot's own EKF through the bridge (bridge/fcu_estimate.py).
+    "autopilot" for the autopilot's own EKF through the bridge (bridge/fcu_estimate.py),
+    "mocap" for motion capture (services/mocap).
     """
 
     frame_seq: NonNegInt
@@ -147,7 +148,7 @@ class VoEstimate(Message, kw_only=True):
     quality: Quality = QUALITY_OK
     n_features: NonNegInt = 0
     has_velocity: bool = True
-    source: Literal["vo", "injected", "autopilot"] = "vo"
+    source: Literal["vo", "injected", "autopilot", "mocap"] = "vo"
 
 
 class StateEstimate(Message, kw_only=True):

@@ -29,6 +29,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("services.recorder.replay", "republish a recording into the bus, in real time or in lockstep"),
     "report": ("services.recorder.report_cli", "a recording's flight figures (PNG) and summary (--json)"),
     "viz": ("services.recorder.viz", "Foxglove WebSocket server of the live bus (127.0.0.1:8765)"),
+    "mocap": ("services.mocap.node", "motion capture (Vicon/OptiTrack/Qualisys/VRPN via motioncapture) on vo/estimate"),
     "fusion": ("services.fusion.cli", "UKF state fusion with delayed VO measurements"),
     "experiment": ("services.experiment.cli", "the report's Sec. VIII in lockstep SITL: grid of settings, report"),
     "mpc": ("services.mpc.cli", "contract MPC (RAMPC / SAMPC / baselines); `mpc sets` prints tightened sets"),

@@ -18,6 +18,7 @@ NODE_CLASSES: dict[str, str] = {
     "fusion": "services.fusion.node:FusionNode",
     "mpc": "services.mpc.node:MpcNode",
     "camera": "services.camera.node:CameraNode",
+    "mocap": "services.mocap.node:MocapNode",
     "record": "services.recorder.node:RecorderNode",
 }
 

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import re
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
@@ -123,7 +123,7 @@ class StackRun:
                         f"vo={v and (np.round(v.position_ned_m, 2), v.quality)}  "
                         f"x={x and (np.round(x.position_ned_m, 2), x.quality)}  "
                         f"mpc={m and (m.frame_seq, m.chosen_mode, m.fallback, m.flags)}  "
-                        f"fcu={s and (s.mode, s.armed, s.failsafe, s.late_setpoints, s.rejected_setpoints, round(s.setpoint_age_s, 2))}")
+                        f"fcu={s and (s.mode, s.armed, s.failsafe, s.late_setpoints, s.rejected_setpoints)}")
         return "\n".join(rows + [f"{s}: {e}" for s, e in self.errors[-30:]])
 
     def command(self, verb: str, value: float = 0.0, service: str = "bridge"):

@@ -2,8 +2,9 @@
 deploy/stacks/sitl-ardupilot.toml`): the sim serves ArduCopter's JSON physics with our hexrotor
 and downward camera, camera -> VO -> fusion -> MPC -> bridge -> ArduCopter GUIDED_NOGPS (thrust
 semantics, GUID_OPTIONS set by the bridge) -> motors -> our physics. Take-off, the hourglass
-within 5 cm rms of the reference (truth against r(t)), land, ArduCopter disarms itself. The same with deploy/stacks/sitl-ardupilot-fcu.toml: no camera,
-ArduCopter's own EKF (LOCAL_POSITION_NED through the bridge's fcu_estimate) is the position source."""
+within 5 cm rms of the reference (truth against r(t)), land, ArduCopter disarms itself.
+The same with deploy/stacks/sitl-ardupilot-fcu.toml: no camera, ArduCopter's own EKF
+(LOCAL_POSITION_NED through the bridge's fcu_estimate) is the position source."""
 from __future__ import annotations
 
 from pathlib import Path
