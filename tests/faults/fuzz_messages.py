@@ -30,7 +30,7 @@ def _scalar(rng: random.Random, kind: str, name: str):
 
 
 def random_message(rng: random.Random, cls) -> mav.MAVLink_message:
-    args = []
+    args: list = []
     for name, kind in zip(cls.fieldnames, cls.fieldtypes, strict=True):
         n = cls.array_lengths[cls.ordered_fieldnames.index(name)]
         if kind == "char":

@@ -107,7 +107,8 @@ class MavRelay:
             kind = m.get_type()
             self.kinds[kind] = self.kinds.get(kind, 0) + 1
             if kind == "SET_ATTITUDE_TARGET":
-                self.sent.append(Sent(now, tuple(float(c) for c in m.q), float(m.thrust), forwarded))
+                w, x, y, z = (float(c) for c in m.q)
+                self.sent.append(Sent(now, (w, x, y, z), float(m.thrust), forwarded))
 
     def close(self) -> None:
         self._stop.set()

@@ -121,7 +121,7 @@ def safe_state(rec: Recorder, after) -> tuple[float | None, str]:
         elif alt < GROUND_M and v < STILL_MPS:
             state = "ground"
         elif s is not None and s.mode in SAFE_MODES and v < STILL_MPS and outside_m(
-                *m.position_ned_m[:2], alt, False) == 0:
+                m.position_ned_m[0], m.position_ned_m[1], alt, False) == 0:
             state = f"hold {s.mode}"
         if state and first is None:
             first = t
