@@ -73,12 +73,71 @@ def _k_tuple(K: np.ndarray) -> tuple[float, float, float, float, float, float, f
     return (a, b, c, d, e, f, g, h, i)
 
 
-def calibrate_chessboard(images: list[np.ndarray], inner_corners: tuple[int, int],
-                         square_m: float) -> tuple[CameraInfo, float, int]:
+#: camera optical -> body FRD of a downward camera, image top = body forward (90 deg about z)
+DOWNWARD_Q_BODY_CAM = (0.7071067811865476, 0.0, 0.0, 0.7071067811865476)
+
+
+class CalibrationReport(msgspec.Struct, frozen=True):
+    """rms_px: fit rms [px]; held_out_rms_px: rms of the views left out of the fit,
+    reprojected with the fitted intrinsics after a pose-only solvePnP (NaN with < 4
+    views) [px]; coverage: share of a 4x3 image grid holding a chessboard corner [0..1];
+    used: views with the board found; corner_shift_px: how far the distortion moves the
+    image corners (a degenerate fit moves them by hundreds of px) [px]."""
+
+    rms_px: float
+    held_out_rms_px: float
+    coverage: float
+    used: int
+    corner_shift_px: float
+
+
+def _coverage(img_pts: list[np.ndarray], size: tuple[int, int], nx: int = 4, ny: int = 3) -> float:
+    pts = np.concatenate([p.reshape(-1, 2) for p in img_pts])
+    ix = np.clip((pts[:, 0] * nx / size[0]).astype(int), 0, nx - 1)
+    iy = np.clip((pts[:, 1] * ny / size[1]).astype(int), 0, ny - 1)
+    return len(set(zip(ix.tolist(), iy.tolist(), strict=True))) / (nx * ny)
+
+
+def _corner_shift_px(K: np.ndarray, D: np.ndarray, size: tuple[int, int]) -> float:
+    """Largest move of the four image corners by undistortion [px]."""
+    w, h = size
+    corners = np.array([[[0, 0]], [[w - 1, 0]], [[0, h - 1]], [[w - 1, h - 1]]], np.float64)
+    und = cv2.undistortPoints(corners, K, D, P=K)
+    return float(np.max(np.linalg.norm(und - corners, axis=2)))
+
+
+def _held_out_rms(obj, img_pts, K, D) -> float:
+    """rms [px] of views reprojected after a pose-only fit with the given intrinsics."""
+    sq, n = 0.0, 0
+    for o, p in zip(obj, img_pts, strict=True):
+        ok, rvec, tvec = cv2.solvePnP(o, p, K, D, flags=cv2.SOLVEPNP_IPPE)  # planar board
+        if not ok:
+            return float("inf")
+        proj, _ = cv2.projectPoints(o, rvec, tvec, K, D)
+        sq += float(np.sum((proj.reshape(-1, 2) - np.asarray(p).reshape(-1, 2)) ** 2))
+        n += len(o)
+    return float(np.sqrt(sq / max(n, 1)))
+
+
+def calibrate_chessboard(images: list[np.ndarray], inner_corners: tuple[int, int], square_m: float,
+                         q_body_cam: tuple[float, float, float, float] = DOWNWARD_Q_BODY_CAM,
+                         fix_k3: bool = True, held_out_every: int = 4) -> tuple[CameraInfo, float, int]:
     """(CameraInfo, rms reprojection error [px], images used) from chessboard views.
 
     inner_corners: (columns, rows) of inner corners. Images may be gray or BGR.
+    q_body_cam: the mounting written into the CameraInfo (camera optical -> body FRD).
+    fix_k3: keep k3 = 0 (the default for normal lenses: a free k3 fits noise at the image
+    corners). held_out_every: every n-th view is left out of the fit and reprojected
+    (calibrate_with_report gives the figures).
     """
+    info, report = calibrate_with_report(images, inner_corners, square_m, q_body_cam, fix_k3, held_out_every)
+    return info, report.rms_px, report.used
+
+
+def calibrate_with_report(images: list[np.ndarray], inner_corners: tuple[int, int], square_m: float,
+                          q_body_cam: tuple[float, float, float, float] = DOWNWARD_Q_BODY_CAM,
+                          fix_k3: bool = True, held_out_every: int = 4) -> tuple[CameraInfo, CalibrationReport]:
+    """calibrate_chessboard with its CalibrationReport (held-out rms, coverage, corner shift)."""
     cols, rows = inner_corners
     board = np.zeros((cols * rows, 3), np.float32)
     board[:, :2] = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2) * square_m
@@ -98,7 +157,14 @@ def calibrate_chessboard(images: list[np.ndarray], inner_corners: tuple[int, int
     if len(obj) < 3:
         raise CalibrationError(f"chessboard {cols}x{rows} found in {len(obj)} of {len(images)} images; need >= 3")
     assert size is not None  # >= 3 images were read
-    rms, K, D, _, _ = cv2.calibrateCamera(obj, img_pts, size, None, None)
-    info = CameraInfo(width=size[0], height=size[1], k=_k_tuple(K),
-                      d=[float(v) for v in D.ravel()], distortion_model="plumb_bob")
-    return info, float(rms), len(obj)
+    held = [i for i in range(len(obj)) if held_out_every and len(obj) >= 4 and i % held_out_every == held_out_every - 1]
+    fit = [i for i in range(len(obj)) if i not in held]
+    flags = cv2.CALIB_FIX_K3 if fix_k3 else 0
+    rms, K, D, _, _ = cv2.calibrateCamera([obj[i] for i in fit], [img_pts[i] for i in fit], size, None, None,
+                                          flags=flags)
+    held_rms = _held_out_rms([obj[i] for i in held], [img_pts[i] for i in held], K, D) if held else float("nan")
+    report = CalibrationReport(rms_px=float(rms), held_out_rms_px=held_rms, coverage=_coverage(img_pts, size),
+                               used=len(obj), corner_shift_px=_corner_shift_px(K, D, size))
+    info = CameraInfo(width=size[0], height=size[1], k=_k_tuple(K), d=[float(v) for v in D.ravel()],
+                      distortion_model="plumb_bob", q_body_cam=q_body_cam)
+    return info, report

@@ -12,6 +12,8 @@ from __future__ import annotations
 import threading
 import time
 
+import msgspec
+
 from schemas.image import frame_to_image
 from schemas.messages import CameraFrame, CameraInfo
 from services.camera.calibration import load_calibration
@@ -34,8 +36,8 @@ class CameraNode(Node):
         self.seq = 0
         self.frames = self.stats.counter(f"source:{c.source}", "in")
         self._last_stamp: int | None = None
-        if c.calibration:
-            self._start_ingest(load_calibration(c.calibration))
+        if c.calibration:  # intrinsics from the file, the mounting from this node's config
+            self._start_ingest(msgspec.structs.replace(load_calibration(c.calibration), q_body_cam=c.q_body_cam))
         self.every(1.0, lambda now: self.ingest and self.info_pub.put(self.ingest.info))
         if c.source == "sim":
             self.subscribe("sim/camera_info", self.on_sim_info, latest=True)

@@ -131,3 +131,16 @@ def test_bad_sources_and_frames_raise_clear_errors(tmp_path):
         ingest.rectify(np.zeros((100, 100), np.uint8))
     with pytest.raises(ValueError):
         ingest.rectify(np.zeros((480, 640), np.float32))
+
+
+def test_calibration_reports_held_out_rms_coverage_and_writes_the_mounting(distorted_views):
+    from services.camera.calibration import DOWNWARD_Q_BODY_CAM, calibrate_with_report
+
+    info, report = calibrate_with_report(distorted_views, (9, 6), 0.025)
+    assert report.used == len(POSES) and report.held_out_rms_px < 1.0  # view 4 of 6 was left out of the fit
+    assert 0.0 < report.coverage <= 1.0
+    assert info.d[4] == 0.0  # k3 fixed by default
+    assert report.corner_shift_px < 0.2 * 640
+    assert info.q_body_cam == DOWNWARD_Q_BODY_CAM  # the mounting, not identity
+    mounted = (1.0, 0.0, 0.0, 0.0)
+    assert calibrate_with_report(distorted_views, (9, 6), 0.025, q_body_cam=mounted)[0].q_body_cam == mounted
