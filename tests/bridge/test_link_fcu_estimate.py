@@ -50,8 +50,12 @@ def test_the_sims_local_position_becomes_vo_estimates_at_the_configured_rate():
 
 def test_odometry_body_velocity_and_covariance_are_rotated_into_ned():
     stamps: list[tuple[int, int]] = []
-    est = FcuEstimator(FcuEstimateConfig(enabled=True, message="odometry", rate_hz=100.0),
-                       lambda remote, arrival: stamps.append((remote, arrival)) or remote + 7 * MS)
+
+    def stamp(remote: int, arrival: int) -> int:
+        stamps.append((remote, arrival))
+        return remote + 7 * MS
+
+    est = FcuEstimator(FcuEstimateConfig(enabled=True, message="odometry", rate_hz=100.0), stamp)
     q = from_euler(0.0, 0.0, math.pi / 2)                                # heading east
     c_vel_body = np.diag([0.01, 0.04, 0.09, 0, 0, 0])
     c_pose = np.diag([0.1, 0.2, 0.3, 0.01, 0.01, 0.01])
@@ -104,7 +108,8 @@ def test_a_stack_without_a_camera_flies_the_hourglass_on_the_autopilots_estimate
             reply = stack.command(service, verb, timeout_s=10.0)
             assert reply is not None and reply.ok, (service, verb, reply)
         stack.run_for(4.0)
-        assert stack.command("mpc", "start", timeout_s=10.0).ok
+        started = stack.command("mpc", "start", timeout_s=10.0)
+        assert started is not None and started.ok
         n0 = len(truth)
         stack.run_for(12.0)
         errors = stack.callback_errors()

@@ -14,7 +14,12 @@ from tests.bridge.harness import wait_until
 
 def _read_until(t, pred, timeout_s: float = 5.0) -> list:
     got: list = []
-    wait_until(lambda: (got.extend(t.read(0.01)) or pred(got)), timeout_s)
+
+    def poll() -> bool:
+        got.extend(t.read(0.01))
+        return pred(got)
+
+    wait_until(poll, timeout_s)
     return got
 
 
@@ -26,7 +31,7 @@ def test_a_tcp_peer_that_stops_reading_never_blocks_a_write():
         conn, _ = server.accept()
         assert t.connected
         frame = b"\xfd" + bytes(279)                           # a largest MAVLink 2 frame
-        results = []
+        results: list[bool] = []
         while len(results) < 200_000 and (not results or results[-1]):
             results.append(t.write(frame))                     # until the kernel's and our buffer are full
         assert results[0] and not results[-1] and t.tx_dropped == 1

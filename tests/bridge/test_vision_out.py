@@ -31,6 +31,7 @@ def _est(t_ns: int, quality: int = 0) -> StateEstimate:
 def test_odometry_for_px4_and_ardupilot_frames_body_velocity_covariances():
     vo = VisionOut(VisionOutConfig(enabled=True, rate_hz=50.0), mavlink)
     px4 = vo.build(_est(1_000 * MS), Q_EAST, "px4")
+    assert px4 is not None
     assert (px4.frame_id, px4.child_frame_id, px4.time_usec) == (MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_FRD, 1_000_000)
     assert (px4.x, px4.y, px4.z) == (1.0, 2.0, -1.5)
     assert (px4.vx, px4.vy, px4.vz) == pytest.approx((1.0, 0.0, 0.0), abs=1e-9)   # east = forward at yaw 90
@@ -40,10 +41,12 @@ def test_odometry_for_px4_and_ardupilot_frames_body_velocity_covariances():
     assert np.diag(vel)[:3] == pytest.approx([0.09, 0.04, 0.16], abs=1e-9)        # rotated into the body frame
     assert vo.build(_est(1_010 * MS), Q_EAST, "px4") is None                       # 50 Hz: due at 1020 ms
     ap = vo.build(_est(1_020 * MS), Q_EAST, "ardupilot")
+    assert ap is not None
     assert ap.frame_id == MAV_FRAME_LOCAL_FRD and list(ap.q) == pytest.approx(list(Q_EAST))
     assert np.diag(from_urt(ap.pose_covariance))[3:] == pytest.approx([0.05 ** 2] * 3)
     assert vo.build(_est(1_040 * MS, QUALITY_LOST), Q_EAST, "px4") is None
     after = vo.build(_est(1_060 * MS), Q_EAST, "px4")
+    assert after is not None
     assert after.reset_counter == ap.reset_counter + 1                             # a re-initialisation
     assert vo.build(_est(1_080 * MS), None, "px4") is None and vo.skipped == 2     # no attitude yet
 
@@ -51,6 +54,7 @@ def test_odometry_for_px4_and_ardupilot_frames_body_velocity_covariances():
 def test_vision_position_estimate_variant():
     vo = VisionOut(VisionOutConfig(enabled=True, message="vision_position_estimate"), mavlink)
     m = vo.build(_est(2_000 * MS), Q_EAST, "ardupilot")
+    assert m is not None
     assert m.get_type() == "VISION_POSITION_ESTIMATE" and m.usec == 2_000_000
     assert (m.x, m.y, m.z, m.yaw) == pytest.approx((1.0, 2.0, -1.5, math.pi / 2))
 
