@@ -1,7 +1,7 @@
 """The import layering of the tree (docs/ARCHITECTURE.md), read from the source with ast
 (nothing is imported or run):
 
-    schemas  <  runtime  <  {camera, vo, fusion, mpc, sim, bridge}  <  {profiler, experiment, recorder}
+    schemas  <  runtime  <  {camera, vo, fusion, mpc, sim, bridge, mocap}  <  {profiler, experiment, recorder}
 
 - no module imports a package of a higher layer;
 - the services (layer 2) import none of each other: they talk over the bus only (so
@@ -30,7 +30,7 @@ SOURCE_TOPS = ("schemas", "services", "bridge", "deploy")
 LAYERS: dict[str, int] = {
     "schemas": 0, "deploy": 0, "services": 0,
     "runtime": 1,
-    "camera": 2, "vo": 2, "fusion": 2, "mpc": 2, "sim": 2, "bridge": 2,
+    "camera": 2, "vo": 2, "fusion": 2, "mpc": 2, "sim": 2, "bridge": 2, "mocap": 2,
     "profiler": 3, "experiment": 3, "recorder": 3,
 }
 ZENOH_ALLOWED_PACKAGES = {"runtime"}
