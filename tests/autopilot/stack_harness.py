@@ -37,6 +37,7 @@ def stack_copy(name: str, tmp: Path, instance: int, firmware: Path, router_port:
     text = text.replace('"--firmware", "default"', f'"--firmware", "{firmware}"')
     text = re.sub(r'"--firmware-instance", "\d+"', f'"--firmware-instance", "{instance}"', text)
     text = re.sub(r'"--json-port", "\d+"', f'"--json-port", "{9002 + 10 * instance}"', text)
+    text = re.sub(r'"--hil-port", "\d+"', f'"--hil-port", "{4560 + instance}"', text)
     text = re.sub(r'"tcp:127\.0\.0\.1:57\d0"', f'"tcp:127.0.0.1:{5760 + 10 * instance}"', text)
     text = re.sub(r'"udpin:127\.0\.0\.1:145\d\d"', f'"udpin:127.0.0.1:{14540 + instance}"', text)
     out = tmp / name
