@@ -9,8 +9,13 @@
    frame is a duplicate or a reordered message). Reset rule: the next setpoint is taken
    whatever its frame_seq after ``reset()``: the producer's liveliness token came (back),
    or the failsafe was reset.
+3. Rate (of setpoints that passed 1 and 2): a token bucket of ``burst`` setpoints refilled
+   at ``max_rate_hz`` (the MPC sends one per frame, 20 Hz; the default admits twice that): a flood is cut to that rate
+   before it can reach the LET, whoever publishes it. It bounds what a rogue on an
+   unauthenticated bus can do per second; only the authenticated bus refuses it outright.
 
-Rejections are counted per reason (``too_late``, ``too_early``, ``out_of_sequence``).
+Rejections are counted per reason (``too_late``, ``too_early``, ``too_fast``,
+``out_of_sequence``).
 """
 from __future__ import annotations
 
@@ -23,12 +28,27 @@ class SetpointAdmission:
     def __init__(self, cfg: AdmissionConfig) -> None:
         self.late_ns = int(cfg.late_budget_s * 1e9)
         self.ahead_ns = int((cfg.max_contract_delta_s + cfg.margin_s) * 1e9)
+        self.period_ns = int(round(1e9 / cfg.max_rate_hz))
+        self.burst_ns = self.period_ns * cfg.burst
+        self._credit_ns: int | None = None     # token bucket, in ns of refill time
+        self._credit_at_ns = 0
         self.last_seq: int | None = None
-        self.too_late = self.too_early = self.out_of_sequence = 0
+        self.too_late = self.too_early = self.too_fast = self.out_of_sequence = 0
 
     @property
     def dropped(self) -> int:
-        return self.too_late + self.too_early + self.out_of_sequence
+        return self.too_late + self.too_early + self.too_fast + self.out_of_sequence
+
+    def _take_token(self, now_ns: int) -> bool:
+        """Token bucket: credit grows 1 ns per ns up to burst * period; a setpoint costs one period."""
+        credit = self.burst_ns if self._credit_ns is None else self._credit_ns
+        credit = min(self.burst_ns, credit + max(0, now_ns - self._credit_at_ns))
+        self._credit_at_ns = now_ns
+        if credit < self.period_ns:
+            self._credit_ns = credit
+            return False
+        self._credit_ns = credit - self.period_ns
+        return True
 
     def admit(self, apply_at_ns: int, frame_seq: int, now_ns: int) -> str:
         if apply_at_ns < now_ns - self.late_ns:
@@ -41,6 +61,9 @@ class SetpointAdmission:
         if self.last_seq is not None and frame_seq <= self.last_seq:
             self.out_of_sequence += 1
             return f"frame_seq {frame_seq} after {self.last_seq}"
+        if not self._take_token(now_ns):
+            self.too_fast += 1
+            return f"more than {1e9 / self.period_ns:.0f} setpoints/s (burst {self.burst_ns // self.period_ns})"
         self.last_seq = frame_seq
         return ""
 

@@ -149,12 +149,16 @@ class AdmissionConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     late_budget_s: a setpoint whose apply_at_ns is older than this is dropped, a younger
     late one is applied at once and counted late [s]. max_contract_delta_s: the largest
     delta_k of the contract profiles in use [s]; margin_s: added to it for transport [s]:
-    an apply_at_ns further ahead than their sum is dropped.
+    an apply_at_ns further ahead than their sum is dropped. max_rate_hz: setpoints admitted
+    per second at most, on average [Hz] (the MPC sends one per frame); burst: how many may
+    come back to back above that rate [setpoints].
     """
 
     late_budget_s: Annotated[float, Meta(ge=0.0)] = 0.05
     max_contract_delta_s: Annotated[float, Meta(ge=0.0)] = 0.1
     margin_s: Annotated[float, Meta(ge=0.0)] = 0.02
+    max_rate_hz: Annotated[float, Meta(gt=0.0, le=1000.0)] = 40.0
+    burst: Annotated[int, Meta(ge=1, le=100)] = 4
 
 
 class TelemetryConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):

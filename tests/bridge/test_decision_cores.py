@@ -154,6 +154,19 @@ def test_admission_window_edges_and_frame_seq_order():
     assert a.admit(now, 0, now) == ""                               # after a producer restart
 
 
+def test_admission_rate_limit_is_a_token_bucket_of_burst_setpoints_at_max_rate():
+    a = SetpointAdmission(AdmissionConfig(max_rate_hz=40.0, burst=4))   # one token per 25 ms
+    now = 1000 * MS
+    assert [a.admit(now, k, now) for k in range(4)] == [""] * 4      # the burst, back to back
+    assert a.admit(now, 4, now).startswith("more than 40 setpoints/s")
+    assert a.admit(now + 24 * MS, 4, now + 24 * MS) != ""            # not a whole period refilled yet
+    assert a.admit(now + 25 * MS, 4, now + 25 * MS) == ""            # a rate-dropped seq is not consumed
+    flood = [a.admit(now + 26 * MS + k * 2 * MS, 5 + k, now + 26 * MS + k * 2 * MS) for k in range(500)]
+    assert flood.count("") == 39 and a.too_fast == 2 + 461           # 500 Hz: one per 25 ms refilled in 999 ms
+    t = now + 2 * 1000 * MS
+    assert [a.admit(t + k * 50 * MS, 1000 + k, t + k * 50 * MS) for k in range(20)] == [""] * 20   # the MPC's 20 Hz
+
+
 def _facts(failsafe: str, armed: bool, producer_alive: bool, **kw: object) -> VerbFacts:
     base: dict = dict(personality="px4", failsafe=failsafe, armed=armed, attitude_mode=False,
                       producer_alive=producer_alive, producer="mpc")
