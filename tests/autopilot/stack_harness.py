@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import re
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,9 +30,11 @@ STACKS = ROOT / "deploy" / "stacks"
 CLIMB_S = 3.0          # `cmd bridge takeoff --value`: the MPC's climb time to the reference's start [s]
 
 
-def stack_copy(name: str, tmp: Path, instance: int, firmware: Path, router_port: int) -> Path:
-    """deploy/stacks/<name> with this run's instance, ports, router and firmware path."""
-    text = (STACKS / name).read_text()
+def stack_copy(name: str, tmp: Path, instance: int, firmware: Path, router_port: int,
+               edit: Callable[[str], str] = lambda text: text) -> Path:
+    """deploy/stacks/<name> with this run's instance, ports, router and firmware path (and
+    ``edit`` applied to its text first)."""
+    text = edit((STACKS / name).read_text())
     text = text.replace("tcp/127.0.0.1:7447", f"tcp/127.0.0.1:{router_port}").replace('"../', f'"{ROOT}/deploy/')
     text = text.replace('"--firmware", "default"', f'"--firmware", "{firmware}"')
     text = re.sub(r'"--firmware-instance", "\d+"', f'"--firmware-instance", "{instance}"', text)
@@ -67,9 +69,10 @@ class Flight:
 class StackRun:
     """A running `contractflight up` and the test's Observer on its router (``obs``)."""
 
-    def __init__(self, name: str, tmp: Path, instance: int, firmware: Path) -> None:
+    def __init__(self, name: str, tmp: Path, instance: int, firmware: Path,
+                 edit: Callable[[str], str] = lambda text: text) -> None:
         self.router_ep = f"tcp/127.0.0.1:{free_port()}"
-        self.stack_file = stack_copy(name, tmp, instance, firmware, int(self.router_ep.rsplit(":", 1)[1]))
+        self.stack_file = stack_copy(name, tmp, instance, firmware, int(self.router_ep.rsplit(":", 1)[1]), edit)
         self.services = services_of(self.stack_file)
         self.log_file = tmp / "launcher.log"
         self.launcher = spawn("up", "--stack", str(self.stack_file), "--grace", "5",
@@ -195,8 +198,9 @@ class StackRun:
 
 
 @contextmanager
-def stack_run(name: str, tmp: Path, instance: int, firmware: Path) -> Iterator[StackRun]:
-    run = StackRun(name, tmp, instance, firmware)
+def stack_run(name: str, tmp: Path, instance: int, firmware: Path,
+              edit: Callable[[str], str] = lambda text: text) -> Iterator[StackRun]:
+    run = StackRun(name, tmp, instance, firmware, edit)
     try:
         yield run
     except BaseException:
