@@ -9,12 +9,14 @@ from __future__ import annotations
 import bisect
 import math
 import re
+import subprocess
 import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
+import zenoh
 from pymavlink import mavutil
 
 from schemas.codec import codec_for
@@ -75,11 +77,11 @@ def attitude_error_deg(q_truth, roll: float, pitch: float, yaw: float) -> tuple[
 
 @dataclass
 class FilRun:
-    proc: object
+    proc: subprocess.Popen
     truth: Truth
     conn: mavutil.mavfile
     target_system: int
-    session: object = None
+    session: zenoh.Session
     pairs: list[AttitudePair] = field(default_factory=list)
 
     def sim_command(self, verb: str, value: float = 0.0) -> None:
@@ -145,7 +147,9 @@ def fil_sim(args: list[str], mav_url: str, target_system: int, log_lines: list[s
 
     endpoint = free_endpoint()
     proc = spawn("sim", "--listen", endpoint, "--vehicle", VEHICLE, "--no-camera", *args)
-    reader = threading.Thread(target=lambda: log_lines.extend(line.rstrip() for line in proc.stdout), daemon=True)
+    out = proc.stdout
+    assert out is not None                                     # spawn pipes the sim's output
+    reader = threading.Thread(target=lambda: log_lines.extend(line.rstrip() for line in out), daemon=True)
     reader.start()
     truth = Truth()
     conn = None

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import re
 import struct
+from typing import Any
 
 import pytest
 
@@ -30,17 +31,18 @@ KEYTABLE = [("", "timestamp", "d"), ("imu", "gyro", "v3"), ("imu", "accel_body",
 NUM = r"([-+0-9.eEnNaif]+)"
 
 
-def sim_json_parse(buffer: bytes) -> dict[str, object]:
+def sim_json_parse(buffer: bytes | None) -> dict[str, Any]:
     """SIM_JSON::recv_fdm + parse_sensors: newlines become NULs, the line between the last
     two NULs is parsed; each key is found with strstr (section first) and its value read
     right after `key":` with atof / sscanf("[%f, %f, %f]")."""
+    assert buffer is not None, "the sim sent no state"
     text = buffer.replace(b"\n", b"\0")
     p2 = text.rfind(b"\0")
     assert p2 > 0, "a state must end with a newline"
     p1 = text.rfind(b"\0", 0, p2)
     assert p1 >= 0, "a state must start with a newline"
     line = text[p1 + 1:p2].decode()
-    out: dict[str, object] = {}
+    out: dict[str, Any] = {}   # a float or a tuple of floats per key
     for section, key, kind in KEYTABLE:
         at = line.find(section) + len(section) + 1
         k = line.find(key, at)
@@ -48,7 +50,9 @@ def sim_json_parse(buffer: bytes) -> dict[str, object]:
             continue
         value = line[k + len(key) + 2:]
         if kind == "d":
-            out[key] = float(re.match(NUM, value).group(1))
+            d = re.match(NUM, value)
+            assert d, f"{key}: atof would read nothing from {value[:40]!r}"
+            out[key] = float(d.group(1))
         else:
             n = 3 if kind == "v3" else 4
             m = re.match(r"\[" + r",\s*".join([NUM] * n) + r"\]", value)

@@ -87,7 +87,8 @@ def test_malformed_mavlink_bytes_are_ignored_without_a_crash():
         for blob in junk * 5:
             raw.sendto(blob, addr)
         raw.close()
-        assert wait_until(lambda: ep.bad_data + ep.foreign_dropped > 0)   # parsed and dropped, or from a stranger once locked
+        # parsed and dropped, or from a stranger once locked
+        assert wait_until(lambda: ep.bad_data + ep.foreign_dropped > 0)
         assert command(client, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
         assert hb is not None and client.recv_match(type="HEARTBEAT", blocking=True, timeout=DEADLINE_S) is not None
 

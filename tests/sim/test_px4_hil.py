@@ -136,7 +136,7 @@ def test_gps_and_range_rates_and_a_reconnection_restarts_the_firmware_clock() ->
     wall = FakeWall()
     sim = external_sim()
     core = HilLockstep(sim, Px4HilConfig(), wall_s=wall)
-    out = [core.on_connect()]
+    out: list[bytes | None] = [core.on_connect()]
     for _ in range(249):
         wall.t += 0.004
         out.append(answer(core))

@@ -72,6 +72,7 @@ def test_mavsdk_arms_takes_off_flies_offboard_attitude_and_lands(px4_sim_ports) 
 
 
 def _reader(proc: subprocess.Popen, lines: queue.Queue) -> None:
+    assert proc.stdout is not None                   # started with stdout=PIPE
     for line in proc.stdout:
         lines.put(line.rstrip())
 
@@ -99,24 +100,26 @@ def test_mavproxy_arms_disarms_and_fetches_parameters(px4_sim_ports, tmp_path: P
                              "--default-modules=arm,mode,param,cmdlong,misc,signing"],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             cwd=tmp_path)
+    stdin = proc.stdin
+    assert stdin is not None                         # started with stdin=PIPE
     lines: queue.Queue = queue.Queue()
     threading.Thread(target=_reader, args=(proc, lines), daemon=True).start()
     seen: list[str] = []
     try:
         expect(lines, "online system 1", seen)
         expect(lines, "Received", seen)              # "Received N parameters" (the full list)
-        proc.stdin.write("arm throttle\n")
-        proc.stdin.flush()
+        stdin.write("arm throttle\n")
+        stdin.flush()
         expect(lines, "COMPONENT_ARM_DISARM: ACCEPTED", seen)
         expect(lines, "ARMED", seen)
-        proc.stdin.write("mode\n")
-        proc.stdin.flush()
+        stdin.write("mode\n")
+        stdin.flush()
         expect(lines, "OFFBOARD", seen)              # the PX4 mode table MAVProxy knows
-        proc.stdin.write("disarm\n")
-        proc.stdin.flush()
+        stdin.write("disarm\n")
+        stdin.flush()
         expect(lines, "DISARMED", seen)
-        proc.stdin.write("exit\n")
-        proc.stdin.close()                           # MAVProxy's input thread ends on EOF
+        stdin.write("exit\n")
+        stdin.close()                           # MAVProxy's input thread ends on EOF
         proc.wait(15)
     finally:
         if proc.poll() is None:
