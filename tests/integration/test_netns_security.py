@@ -47,6 +47,12 @@ def _spawn(ns: str, *args: str) -> subprocess.Popen:
                             text=True, cwd=DEPLOY.parent)
 
 
+def _output(proc: subprocess.Popen) -> str:
+    """All a _spawn'ed (stdout=PIPE, text) process printed; after it has stopped."""
+    assert proc.stdout is not None
+    return proc.stdout.read()
+
+
 def _run(ns: str, *args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess:
     return subprocess.run(_cf(ns, *args), capture_output=True, text=True, timeout=timeout_s, cwd=DEPLOY.parent)
 
@@ -169,12 +175,12 @@ def test_from_another_network_only_the_routers_tls_port_answers_and_a_disarm_is_
         if echo is not None:
             stop(echo)
         rc, _ = stop(up, timeout_s=20)
-    echoed = [json.loads(line) for line in (echo.stdout.read() if echo else "").splitlines()
+    echoed = [json.loads(line) for line in (_output(echo) if echo else "").splitlines()
               if line.startswith("{")]
     verbs = [e["msg"]["verb"] for e in echoed]
     assert seen_before is None and "ping" in verbs, verbs      # the observer saw the operator's
     assert "disarm" not in verbs, verbs                         # and never the laptop's command
-    log = up.stdout.read()
+    log = _output(up)
     assert rc == 0 and "NOT authenticated" not in log, log
 
 
@@ -210,6 +216,6 @@ def test_nothing_of_the_sitl_stack_is_reachable_from_another_network(vehicle_and
         assert r.returncode == 3 and "Traceback" not in r.stderr, r.stdout + r.stderr
     finally:
         rc, _ = stop(up, timeout_s=20)
-    log = up.stdout.read()
+    log = _output(up)
     assert rc == 0, log
     assert sum("NOT authenticated" in line for line in log.splitlines()) == 1, log

@@ -33,6 +33,7 @@ def _read_until(proc: subprocess.Popen, marker: str, timeout_s: float = 20.0) ->
     seen: list[str] = []
     timer = threading.Timer(timeout_s, proc.kill)   # readline() would block past a hang
     timer.start()
+    assert proc.stdout is not None                  # started with stdout=PIPE
     try:
         for line in proc.stdout:
             seen.append(line)
@@ -40,7 +41,7 @@ def _read_until(proc: subprocess.Popen, marker: str, timeout_s: float = 20.0) ->
                 return
     finally:
         timer.cancel()
-    raise AssertionError(f"no {marker!r} from {proc.args}:\n{''.join(seen)}")
+    raise AssertionError(f"no {marker!r} from {proc.args!r}:\n{''.join(seen)}")
 
 
 @pytest.fixture(scope="module")
