@@ -200,15 +200,20 @@ def test_takeoff_is_a_min_jerk_climb_from_the_first_estimate_after_the_command_t
     assert ph.takeoff_reference(0, 15, 0.05) is None  # no estimate since the command yet
     assert ph.on_frame(1_000_000_000, ground) == TAKEOFF
     ref = ph.takeoff_reference(1_000_000_000, 15, 0.05)
-    assert ref.shape == (16, 6)
+    assert ref is not None and ref.shape == (16, 6)
     np.testing.assert_allclose(ref[0], ground, atol=1e-12)  # starts where the vehicle is, at rest
-    mid = ph.takeoff_reference(2_000_000_000, 15, 0.05)[0]  # half-way: the midpoint, climbing
+    half = ph.takeoff_reference(2_000_000_000, 15, 0.05)
+    assert half is not None
+    mid = half[0]  # half-way: the midpoint, climbing
     np.testing.assert_allclose(mid[:3], 0.5 * GOAL[:3], atol=1e-12)
     assert mid[5] < 0.0 and abs(mid[5]) == pytest.approx(1.875 * 1.0 / 2.0)  # min-jerk peak 15/8 mean speed
     done = ph.takeoff_reference(5_000_000_000, 15, 0.05)
+    assert done is not None
     np.testing.assert_allclose(done, np.tile(GOAL, (16, 1)), atol=1e-12)  # then hover at r(0)
     assert ph.on_frame(1_050_000_000, GOAL) == TAKEOFF  # the climb is planned once
-    np.testing.assert_allclose(ph.takeoff_reference(1_000_000_000, 15, 0.05)[0], ground, atol=1e-12)
+    again = ph.takeoff_reference(1_000_000_000, 15, 0.05)
+    assert again is not None
+    np.testing.assert_allclose(again[0], ground, atol=1e-12)
 
 
 def test_a_takeoff_without_any_estimate_is_a_level_blind_climb(profile):
@@ -242,7 +247,8 @@ def test_in_lockstep_a_take_off_without_estimates_climbs_blind_and_flies_them_wh
         ls.tap(AttitudeSetpoint, sps.append)
         ls.tap(ControllerStatus, statuses.append)
         pub = ls.bus.publisher(StateEstimate)
-        assert ls.command("mpc", "takeoff", value=2.0).ok
+        reply = ls.command("mpc", "takeoff", value=2.0)
+        assert reply is not None and reply.ok
         ls.run_for(0.5)
         blind = list(sps)
         assert len(blind) >= 7 and all(sp.roll_rad == sp.pitch_rad == 0.0 for sp in blind)

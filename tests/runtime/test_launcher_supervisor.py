@@ -81,7 +81,9 @@ def _cmd(stack: Path, verb: str, timeout_s: float = 20.0) -> subprocess.Complete
 
 
 def _collect(proc: subprocess.Popen, lines: list[str]) -> threading.Thread:
-    t = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
+    out = proc.stdout
+    assert out is not None                          # started with stdout=PIPE
+    t = threading.Thread(target=lambda: lines.extend(out), daemon=True)
     t.start()
     return t
 
