@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
 
 from schemas.messages import Health, Message
 from schemas.stack import ZenohConfig
@@ -70,7 +70,7 @@ class BusProbe:
         self.bus.close()
         self.session.close()
 
-    def __enter__(self) -> "BusProbe":
+    def __enter__(self) -> BusProbe:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -83,7 +83,9 @@ def wait_running(health: Collected, proc, timeout_s: float = 30.0) -> Health:
     while time.monotonic() < deadline:
         msgs = health.messages()
         if msgs:
-            return msgs[-1]
+            last = msgs[-1]
+            assert isinstance(last, Health), last
+            return last
         if proc.poll() is not None:
             raise AssertionError(f"node exited with {proc.returncode}:\n{proc.stdout.read()}")
         time.sleep(0.05)
