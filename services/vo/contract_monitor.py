@@ -35,13 +35,18 @@ log = logging.getLogger(__name__)
 
 
 class MonitorConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
-    """window: frames of a mode judged together. max_broken_fraction: share of broken
+    """enabled: off by default until the shipped profile is regenerated at delta: with its
+    epsilons (p90 at a 45 ms deadline) every mode breaks its error contract in the lockstep
+    VO flight (deploy/stacks/lockstep-vo.toml), all modes are blocked in turn and the mode
+    churn costs flown frames (4 of 140 in tests/experiment/test_vo_flight.py). A stack
+    turns it on with ``[monitor] enabled = true`` in the VO node's config.
+    window: frames of a mode judged together. max_broken_fraction: share of broken
     frames above which the mode is violated [0..1]. min_frames: frames before a verdict.
     k_sigma: the reference's std added to epsilon, in stds [1]. max_reference_age_s: an
     older reference is not used [s]. hold_s / max_hold_s: probation of a blocked mode and
     its cap [s] (doubled at each repeat)."""
 
-    enabled: bool = True
+    enabled: bool = False
     window: int = 10
     max_broken_fraction: float = 0.3
     min_frames: int = 5

@@ -50,7 +50,7 @@ def _monitored(flight, mode_id: int, clock_model: CostModel) -> list[tuple[int, 
     vo = ContractVo(flight.camera, modes_from_profile(profile), initial_mode=mode_id,
                     initial_position_ned_m=flight.frames[0].truth_position_ned_m,
                     clock=ModelComputeClock(clock_model))
-    monitor, out, previous = ContractMonitor(profile), [], None
+    monitor, out, previous = ContractMonitor(profile, MonitorConfig(enabled=True)), [], None
     for k, f in enumerate(flight.frames):
         est = vo.process(VoFrame(image=f.image, stamp_ns=f.stamp_ns, frame_seq=f.frame_seq, q_wxyz=f.q_wxyz,
                                  range_m=f.range_m))
