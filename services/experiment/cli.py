@@ -22,7 +22,7 @@ from services.experiment.config import STACK_FOR_ESTIMATOR, FlightConfig, Settin
 from services.experiment.flight import quiet_nodes, stack_profile
 from services.experiment.metrics import FlightScore
 from services.experiment.parallel import Job, run_jobs
-from services.experiment.report import aggregate, markdown_table, plot_flight, plot_performance
+from services.experiment.report import aggregate, markdown_table, plot_performance
 from services.experiment.sensitivity import SensitivityRun, run_study, study_settings
 
 
@@ -152,7 +152,8 @@ def main(argv: list[str]) -> int:
     if args.from_json:
         scores = msgspec.json.decode(args.from_json.read_bytes(), type=list[FlightScore])
         Path(args.out).mkdir(parents=True, exist_ok=True)
-        print(f"report: {write_report(scores, Path(args.out), f'{len(scores)} flights from {args.from_json.name}.', False)}")
+        note = f"{len(scores)} flights from {args.from_json.name}."
+        print(f"report: {write_report(scores, Path(args.out), note, False)}")
         return 0
     trajs = args.trajectory or DEFAULT_TRAJECTORIES
     base = FlightConfig(stack=args.stack or STACK_FOR_ESTIMATOR[args.estimator], time_scale=args.time_scale,

@@ -129,7 +129,8 @@ def _pool(jobs: list[Job], workers: int) -> Iterable[tuple[int, FlightScore]]:
 def _dask(jobs: list[Job], address: str) -> Iterable[tuple[int, FlightScore]]:
     """Every job a task on the Dask cluster at ``address`` (pure=False: never deduplicated)."""
     try:
-        from distributed import Client, as_completed as dask_completed
+        from distributed import Client
+        from distributed import as_completed as dask_completed
     except ImportError as e:
         raise SystemExit("--cluster needs Dask distributed: pip install 'contractflight[cluster]'") from e
     with Client(address) as client:
