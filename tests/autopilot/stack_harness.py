@@ -9,7 +9,9 @@ arguments are the shipped file's.
 """
 from __future__ import annotations
 
+import os
 import re
+import signal
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -27,6 +29,7 @@ from tests.procs import free_port, spawn, stop
 
 ROOT = Path(__file__).resolve().parents[2]
 STACKS = ROOT / "deploy" / "stacks"
+GROUND_M, STILL_MPS = 0.08, 0.15   # on the ground: below this height [m] and slower than this [m/s]
 CLIMB_S = 3.0          # `cmd bridge takeoff --value`: the MPC's climb time to the reference's start [s]
 
 
@@ -64,6 +67,58 @@ class Flight:
     setpoints: int
     lag_s: float          # the shift of r(t - t0 - lag) that fits truth best (the loop's delay)
     rms_at_lag_m: float   # the rms at that shift
+
+
+@dataclass
+class SafeState:
+    """Seconds from a fault to: a failsafe on fcu/status, one of the autopilot's safe modes
+    reported, the safe state (on the ground and still, or still in a safe mode: a hold),
+    disarmed; None = not within the wait. max_ne_m: the largest |N| or |E| after the fault
+    [m]; end: the mode and height at the end."""
+
+    failsafe_s: float | None
+    safe_mode_s: float | None
+    ground_s: float | None      # to the safe state: on the ground, or a still hold
+    disarmed_s: float | None
+    max_ne_m: float
+    end: str = ""
+
+    def __str__(self) -> str:
+        def f(v: float | None) -> str:
+            return "never" if v is None else f"+{v:.2f} s"
+        return (f"failsafe {f(self.failsafe_s)}, safe mode {f(self.safe_mode_s)}, on the ground "
+                f"{f(self.ground_s)}, disarmed {f(self.disarmed_s)}, max |N|,|E| {self.max_ne_m:.2f} m, "
+                f"end {self.end}")
+
+
+def seconds_until(t0: float, what: Callable[[], bool], timeout_s: float) -> float | None:
+    """Seconds from t0 until ``what()`` holds (polled at 20 Hz), None if not within timeout_s."""
+    while time.monotonic() - t0 < timeout_s:
+        if what():
+            return time.monotonic() - t0
+        time.sleep(0.05)
+    return None
+
+
+def kill_in_flight(run: StackRun, service: str, safe_modes: tuple[str, ...], hover_s: float = 2.0) -> SafeState:
+    """After ``hover_s`` of hover, SIGKILL ``service``; time the way to the safe state."""
+    time.sleep(hover_s)
+    s = run.obs.last_status()
+    assert s is not None and s.failsafe == "" and s.armed, ("a failsafe before the fault (load?)", s)
+    n0 = len(run.obs.truth)
+    t0 = time.monotonic()
+    os.kill(run.health[service].pid, signal.SIGKILL)
+    failsafe_s = seconds_until(t0, lambda: run.obs.failsafe() != "", 10.0)
+    mode_s = seconds_until(t0, lambda: run.obs.mode() in safe_modes, 15.0)
+
+    def safe() -> bool:
+        g = run.obs.truth[-1]
+        still = float(np.linalg.norm(g.velocity_ned_mps)) < STILL_MPS
+        return still and (-g.position_ned_m[2] < GROUND_M or run.obs.mode() in safe_modes)
+    ground_s = seconds_until(t0, safe, 30.0)
+    disarmed_s = seconds_until(t0, lambda: not run.obs.last_status().armed, 20.0)
+    ne = max(max(abs(g.position_ned_m[0]), abs(g.position_ned_m[1])) for g in run.obs.truth[n0:])
+    return SafeState(failsafe_s, mode_s, ground_s, disarmed_s, ne, f"{run.obs.mode()} at {run.obs.altitude_m():.2f} m")
 
 
 class StackRun:
