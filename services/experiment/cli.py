@@ -83,6 +83,14 @@ def write_report(scores: list, out: Path, note: str, write_scores: bool = True) 
     return path
 
 
+def add_runner_options(p: argparse.ArgumentParser) -> None:
+    """--workers, --cluster, --quiet (parallel.run_jobs)."""
+    p.add_argument("--workers", type=int, default=0, help="local processes (0 = every core, 1 = serial)")
+    p.add_argument("--cluster", default="", metavar="ADDRESS", help="fly on this Dask distributed "
+                   "scheduler (tcp://host:8786) instead of locally; needs contractflight[cluster]")
+    p.add_argument("--quiet", action="store_true", help="no per-flight lines and no progress bar")
+
+
 DEFAULT_TRAJECTORIES = ["deploy/trajectories/hourglass.toml", "deploy/trajectories/spiral.toml"]
 
 
@@ -97,6 +105,7 @@ def sensitivity_main(argv: list[str]) -> int:
                    help="X shrunk toward its centre by V, speed limit times V")
     p.add_argument("--seeds", type=int, default=1, help="flights per setting and cell")
     p.add_argument("--out", default="out/experiment/sensitivity", help="report directory")
+    add_runner_options(p)
     p.add_argument("--from-json", type=Path, help="do not fly: rewrite the table and plot from a "
                    "scores-sensitivity.json of an earlier study")
     args = p.parse_args(argv)
@@ -108,7 +117,7 @@ def sensitivity_main(argv: list[str]) -> int:
         base = FlightConfig()
         modes = [m.id for m in stack_profile(base.stack).usable_modes()]
         runs = run_study(args.trajectory or DEFAULT_TRAJECTORIES, args.time_scales, args.volume_scales,
-                         study_settings(modes), list(range(args.seeds)), base)
+                         study_settings(modes), list(range(args.seeds)), base, args.workers, args.cluster, args.quiet)
         (out / "scores-sensitivity.json").write_bytes(msgspec.json.format(msgspec.json.encode(runs)))
     sensitivity_report.plot_relative(runs, out / "sensitivity-rampc.png")
     path = out / "SENSITIVITY.md"
@@ -126,10 +135,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("--trajectory", action="append", help="trajectory files (default: hourglass and spiral)")
     p.add_argument("--seeds", type=int, default=10, help="paired flights per setting (seeds 0..n-1, the "
                    "same for every setting; the report flew 2)")
-    p.add_argument("--workers", type=int, default=0, help="local processes (0 = every core, 1 = serial)")
-    p.add_argument("--cluster", default="", metavar="ADDRESS", help="fly on this Dask distributed "
-                   "scheduler (tcp://host:8786) instead of locally; needs contractflight[cluster]")
-    p.add_argument("--quiet", action="store_true", help="no per-flight lines and no progress bar")
+    add_runner_options(p)
     p.add_argument("--alphas", type=float, nargs="+", default=[0.0, 0.001, 0.01, 0.1, 1.0],
                    help="alpha values [1/W] for RAMPC / SAMPC / error-aware")
     p.add_argument("--controllers", nargs="+", help="only these controller kinds")

@@ -7,14 +7,15 @@ relative to it, and any X/U violation or fallback.
 """
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import msgspec
 
 from services.experiment.config import FlightConfig, Setting
-from services.experiment.flight import Flight
 from services.experiment.metrics import FlightScore
+from services.experiment.parallel import Job, run_jobs
+from services.experiment.scaling import time_scaled
+from services.mpc.reference import load_trajectory
 
 #: the co-designed settings compared with the best fixed mode, in table order
 CODESIGN = (Setting(controller="rampc", alpha=0.0), Setting(controller="rampc", alpha=0.01),
@@ -36,23 +37,26 @@ def study_settings(modes: list[int]) -> list[Setting]:
 
 
 def run_study(trajectories: list[str], time_scales: list[float], volume_scales: list[float],
-              settings: list[Setting], seeds: list[int], base: FlightConfig) -> list[SensitivityRun]:
-    runs, t0 = [], time.monotonic()
-    total = len(trajectories) * len(time_scales) * len(volume_scales) * len(settings) * len(seeds)
+              settings: list[Setting], seeds: list[int], base: FlightConfig, workers: int = 0,
+              cluster: str = "", quiet: bool = False) -> list[SensitivityRun]:
+    """Every (trajectory, S, V, setting, seed) flight on parallel.run_jobs, in that order."""
+    jobs, speed = [], {}
     for traj in trajectories:
         for s in time_scales:
+            speed[(traj, s)] = time_scaled(load_trajectory(traj), s).max_speed_mps()
             for v in volume_scales:
-                for setting in settings:
-                    for seed in seeds:
-                        cfg = msgspec.structs.replace(base, trajectory=traj, seed=seed, time_scale=s, volume_scale=v)
-                        flight = Flight(setting, cfg)
-                        score = flight.run()
-                        runs.append(SensitivityRun(trajectory=Path(traj).stem, time_scale=s, volume_scale=v,
-                                                   ref_max_speed_mps=flight.trajectory.max_speed_mps(),
-                                                   score=score))
-                        eta = (time.monotonic() - t0) / len(runs) * (total - len(runs))
-                        print(f"[{len(runs)}/{total}] {Path(traj).stem:<10} S={s:<5g} V={v:<4g} "
-                              f"{setting.label:<20} seed {seed}: J_true {score.j_true:.3f} energy "
-                              f"{score.energy_j:.2f} J viol {score.violations} fb {score.fallbacks} "
-                              f"(eta {eta:.0f} s)", flush=True)
-    return runs
+                jobs += [Job(setting, msgspec.structs.replace(base, trajectory=traj, seed=seed, time_scale=s,
+                                                              volume_scale=v))
+                         for setting in settings for seed in seeds]
+
+    def line(job: Job, score: FlightScore) -> None:
+        c = job.config
+        if not quiet:
+            print(f"{Path(c.trajectory).stem:<10} S={c.time_scale:<5g} V={c.volume_scale:<4g} "
+                  f"{job.setting.label:<20} seed {c.seed}: J_true {score.j_true:.3f} energy "
+                  f"{score.energy_j:.2f} J viol {score.violations} fb {score.fallbacks}", flush=True)
+    scores = run_jobs(jobs, workers, cluster, quiet, line)
+    return [SensitivityRun(trajectory=Path(j.config.trajectory).stem, time_scale=j.config.time_scale,
+                           volume_scale=j.config.volume_scale,
+                           ref_max_speed_mps=speed[(j.config.trajectory, j.config.time_scale)], score=sc)
+            for j, sc in zip(jobs, scores, strict=True)]
