@@ -47,6 +47,8 @@ class FlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     time_scale: fly the reference this many times faster (waypoint times / S; scaling.py).
     volume_scale: X shrunk toward its centre by this factor, speed limit too (scaling.py).
     Both 1 = the file's reference in the stack's MPC config's X.
+    mpc_terminal: override the MPC config's ``terminal`` ("" = the stack's; "none" = no
+    terminal set, for the study with and without the robust Z_f).
     """
 
     stack: str = STACK_FOR_ESTIMATOR["injected"]
@@ -57,6 +59,7 @@ class FlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     extra_s: NonNeg = 0.5
     time_scale: Pos = 1.0
     volume_scale: Annotated[float, Meta(gt=0.0, le=1.0)] = 1.0
+    mpc_terminal: Literal["", "invariant", "none"] = ""
 
 
 #: the controllers that choose the mode (the rest fly one fixed mode)

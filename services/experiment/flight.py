@@ -81,7 +81,8 @@ class Flight:
             initial_mode=setting.fixed_mode if setting.controller in ("fixed_rmpc", "classical") else base.initial_mode,
             cost=msgspec.structs.replace(base.cost, alpha=setting.alpha), trajectory=traj,
             volume=scaled_volume(base.volume, cfg.volume_scale),
-            profile_path=getattr(mpc_args, "profile", None) or base.profile_path)
+            profile_path=getattr(mpc_args, "profile", None) or base.profile_path,
+            terminal=cfg.mpc_terminal or base.terminal)
         self.profile = load_profile(self.mpc_cfg.profile_path)
         self.configs = {**_seeded(cfg.stack, cfg.seed), "mpc": self.mpc_cfg}
         self.recorder = FlightRecorder()

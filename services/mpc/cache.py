@@ -22,7 +22,7 @@ def design_key(profile: ContractProfile, config: MpcConfig, kind: str) -> str:
     classical LQR gain use them; not alpha)."""
     c = config.cost
     relevant = (config.horizon_steps, config.gravity_mps2, config.volume, config.inputs,
-                config.errors, config.gains, (c.q_pos, c.q_vel, c.r_input),
+                config.errors, config.gains, (c.q_pos, c.q_vel, c.r_input), config.terminal,
                 config.sampc if kind == "stochastic" else None)
     blob = msgspec.json.encode([FORMAT_VERSION, kind, profile, relevant])
     return hashlib.sha256(blob).hexdigest()[:24]

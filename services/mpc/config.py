@@ -114,6 +114,9 @@ class MpcConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     cache_dir: where the offline sets are cached ("" disables the cache).
     hover_thrust_frac: not used by the MPC; the bridge maps thrust_accel with it.
     error_aware_weight: scale of the expected error cost added per mode (error_aware).
+    terminal: the robust designs' terminal constraint: "invariant" = Z_f of eq. (16)-(17) (the
+    maximal RPI set around the hover point; Theorem V.1's recursive feasibility), "none" = only
+    (x_{N+1}, u_N) in the pair's Z_N box (no invariance, no guarantee: the comparison of issue 13).
     """
 
     profile_path: str = "deploy/profiles/paper-odroid-svo.toml"
@@ -125,6 +128,7 @@ class MpcConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     gravity_mps2: Pos = 9.81
     cache_dir: str = "~/.cache/contractflight/mpc"
     error_aware_weight: NonNeg = 1.0
+    terminal: Literal["invariant", "none"] = "invariant"
     volume: FlightVolume = msgspec.field(default_factory=FlightVolume)
     inputs: InputLimits = msgspec.field(default_factory=InputLimits)
     errors: ErrorModel = msgspec.field(default_factory=ErrorModel)

@@ -162,6 +162,9 @@ def build_design(profile: ContractProfile, config: MpcConfig, kind: Kind,
         for j, (m, d) in enumerate(zip(modes, designs, strict=True)):
             lo, hi = _pair_boxes(config, d, fn, mk, m)
             _check_boxes(lo, hi, mk, m)
+            if config.terminal == "none" and kind != "classical":
+                pairs[(i, j)] = PairSets(lo, hi, [HPolytope.box(lo[-1, a], hi[-1, a]) for a in range(3)])
+                continue
             terms = []
             for axis, am in enumerate(d.axes):
                 l_n = np.linalg.matrix_power(closed_loop(am, d.gains[axis]), n)
