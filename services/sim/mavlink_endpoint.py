@@ -144,7 +144,7 @@ class MavlinkEndpoint:
             _rlog.warning("parse", "undecodable MAVLink bytes dropped: %s", e)
             return 0
         self.rejected_unsigned += parser.signing.reject_count + parser.signing.badsig_count - before
-        if addr is not None and any(m.get_type() != "BAD_DATA" for m in msgs):
+        if addr is not None and any(_crc_checked(m) for m in msgs):
             link.adopt(peer, addr)
         for msg in msgs:
             self._dispatch(link, peer, msg)
@@ -394,3 +394,12 @@ def _param_name(raw) -> str:
     if isinstance(raw, bytes):
         raw = raw.decode("ascii", "replace")
     return raw.split("\x00", 1)[0].strip()
+
+
+def _crc_checked(msg) -> bool:
+    """A message whose CRC was checked against its id's CRC_EXTRA: the only kind that may lock
+    a UDP link to its sender (PX4's parser drops a frame of an unknown id on its CRC). pymavlink
+    hands out a frame of an unknown id as UNKNOWN_<id> without any check, so random bytes that
+    hold 0xFD would lock the link to whoever sent them."""
+    kind = msg.get_type()
+    return kind != "BAD_DATA" and not kind.startswith("UNKNOWN")

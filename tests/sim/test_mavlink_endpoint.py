@@ -93,6 +93,20 @@ def test_malformed_mavlink_bytes_are_ignored_without_a_crash():
         assert hb is not None and client.recv_match(type="HEARTBEAT", blocking=True, timeout=DEADLINE_S) is not None
 
 
+
+def test_a_frame_of_an_unknown_message_id_does_not_lock_the_udp_link_to_its_sender():
+    """pymavlink passes unknown ids on as UNKNOWN_<id> unchecked: such a frame (here msgid
+    0xFFFFFF, any CRC) from a stranger must not make the sim answer the stranger only."""
+    with running_sim("px4") as (sim, ep, client):
+        addr = ep.links[0].local_address
+        raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        raw.sendto(bytes([0xFD, 1, 0, 0, 7, 9, 9, 0xFF, 0xFF, 0xFF, 0x2A, 0x12, 0x34]), addr)
+        raw.close()
+        assert wait_until(lambda: ep.received > 0)                    # parsed, as UNKNOWN_16777215
+        assert not ep.links[0].locked
+        assert command(client, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
+        assert ep.links[0].locked and ep.foreign_dropped == 0
+
 def test_param_list_and_timesync_are_answered():
     with running_sim("ardupilot", "tcp") as (sim, ep, client):
         client.mav.param_request_list_send(1, 1)
