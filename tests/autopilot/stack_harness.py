@@ -101,7 +101,9 @@ def seconds_until(t0: float, what: Callable[[], bool], timeout_s: float) -> floa
 
 
 def kill_in_flight(run: StackRun, service: str, safe_modes: tuple[str, ...], hover_s: float = 2.0) -> SafeState:
-    """After ``hover_s`` of hover, SIGKILL ``service``; time the way to the safe state."""
+    """After ``hover_s`` of hover, SIGKILL ``service``; time the way to the safe state.
+    ``safe_modes``: the autopilot's land mode first (safe only once on the ground), then its
+    hold modes (safe when still)."""
     time.sleep(hover_s)
     s = run.obs.last_status()
     assert s is not None and s.failsafe == "" and s.armed, ("a failsafe before the fault (load?)", s)
@@ -114,7 +116,7 @@ def kill_in_flight(run: StackRun, service: str, safe_modes: tuple[str, ...], hov
     def safe() -> bool:
         g = run.obs.truth[-1]
         still = float(np.linalg.norm(g.velocity_ned_mps)) < STILL_MPS
-        return still and (-g.position_ned_m[2] < GROUND_M or run.obs.mode() in safe_modes)
+        return still and (-g.position_ned_m[2] < GROUND_M or run.obs.mode() in safe_modes[1:])
     ground_s = seconds_until(t0, safe, 30.0)
     disarmed_s = seconds_until(t0, lambda: not run.obs.last_status().armed, 20.0)
     ne = max(max(abs(g.position_ned_m[0]), abs(g.position_ned_m[1])) for g in run.obs.truth[n0:])
