@@ -16,7 +16,6 @@ from services.camera.calibration import (
     save_calibration,
 )
 
-
 #: acceptance of a calibration: image coverage [0..1], held-out rms [px], corner shift [share of width]
 MIN_COVERAGE, MAX_HELD_OUT_RMS_PX, MAX_CORNER_SHIFT = 0.5, 1.0, 0.1
 
@@ -65,7 +64,8 @@ def calibrate_main(argv: list[str]) -> int:
         print("not written (give --accept to write it anyway)", file=sys.stderr)
         return 1
     save_calibration(info, args.out, report.rms_px)
-    print(f"{report.used}/{len(images)} images used, rms {report.rms_px:.3f} px, held-out {report.held_out_rms_px:.3f} px, "
+    print(f"{report.used}/{len(images)} images used, rms {report.rms_px:.3f} px, "
+          f"held-out {report.held_out_rms_px:.3f} px, "
           f"coverage {report.coverage:.0%}; k={info.k}; d={info.d}; wrote {args.out}")
     return 0
 

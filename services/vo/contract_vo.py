@@ -30,7 +30,8 @@ emptiest cells first, each cell's quota raised so that the cells that fit can re
 map) stops between cells. A restart re-detects within the budget too (at least one cell);
 only the very first map is detected whole. Stage costs are fitted online per mode
 (StageCost: fixed and per-unit parts). While the velocity is unknown (first frames, after
-a restart) KLT runs with at least acquire_pyramid_levels levels and acquire_window_px. The estimate reports the compute time used, deadline_met and the mode.
+a restart) KLT runs with at least acquire_pyramid_levels levels and acquire_window_px.
+The estimate reports the compute time used, deadline_met and the mode.
 Time is passed in (stamp_ns); compute time comes from the ComputeClock the VO is given
 (services/vo/deadline.py: the wall clock, or a cost model for deterministic runs).
 """

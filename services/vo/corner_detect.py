@@ -13,7 +13,6 @@ from collections.abc import Callable
 import cv2
 import numpy as np
 
-
 _BLOCK = 5  # structure tensor window [px]
 
 

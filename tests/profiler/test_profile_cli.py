@@ -32,7 +32,8 @@ def test_profile_cli_on_a_sim_data_set_writes_a_loadable_profile_and_plots(tmp_p
     profile = load_profile(out)
     assert [m.knobs.n_corners for m in sorted(profile.modes, key=lambda m: m.knobs.n_corners)] == [20, 80, 200]
     assert profile.measurement.power_source == "cpu_time_x_watts"
-    assert "synth: synth-100.mcap" in profile.measurement.dataset and "sitl: sitl-100.mcap" in profile.measurement.dataset
+    dataset = profile.measurement.dataset
+    assert "synth: synth-100.mcap" in dataset and "sitl: sitl-100.mcap" in dataset
     assert all(0 < m.delta_s < profile.frame_period_s and m.epsilon_m > 0 and m.energy_per_frame_j > 0
                for m in profile.modes)
     assert "cost model" in profile.assumptions

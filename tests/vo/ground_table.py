@@ -30,7 +30,8 @@ def _cameras() -> dict[str, GroundCamera]:
 
     cams = {"sim mat": GroundCamera(CameraRenderConfig(blur_sigma_px=0.6))}
     for name in ("grass", "gravel", "brick"):
-        cams[name] = camera_with_ground(GroundCamera(CameraRenderConfig(blur_sigma_px=0.6)), getattr(skimage.data, name)())
+        ground = getattr(skimage.data, name)()
+        cams[name] = camera_with_ground(GroundCamera(CameraRenderConfig(blur_sigma_px=0.6)), ground)
     return cams
 
 
@@ -39,13 +40,14 @@ def main() -> int:
     modes = modes_from_profile(profile)
     eps = {m.id: m.epsilon_m for m in profile.modes}
     cams = _cameras()
-    print("| mode (#C) | delta ms | profile eps cm | " + " | ".join(f"{g} {v}" for g in cams for v in SPEEDS_MPS) + " |")
+    columns = " | ".join(f"{g} {v}" for g in cams for v in SPEEDS_MPS)
+    print("| mode (#C) | delta ms | profile eps cm | " + columns + " |")
     print("|" + "---|" * (3 + len(cams) * len(SPEEDS_MPS)))
     flights = {(g, v): line_flight(cam, (0.6, 0.6, -1.0), (v / 2 ** 0.5, v / 2 ** 0.5, 0.0), N_FRAMES, seed=1)
                for g, cam in cams.items() for v in SPEEDS_MPS}
     for mode_id, mode in modes.items():
         cells = []
-        for key, flight in flights.items():
+        for flight in flights.values():
             r = run_vo_on_flight(flight, {mode_id: mode}, mode_id, None, cost_model=CostModel())
             p90 = float(np.percentile(np.abs(r.pos_err).max(axis=1), 90))
             lost = np.mean(r.quality == QUALITY_LOST)
