@@ -63,9 +63,9 @@ test-containers: $(STAMP)
 # test-autopilot: the tests against real PX4 / ArduPilot SITL firmware (tests/autopilot), built
 # outside the repository by deploy/sitl/build-px4.sh and build-ardupilot.sh (deploy/sitl/README.md;
 # CF_PX4_SITL / CF_ARDUPILOT_SITL point elsewhere). `make test` runs them too, or skips them
-# with the reason when a binary is absent.
+# with the reason when a binary is absent; the known-open ones (xfail, run=False) only here.
 test-autopilot: $(STAMP)
-	$(BIN)/python -m pytest -q -m autopilot tests/autopilot
+	$(BIN)/python -m pytest -q -m autopilot --runxfail tests/autopilot
 
 bench: $(STAMP)
 	$(BIN)/python -m tests.bench.run --out BENCHMARKS.md
