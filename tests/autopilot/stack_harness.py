@@ -118,7 +118,7 @@ def kill_in_flight(run: StackRun, service: str, safe_modes: tuple[str, ...], hov
         still = float(np.linalg.norm(g.velocity_ned_mps)) < STILL_MPS
         return still and (-g.position_ned_m[2] < GROUND_M or run.obs.mode() in safe_modes[1:])
     ground_s = seconds_until(t0, safe, 30.0)
-    disarmed_s = seconds_until(t0, lambda: not run.obs.last_status().armed, 20.0)
+    disarmed_s = seconds_until(t0, lambda: (st := run.obs.last_status()) is not None and not st.armed, 20.0)
     ne = max(max(abs(g.position_ned_m[0]), abs(g.position_ned_m[1])) for g in run.obs.truth[n0:])
     return SafeState(failsafe_s, mode_s, ground_s, disarmed_s, ne, f"{run.obs.mode()} at {run.obs.altitude_m():.2f} m")
 

@@ -32,7 +32,7 @@ def test_a_service_killed_in_flight_px4_lands_and_disarms(tmp_path: Path, px4_si
             print(f"\nPX4, {service} SIGKILL at 1 m: {f}; fcu/status gap to a restarted bridge {gap}")
         if service == "bridge" and f.ground_s is None:   # the restarted bridge flies the MPC on
             s = run.obs.last_status()
-            assert back and s.offboard and s.armed and s.failsafe == "", s
+            assert back and s is not None and s.offboard and s.armed and s.failsafe == "", s
             assert abs(run.obs.altitude_m() - 1.0) < 0.2 and f.max_ne_m < 0.5, f
             return
         if service == "mpc":   # the bridge's chain; a killed bridge: PX4's own offboard loss (COM_OF_LOSS_T)

@@ -23,11 +23,14 @@ def test_guid_options_mismatch_on_arducopter_refuses_offboard_and_arm(tmp_path: 
 
     with stack_run("sitl-ardupilot-fcu.toml", tmp_path, free_ardupilot_instance(), ardupilot_sitl_bin, edit) as run:
         run.wait_ready()
-        assert run.obs.wait_until(lambda: "GUID_OPTIONS" in (run.obs.last_status().message or ""), 30.0), \
-            run.obs.last_status()
+        def guid_options_reported() -> bool:
+            st = run.obs.last_status()
+            return st is not None and "GUID_OPTIONS" in (st.message or "")
+        assert run.obs.wait_until(guid_options_reported, 30.0), run.obs.last_status()
         replies = [run.command("offboard"), run.command("arm")]
         time.sleep(3.0)
         s = run.obs.last_status()
+        assert s is not None, "no fcu/status"
         with capsys.disabled():
             print(f"\nArduCopter GUID_OPTIONS 0 vs thrust semantics: fcu/status {s.message!r}; replies "
                   f"{[(r.ok, r.message) for r in replies if r is not None]}; health flags {run.health['bridge'].flags}")

@@ -25,8 +25,10 @@ from pathlib import Path
 import numpy as np
 
 from schemas.frames import to_euler
+from schemas.messages import AttitudeSetpoint
 from tests.bench.machine import describe
 from tests.faults.flight import fault_stack
+from tests.faults.relay import Sent
 
 FLY_S = 15.0
 LET_TOL_S = 1e-3
@@ -42,7 +44,7 @@ def pin(pid: int, cpus: set[int]) -> None:
             pass
 
 
-def fly_once(loaded: bool, pinned: bool = False) -> tuple[list, list]:
+def fly_once(loaded: bool, pinned: bool = False) -> tuple[list[tuple[float, AttitudeSetpoint]], list[Sent]]:
     """(setpoints [(bus arrival s, AttitudeSetpoint)], relay arrivals [Sent]) of one flight.
     pinned: the burners on CPU 0, every service of the stack and this process on CPU 1."""
     burner_cpus = {0} if pinned else set(range(os.cpu_count() or 1))
@@ -64,11 +66,12 @@ def fly_once(loaded: bool, pinned: bool = False) -> tuple[list, list]:
             b.kill()
 
 
-def match(sps: list, sent: list) -> list[tuple[object, float, float]]:
+def match(sps: list[tuple[float, AttitudeSetpoint]], sent: list[Sent]) -> list[tuple[AttitudeSetpoint, float, float]]:
     """[(setpoint, bus arrival s, wire arrival s)]: the first SET_ATTITUDE_TARGET at or after
     the setpoint's bus arrival with its roll and pitch."""
-    out, j = [], 0
-    att = [to_euler(np.asarray(s.q)) for s in sent]
+    out: list[tuple[AttitudeSetpoint, float, float]] = []
+    j = 0
+    att = [to_euler(s.q) for s in sent]
     for t_bus, sp in sps:
         k = j
         while k < len(sent) and (sent[k].t_s < t_bus - 1e-3 or
@@ -83,7 +86,7 @@ def match(sps: list, sent: list) -> list[tuple[object, float, float]]:
     return out
 
 
-def rows(label: str, sps: list, sent: list) -> list[str]:
+def rows(label: str, sps: list[tuple[float, AttitudeSetpoint]], sent: list[Sent]) -> list[str]:
     pairs = match(sps, sent)
     out = []
     for mode in sorted({sp.mode_id for _, sp in sps}):

@@ -30,9 +30,9 @@ def test_velocity_is_the_finite_difference_through_the_first_order_low_pass():
     est = MocapEstimator(cfg)
     est.update((0.0, 0.0, 0.0), 0)
     e1 = est.update((0.01, 0.0, 0.0), 10 * MS)            # the first difference is taken as it is
-    assert e1.has_velocity and e1.velocity_ned_mps == pytest.approx((1.0, 0.0, 0.0))
+    assert e1 is not None and e1.has_velocity and e1.velocity_ned_mps == pytest.approx((1.0, 0.0, 0.0))
     e2 = est.update((0.03, 0.0, 0.0), 20 * MS)            # raw 2 m/s, k = 0.01 / (0.03 + 0.01)
-    assert e2.velocity_ned_mps[0] == pytest.approx(1.0 + 0.25 * (2.0 - 1.0))
+    assert e2 is not None and e2.velocity_ned_mps[0] == pytest.approx(1.0 + 0.25 * (2.0 - 1.0))
 
 
 def test_a_gap_restarts_the_velocity_and_non_finite_or_repeated_poses_are_no_estimate():

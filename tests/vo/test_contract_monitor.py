@@ -56,9 +56,9 @@ def _monitored(flight, mode_id: int, clock_model: CostModel) -> list[tuple[int, 
                                  range_m=f.range_m))
         for v in monitor.tick(f.stamp_ns):
             out.append((k, v))
-        v = monitor.on_estimate(est, 0.0, previous)
-        if v is not None:
-            out.append((k, v))
+        hit = monitor.on_estimate(est, 0.0, previous)
+        if hit is not None:
+            out.append((k, hit))
         previous = _reference(f, f.stamp_ns)
     return out
 
@@ -94,7 +94,8 @@ def test_the_mode_gate_of_the_mpc_node_switches_away_on_the_next_frame_and_back_
         ls.tap(Contract, contracts.append)
         ls.tap(ControllerStatus, statuses.append)
         est, viol = ls.bus.publisher(StateEstimate), ls.bus.publisher(ContractViolation)
-        assert ls.command("mpc", "start").ok
+        reply = ls.command("mpc", "start")
+        assert reply is not None and reply.ok, reply
         t0, mode = ls.now_ns() + PERIOD_NS, 0
         for k in range(30):
             t = t0 + k * PERIOD_NS
