@@ -16,6 +16,10 @@ STACK_FOR_ESTIMATOR = {"injected": "deploy/stacks/lockstep-injected.toml",
                        "vo": "deploy/stacks/lockstep-vo.toml"}
 
 
+#: the controllers an experiment flies (services/mpc)
+ControllerKind = Literal["rampc", "sampc", "error_aware", "latency_aware", "fixed_rmpc", "classical"]
+
+
 class Setting(msgspec.Struct, forbid_unknown_fields=True, kw_only=True, frozen=True):
     """One controller setting of the grid.
 
@@ -23,7 +27,7 @@ class Setting(msgspec.Struct, forbid_unknown_fields=True, kw_only=True, frozen=T
     alpha: weight of estimator power in the cost [1/W]. fixed_mode: for the baselines.
     """
 
-    controller: Literal["rampc", "sampc", "error_aware", "latency_aware", "fixed_rmpc", "classical"]
+    controller: ControllerKind
     alpha: NonNeg = 0.0
     fixed_mode: int = 3
 
@@ -63,7 +67,7 @@ class FlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 
 
 #: the controllers that choose the mode (the rest fly one fixed mode)
-SELECTION_RULES = ("rampc", "sampc", "error_aware", "latency_aware")
+SELECTION_RULES: tuple[ControllerKind, ...] = ("rampc", "sampc", "error_aware", "latency_aware")
 
 
 def default_grid(alphas: tuple[float, ...] = (0.0, 0.001, 0.01, 0.1, 1.0),

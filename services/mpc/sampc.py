@@ -116,7 +116,8 @@ def gamma_sequence(am: AxisModel, k: np.ndarray, w_same: GeneratorSet,
     return out
 
 
-def axis_primitives(config: MpcConfig, am: AxisModel, mk: Mode, m: Mode, axis: int, period_s: float):
+def axis_primitives(config: MpcConfig, am: AxisModel, mk: Mode, m: Mode, axis: int, period_s: float
+                    ) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[Combo], list[Combo]]:
     """primitives() of one axis and mode pair, from the config's error model."""
     return primitives(config.errors.kind, am, process_noise(config, period_s), error_set(mk, axis),
                       error_set(m, axis), increment_set(config, mk, m, axis), increment_set(config, m, m, axis),
