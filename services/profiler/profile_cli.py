@@ -65,6 +65,10 @@ def _record(args: argparse.Namespace, n: int, kind: str, record: Callable[[Path,
 
 
 def main(argv: list[str]) -> int:
+    if argv and argv[0] == "import":
+        from services.profiler.import_cli import main as import_main
+
+        return import_main(argv[1:])
     args = _parser().parse_args(argv)
     config = load_toml_struct(args.config, ProfilerConfig) if args.config else ProfilerConfig()
     if args.watts_per_core is not None:
