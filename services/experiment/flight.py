@@ -116,7 +116,7 @@ class Flight:
         stack.run_for(self.cfg.takeoff_s + self.cfg.settle_s)
         self._command(stack, "mpc", "start")
         n = self.n_scored
-        delta_max_s = max(m.delta_s for m in self.profile.modes)
+        delta_max_s = max(m.delta_s for m in self.profile.modes) + self.mpc_cfg.downstream_latency_s  # tau = delta + L
         rec = self.recorder
         stack.run_for((n + 1) * period_s + delta_max_s + period_s,
                       stop=lambda: rec.reference_frames >= n or bool(rec.failsafe()))

@@ -7,8 +7,12 @@ before t_k, propagates with the stored IMU to t_k (model.py's pre-integration: e
 for the zero-order-hold IMU), updates, and re-fuses every later measurement in order.
 The result depends only on the set of measurements, not on their arrival order (a
 duplicate, same stamp and sensor, is dropped). A measurement stamped after the newest
-IMU sample waits until IMU covers its stamp. The current state is the newest posterior
-propagated with the IMU to "now" (holding the last sample).
+IMU sample does not wait for the next one (DESIGN.md §1: the downstream latency budget
+holds compute and bus only): it is fused at once on the newest sample held to its stamp
+(the zero-order hold of imu_history.py), and fused again, exactly, when IMU covers its
+stamp; only the first fusion is returned (a frame estimate is published once). The
+current state is the newest posterior propagated with the IMU to "now" (holding the last
+sample).
 """
 from __future__ import annotations
 
@@ -43,7 +47,8 @@ class DelayedFilter:
         self.ukf = BatchedUKF(DIM_X, cfg.ukf.alpha, cfg.ukf.beta, cfg.ukf.kappa)
         self.imu = ImuHistory()
         self.meas: list[Measurement] = []
-        self.n_done = 0  # meas[:n_done] fused (posterior known); the rest wait for IMU
+        self.n_done = 0  # meas[:n_done] fused (posterior known); the rest wait for any IMU
+        self.n_held = 0  # meas[n_held:n_done] fused on the held last IMU sample (beyond the IMU)
         self.base: State | None = None  # state just before meas[0]; None = not initialised
         self.counts: Counter[str] = Counter()
         self.consecutive_vo_rejects = 0
@@ -52,8 +57,11 @@ class DelayedFilter:
     # --- inputs -------------------------------------------------------------------------
     def add_imu(self, t_ns: int, rf: np.ndarray, rot: np.ndarray) -> list[Measurement]:
         """A new IMU sample (R f and R at t_ns, newer than the last: caller checks);
-        returns the measurements fused for the first time because IMU now covers them."""
+        returns the measurements fused for the first time (those that came before any IMU);
+        a measurement fused on the held sample whose stamp this one covers is fused again."""
         self.imu.append(t_ns, rf, rot)
+        if self.n_held < self.n_done and self.meas[self.n_held].t_ns <= t_ns:
+            self.n_done = self.n_held  # IMU now covers a measurement fused on a held sample: redo it
         fresh = self._advance()
         self._prune(t_ns - self._history_ns)
         return fresh
@@ -76,7 +84,7 @@ class DelayedFilter:
         self.meas.insert(j, m)
         if j < self.n_done:
             self.counts["rolled_back"] += 1
-            self.n_done = j
+            self.n_done, self.n_held = j, min(self.n_held, j)
         return self._advance()
 
     def reset(self, from_ns: int | None = None) -> None:
@@ -86,7 +94,7 @@ class DelayedFilter:
         self.consecutive_vo_rejects = 0
         self.meas = [] if from_ns is None else [m for m in self.meas if m.t_ns >= from_ns]
         self.base = None
-        self.n_done = 0
+        self.n_done = self.n_held = 0
 
     # --- outputs ------------------------------------------------------------------------
     @property
@@ -123,10 +131,10 @@ class DelayedFilter:
             self.ukf.predict_batch(lambda sig: propagate_sigmas(sig, pre), q)
 
     def _advance(self) -> list[Measurement]:
-        """Fuse meas[n_done:] whose stamps IMU covers; first-time fusions returned."""
+        """Fuse meas[n_done:] (on the held last IMU sample beyond the IMU); first-time fusions returned."""
         horizon = self.imu.last_ns
         fresh: list[Measurement] = []
-        while self.n_done < len(self.meas) and horizon is not None and self.meas[self.n_done].t_ns <= horizon:
+        while self.n_done < len(self.meas) and horizon is not None:
             i = self.n_done
             m = self.meas[i]
             first = not m.seen
@@ -138,6 +146,8 @@ class DelayedFilter:
                 continue
             m.seen = True
             self.n_done += 1
+            if m.t_ns <= horizon:
+                self.n_held = self.n_done
             if first:
                 fresh.append(m)
                 if self._count_first(m):
@@ -166,8 +176,8 @@ class DelayedFilter:
         m.initialiser = False
         m.fused = self.ukf.update_batch(m.z, m.r, m.obs.batch, m.gate)
         m.nis_pos = self.ukf.nis(slice(0, 3) if m.kind == "vo" else None)
-        if not m.fused and not m.seen and m.kind == "range":
-            self.counts["gate_reject_range"] += 1
+        if not m.seen and m.kind == "range":
+            self.counts["fused_range" if m.fused else "gate_reject_range"] += 1
         x, p = self.ukf.x, self.ukf.P
         if not math.isfinite(float(x.sum() + p.sum())):
             raise np.linalg.LinAlgError("non-finite state")
@@ -204,5 +214,6 @@ class DelayedFilter:
             self.base = self._state_before(k)
             del self.meas[:k]
             self.n_done -= k
+            self.n_held = max(self.n_held - k, 0)
         t_keep = before_ns if self.base is None else min(before_ns, self.base[0])
         self.imu.prune_before(t_keep)

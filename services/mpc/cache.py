@@ -19,10 +19,11 @@ FORMAT_VERSION = 4
 
 def design_key(profile: ContractProfile, config: MpcConfig, kind: str) -> str:
     """Hex digest over everything the sets depend on (Q and R too: gain ties and the
-    classical LQR gain use them; not alpha)."""
+    classical LQR gain use them; the latency budget L: every model's delay; not alpha)."""
     c = config.cost
     relevant = (config.horizon_steps, config.gravity_mps2, config.volume, config.inputs,
                 config.errors, config.gains, (c.q_pos, c.q_vel, c.r_input), config.terminal,
+                config.downstream_latency_s,
                 config.sampc if kind == "stochastic" else None)
     blob = msgspec.json.encode([FORMAT_VERSION, kind, profile, relevant])
     return hashlib.sha256(blob).hexdigest()[:24]

@@ -47,7 +47,7 @@ def _interval(lo: np.ndarray, hi: np.ndarray, axis: int, coord: int) -> str:
 
 def format_design(design: Design) -> str:
     lines = [f"{design.kind} sets, horizon N = {design.horizon}, T = {design.period_s} s",
-             "| mode | delta (s) | volume Z_N (m^3) | north (m) | east (m) | altitude (m) "
+             "| mode | delta + L (s) | volume Z_N (m^3) | north (m) | east (m) | altitude (m) "
              "| speed n/e/d (m/s) | tilt (rad) | thrust (m/s^2) | Z_f rows |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for j, md in enumerate(design.modes):

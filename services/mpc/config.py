@@ -114,6 +114,11 @@ class MpcConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     cache_dir: where the offline sets are cached ("" disables the cache).
     hover_thrust_frac: not used by the MPC; the bridge maps thrust_accel with it.
     error_aware_weight: scale of the expected error cost added per mode (error_aware).
+    downstream_latency_s: the latency budget L [s] from the estimate's release (t_s + delta)
+    to the setpoint in force at the autopilot: fusion, MPC, two bus hops, the bridge's LET
+    scheduler (measured by tests/bench/bench_e2e.py). Every mode's plant delay is delta_i + L:
+    apply_at = t_s + delta_i + L and the prediction model is discretised at delta_i + L
+    (services/mpc/latency.py, DESIGN.md §1); delta_i + L must stay below the frame period.
     terminal: the robust designs' terminal constraint: "invariant" = Z_f of eq. (16)-(17) (the
     maximal RPI set around the hover point; Theorem V.1's recursive feasibility), "none" = only
     (x_{N+1}, u_N) in the pair's Z_N box (no invariance, no guarantee: the comparison of issue 13).
@@ -129,6 +134,7 @@ class MpcConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     cache_dir: str = "~/.cache/contractflight/mpc"
     error_aware_weight: NonNeg = 1.0
     terminal: Literal["invariant", "none"] = "invariant"
+    downstream_latency_s: Annotated[float, Meta(ge=0.0, lt=0.05)] = 0.005
     volume: FlightVolume = msgspec.field(default_factory=FlightVolume)
     inputs: InputLimits = msgspec.field(default_factory=InputLimits)
     errors: ErrorModel = msgspec.field(default_factory=ErrorModel)

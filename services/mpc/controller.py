@@ -2,12 +2,13 @@
 
     ctl = ContractController(config, profile)          # sets from the cache
     out = ctl.step(x_hat, t_s_ns, frame_seq, mode_k, u_prev)
-    out.setpoint   # AttitudeSetpoint (apply_at_ns = t_s,k + delta_k) or None (NaN estimate)
+    out.setpoint   # AttitudeSetpoint (apply_at_ns = t_s,k + delta_k + L) or None (NaN estimate)
     out.contract   # Contract for frame k+1 (from_frame_seq = frame_seq + 1)
     out.status     # ControllerStatus (per-mode costs, feasibility, solve times, fallback)
 
 x_hat: [p_n, p_e, p_d, v_n, v_e, v_d] at t_s,k; mode_k: the mode id frame k was processed
-under; u_prev: the input applied during frame k until t_s,k + delta_k.
+under; u_prev: the input applied during frame k until t_s,k + delta_k + L (L: the
+downstream latency budget, services/mpc/latency.py).
 """
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ from services.mpc.cache import cached_design
 from services.mpc.config import MpcConfig
 from services.mpc.error_aware import error_costs
 from services.mpc.fallback import Plan, clamp_input, estimate_is_valid, feedback_input, input_bounds, shifted_input
+from services.mpc.latency import apply_at_ns
 from services.mpc.modesets import Design, Kind, build_design
 from services.mpc.rampc import ModeSelector
 from services.mpc.reference import MinJerkTrajectory, load_trajectory, reference_positions
@@ -84,7 +86,6 @@ class ContractController:
         self._bounds = input_bounds(config)
         self._index = {m.mode_id: i for i, m in enumerate(self.design.modes)}
         self._by_id = {m.id: m for m in profile.modes}
-        self._delta_ns = {m.id: int(round(m.delta_s * 1e9)) for m in profile.modes}
 
     def reference(self, t_s_ns: int) -> np.ndarray:
         if self.start_ns is None:
@@ -142,9 +143,10 @@ class ContractController:
 
     def _output(self, u, t_s_ns, frame_seq, mode_k, next_mode, sel, fallback, flags
                 ) -> StepOutput:
-        delta_ns = self._delta_ns[mode_k]
+        m = self._by_id.get(mode_k) or self.profile.mode(mode_k)
+        at_ns = apply_at_ns(t_s_ns, m.delta_s, self.config.downstream_latency_s)
         sp = AttitudeSetpoint(stamp_ns=t_s_ns, roll_rad=float(u[0]), pitch_rad=float(u[1]),
-                              thrust_accel_mps2=float(u[2]), apply_at_ns=t_s_ns + delta_ns,
+                              thrust_accel_mps2=float(u[2]), apply_at_ns=at_ns,
                               frame_seq=frame_seq, mode_id=mode_k)
         res = sel.results
         status = ControllerStatus(

@@ -6,6 +6,8 @@ Z_j(eps_i, eps_j) for j = 0..N over (p, v, u) per axis and the terminal polytope
 Z_f(eps_i, eps_j). ``kind`` selects what the margins account for:
 "robust" (eq. 13, RAMPC / fixed-mode RMPC / error-aware), "stochastic" (eq. 32-33,
 SAMPC), "classical" (zero delay, no W, no E: the separation-of-concerns baseline).
+Every other kind's model of mode i has the delay delta_i + L (the downstream latency
+budget, services/mpc/latency.py).
 """
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ from services.mpc.config import MpcConfig
 from services.mpc.discretisation import DelayModel, discretise
 from services.mpc.gains import choose_gain, closed_loop, lqr_gain, stage_weights
 from services.mpc.invariant import EmptySetError, robust_invariant, terminal_set
+from services.mpc.latency import actuation_delay_s
 from services.mpc.model import AXIS_INPUT, continuous_model
 from services.mpc.polytope import GeneratorSet, HPolytope
 from services.mpc.sets import AXES, AxisModel, axis_model, error_box, w_hat, z_box
@@ -31,7 +34,8 @@ MarginFn = Callable[[AxisModel, np.ndarray, Mode, Mode, int], np.ndarray]
 
 @dataclass
 class ModeDesign:
-    """One mode: delay model, per-axis models and gains K (3 axes x 3), invariant sets."""
+    """One mode: delay model, per-axis models and gains K (3 axes x 3), invariant sets.
+    delta_s: the model's delay, delta_i + L (services/mpc/latency.py; 0 for "classical")."""
 
     mode_id: int
     delta_s: float
@@ -87,7 +91,10 @@ def robust_margins(config: MpcConfig, kind: Kind, period_s: float, horizon: int)
 def _mode_design(config: MpcConfig, kind: Kind, mode: Mode, period_s: float,
                  others: Sequence[Mode] = ()) -> ModeDesign:
     a_c, b_c = continuous_model(config.gravity_mps2)
-    delta = 0.0 if kind == "classical" else mode.delta_s
+    delta = 0.0 if kind == "classical" else actuation_delay_s(mode.delta_s, config.downstream_latency_s)
+    if delta >= period_s:
+        raise ValueError(f"mode {mode.id}: delta + downstream_latency_s = {mode.delta_s} + "
+                         f"{config.downstream_latency_s} s is not below the frame period {period_s} s")
     model = discretise(a_c, b_c, period_s, delta)
     axes, gains = [], []
     for axis in range(3):

@@ -3,7 +3,8 @@ phase the operator commands chose (phases.py): nothing on the ground (idle), the
 MPC on a take-off reference after ``takeoff`` (a climb from where the vehicle is to the
 reference's start), the contract MPC on the reference after ``start`` (reference clock
 t0 = the first frame stamped at or after the command). Each flown frame gives an AttitudeSetpoint
-(apply_at_ns = t_s,k + delta_k), the Contract for frame k+1 and a ControllerStatus.
+(apply_at_ns = t_s,k + delta_k + L, L the
+downstream latency budget of the config), the Contract for frame k+1 and a ControllerStatus.
 The previous input u_{k-1} is the last one this node sent."""
 from __future__ import annotations
 
@@ -84,7 +85,8 @@ class MpcNode(Node):
             ref = self.phases.takeoff_reference(msg.stamp_ns, self.core.design.horizon, self.profile.frame_period_s)
             if ref is None or not np.all(np.isfinite(x_hat)):
                 u = self.phases.no_estimate_u()
-                self._send(no_estimate_setpoint(self.profile, u, msg.stamp_ns, msg.frame_seq, mode_k), u)
+                self._send(no_estimate_setpoint(self.profile, u, msg.stamp_ns, msg.frame_seq, mode_k,
+                                                self.config.downstream_latency_s), u)
                 return
         else:
             self.core.start_ns = self.phases.start_ns
@@ -125,7 +127,7 @@ class MpcNode(Node):
     def gap_tick(self, now_ns: int) -> None:
         """Every frame period of a take-off: when no estimate came for GAP_FRAMES frame periods
         (none yet, or the estimator lost track), the no-estimate input (level; a blind climb
-        before the first fix, hover thrust after a loss), applied one delta later like every
+        before the first fix, hover thrust after a loss), applied one delta + L later like every
         setpoint. (Not one period: a contract switch moves the estimates' arrival phase.)"""
         last = self._last_estimate_ns
         gap_ns = GAP_FRAMES * int(round(self.profile.frame_period_s * 1e9))
@@ -135,7 +137,8 @@ class MpcNode(Node):
         # claiming the estimator's frames: its estimates, when they resume, are flown as they come
         self._gap_seq = max(self.last_frame, self._gap_seq) + 1
         u = self.phases.no_estimate_u()
-        self._send(no_estimate_setpoint(self.profile, u, now_ns, self._gap_seq, self.mode_k), u)
+        self._send(no_estimate_setpoint(self.profile, u, now_ns, self._gap_seq, self.mode_k,
+                                        self.config.downstream_latency_s), u)
 
 
 def main(argv: list[str]) -> int:

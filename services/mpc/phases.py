@@ -21,6 +21,7 @@ import numpy as np
 
 from schemas.messages import AttitudeSetpoint
 from schemas.profile import ContractProfile
+from services.mpc.latency import apply_at_ns
 from services.mpc.reference import MinJerkTrajectory
 
 IDLE, TAKEOFF, REFERENCE = "idle", "takeoff", "reference"
@@ -85,10 +86,10 @@ class FlightPhases:
 
 
 def no_estimate_setpoint(profile: ContractProfile, u: np.ndarray, stamp_ns: int, frame_seq: int,
-                         mode_id: int) -> AttitudeSetpoint:
-    """The setpoint of a take-off frame without an estimate, applied at t + delta_k (LET,
-    as the MPC's own setpoints)."""
-    delta_ns = int(round(profile.mode(mode_id).delta_s * 1e9))
+                         mode_id: int, downstream_latency_s: float) -> AttitudeSetpoint:
+    """The setpoint of a take-off frame without an estimate, applied at t + delta_k + L (LET,
+    as the MPC's own setpoints; L: the downstream latency budget [s])."""
+    apply_at = apply_at_ns(stamp_ns, profile.mode(mode_id).delta_s, downstream_latency_s)
     return AttitudeSetpoint(stamp_ns=stamp_ns, roll_rad=float(u[0]), pitch_rad=float(u[1]),
-                            thrust_accel_mps2=float(u[2]), apply_at_ns=stamp_ns + delta_ns, frame_seq=frame_seq,
+                            thrust_accel_mps2=float(u[2]), apply_at_ns=apply_at, frame_seq=frame_seq,
                             mode_id=mode_id)

@@ -6,11 +6,10 @@ a mode that breaks its contract is published on vo/violation (ContractViolation)
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from typing import Literal
 
 import msgspec
 import numpy as np
-from msgspec import Meta
 
 from schemas.image import frame_to_image
 from schemas.messages import (
@@ -38,10 +37,6 @@ class VoNodeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     profile: contract profile TOML (modes: knobs, delta, sigma). initial_mode: first mode.
     frame_topic / info_topic: where frames and their CameraInfo come from.
     seed: RNG seed of the injected errors. initial_position_ned_m: VO start [m].
-    downstream_budget_s: time kept after an injected estimate's release for fusion, the
-    MPC and the bus, so that the setpoint reaches the actuator by apply_at = t_s,k + delta_k
-    (the contract's delta spans frame -> actuation, DESIGN.md §1): release at
-    stamp + delta - budget [s].
     compute_clock: the VO's compute time: "wall" (measured) or "model" (vo.cost_model:
     deterministic, for a lockstep run that must repeat bit for bit).
     monitor: the online contract monitor (services/vo/contract_monitor.py)."""
@@ -53,7 +48,6 @@ class VoNodeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     info_topic: str = "camera/info"
     seed: int = 0
     initial_position_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    downstream_budget_s: Annotated[float, Meta(ge=0.0, lt=0.02)] = 0.006
     compute_clock: Literal["wall", "model"] = "wall"
     vo: VoConfig = msgspec.field(default_factory=VoConfig)
     injected: InjectedConfig = msgspec.field(default_factory=InjectedConfig)
@@ -70,7 +64,6 @@ class VoNode(Node):
         c = self.config
         self.profile = load_profile(c.profile)
         self.pub = self.publisher(VoEstimate)
-        self._budget_ns = int(round(c.downstream_budget_s * 1e9))
         self.subscribe(Contract, self.on_contract)
         self.vo: ContractVo | None = None
         self.injected: InjectedEstimator | None = None
@@ -146,11 +139,11 @@ class VoNode(Node):
         assert self.injected is not None  # subscribed only for the injected estimator
         est = self.injected.on_truth(truth)
         if est is not None:  # its own release time: the queue head may be older (delta > T)
-            self.at(est.stamp_ns + int(round(est.deadline_s * 1e9)) - self._budget_ns, self.release)
+            self.at(est.stamp_ns + int(round(est.deadline_s * 1e9)), self.release)
 
     def release(self, now_ns: int) -> None:
         assert self.injected is not None
-        for est in self.injected.due(now_ns + self._budget_ns):
+        for est in self.injected.due(now_ns):
             self.pub.put(est)
 
 

@@ -75,10 +75,22 @@ def test_estimate_older_than_the_history_is_dropped_and_counted(stream):
     assert after.position_ned_m == before.position_ned_m
 
 
-def test_estimate_ahead_of_the_imu_waits_for_it(stream):
+def test_estimate_ahead_of_the_imu_is_published_at_once_then_fused_again_exactly(stream):
+    """No wait for the IMU sample after t_s (DESIGN.md §1): the frame estimate comes out of
+    on_vo itself, propagated on the held newest sample; once IMU covers t_s the filter holds
+    exactly the state of one that got the estimate after the IMU, and publishes it only once."""
     imu, vo = stream
-    core = FusionCore(FusionConfig(), PROFILE)
-    replay(core, imu[:100], delayed(vo[:8], 0))
-    assert core.on_vo(vo[9]) == []  # stamped after the newest IMU sample: pending
-    frames = replay(core, imu[100:200], [])
-    assert [f.frame_seq for f in frames if f.frame_seq == vo[9].frame_seq] == [vo[9].frame_seq]
+    k = sum(t < vo[9].stamp_ns for t, *_ in imu)  # imu[k - 1] is the last sample before t_s
+    early = FusionCore(FusionConfig(), PROFILE)
+    replay(early, imu[:k], delayed(vo[:9], 0))
+    frames = early.on_vo(vo[9])
+    assert [(f.frame_seq, f.stamp_ns) for f in frames] == [(vo[9].frame_seq, vo[9].stamp_ns)]
+    assert vo[9].frame_seq not in {f.frame_seq for f in replay(early, imu[k:k + 100], [])}
+    ref = FusionCore(FusionConfig(), PROFILE)
+    exact = _frames_by_seq(replay(ref, imu[:k + 100], delayed(vo[:9], 0) + [(imu[k + 50][0], vo[9])]))
+    a, b = early.current(imu[k + 99][0]), ref.current(imu[k + 99][0])
+    assert a is not None and b is not None
+    np.testing.assert_allclose(a.position_ned_m, b.position_ned_m, atol=1e-9)
+    np.testing.assert_allclose(a.covariance, b.covariance, atol=1e-12)
+    # the held sample stands in for at most one IMU period: the published frame is within 1 mm
+    np.testing.assert_allclose(frames[0].position_ned_m, exact[vo[9].frame_seq].position_ned_m, atol=1e-3)

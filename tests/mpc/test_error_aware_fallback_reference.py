@@ -83,7 +83,7 @@ def test_infeasible_qp_falls_back_to_shifted_plan_then_feedback_clamped(robust, 
     ctl = ContractController(config, profile, hourglass(), design=robust)
     ok = ctl.step(np.array([0, 0, -1.0, 0, 0, 0]), 0, 0, 3, np.zeros(3))
     assert ok.setpoint is not None and ok.u is not None and ctl.plan is not None
-    assert ok.status.fallback == "" and ok.setpoint.apply_at_ns == 38_000_000
+    assert ok.status.fallback == "" and ok.setpoint.apply_at_ns == round((0.038 + config.downstream_latency_s) * 1e9)
     far = np.array([2.45, 0, -1.0, 1.9, 0, 0])  # cannot stop before the wall: infeasible
     out = ctl.step(far, 50_000_000, 1, 3, ok.u)
     assert "infeasible" in out.status.flags and out.status.fallback == "shifted" and out.u is not None

@@ -1,6 +1,6 @@
 """`contractflight mpc run` as a real process on a real Zenoh session: before the operator's
 `start` it sends nothing; after it each StateEstimate for frame k (a hover at 1 m) gives an
-AttitudeSetpoint applied at t_s,k + delta_k, a Contract from frame k + 1 and a
+AttitudeSetpoint applied at t_s,k + delta_k + L (the downstream latency budget), a Contract from frame k + 1 and a
 ControllerStatus; a NaN estimate gives no setpoint and a flag; SIGTERM ends it within a
 second. The phase core (services/mpc/phases.py): the reference clock starts at the first
 frame stamped at or after `start`; the take-off reference climbs from where the vehicle is."""
@@ -125,7 +125,7 @@ def node(tmp_path, robust, config):
             bus.close()
 
 
-def test_mpc_node_answers_each_frame_flags_nan_and_exits_on_sigterm(node, profile, tmp_path):
+def test_mpc_node_answers_each_frame_flags_nan_and_exits_on_sigterm(node, profile, config, tmp_path):
     proc, bus, box, watcher = node
     pub = bus.publisher(StateEstimate)
     mode_id = profile.usable_modes()[-1].id
@@ -140,7 +140,9 @@ def test_mpc_node_answers_each_frame_flags_nan_and_exits_on_sigterm(node, profil
     t0_ns = time.monotonic_ns()  # frames stamped after the command fly the reference
     k0 = _wait_until_serving(pub, box, proc, t0_ns, mode_id, first_k=3)
     assert status_flags_ok(box, k0 - 1)
-    delta_ns = {m.id: round(m.delta_s * 1e9) for m in profile.usable_modes()}
+    budget_s = config.downstream_latency_s
+    assert budget_s > 0.0
+    delta_ns = {m.id: round((m.delta_s + budget_s) * 1e9) for m in profile.usable_modes()}
     for k in range(k0, k0 + 10):
         stamp = t0_ns + k * PERIOD_NS
         pub.put(_estimate(k, stamp, mode_id))
@@ -226,8 +228,8 @@ def test_a_takeoff_without_any_estimate_is_a_level_blind_climb(profile):
     ph.on_frame(50_000_000, np.r_[0.0, 0.0, -0.3, 0.0, 0.0, -0.5])
     np.testing.assert_array_equal(ph.no_estimate_u(), [0.0, 0.0, 0.0])  # after a fix, a loss: hover thrust
     mode = profile.usable_modes()[0]
-    sp = no_estimate_setpoint(profile, ph.no_estimate_u(), 1_500_000_000, 30, mode.id)
-    assert sp.apply_at_ns == 1_500_000_000 + round(mode.delta_s * 1e9) and sp.mode_id == mode.id
+    sp = no_estimate_setpoint(profile, ph.no_estimate_u(), 1_500_000_000, 30, mode.id, 0.004)
+    assert sp.apply_at_ns == 1_500_000_000 + round((mode.delta_s + 0.004) * 1e9) and sp.mode_id == mode.id
     assert sp.frame_seq == 30 and sp.thrust_accel_mps2 == 0.0
 
 

@@ -1,6 +1,6 @@
 """The VO node in lockstep (LocalBus + LockstepExecutor on the SteppedClock): the same
 VoNode that runs as a process, asserted exactly on the stack clock. The truth-injected
-estimator releases each estimate at exactly stamp + delta - downstream budget and switches
+estimator releases each estimate at exactly stamp + delta and switches
 mode at a Contract's frame; the contract VO on rendered frames (compute time from its cost
 model) tracks, honours an early Contract, and a second run repeats the first bit for bit."""
 from __future__ import annotations
@@ -17,7 +17,6 @@ from schemas.messages import AttitudeSample, Contract, GroundTruth, RangeSample,
 from schemas.profile import load_profile, save_profile
 from services.runtime.lockstep import LockstepStack
 from services.sim.camera_render import CameraRenderConfig, GroundCamera
-from services.vo.node import VoNodeConfig
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER_PROFILE = ROOT / "deploy/profiles/paper-odroid-svo.toml"
@@ -36,9 +35,8 @@ def _vo_stack(tmp_path: Path, config: dict) -> LockstepStack:
     return LockstepStack.from_file(stack_file, check_encoding=True)
 
 
-def test_injected_estimates_are_released_at_exactly_stamp_plus_delta_minus_the_budget(tmp_path):
+def test_injected_estimates_are_released_at_exactly_stamp_plus_delta(tmp_path):
     profile = load_profile(PAPER_PROFILE)
-    budget_ns = int(round(VoNodeConfig().downstream_budget_s * 1e9))
     stack = _vo_stack(tmp_path, {"estimator": "injected", "profile": str(PAPER_PROFILE),
                                  "initial_mode": 3, "seed": 3})
     got: list[tuple[int, VoEstimate]] = []
@@ -64,7 +62,7 @@ def test_injected_estimates_are_released_at_exactly_stamp_plus_delta_minus_the_b
     assert [e.stamp_ns for e in ests] == [t0 + k * period_ns for k in range(60)]
     for t, e in got:
         m = profile.mode(e.mode_id)
-        assert t == e.stamp_ns + int(round(m.delta_s * 1e9)) - budget_ns
+        assert t == e.stamp_ns + int(round(m.delta_s * 1e9))
         assert e.deadline_s == m.delta_s and e.deadline_met and e.source == "injected"
         assert np.max(np.abs(np.subtract(e.position_ned_m, HOVER_NED_M))) <= m.epsilon_m
         assert np.max(np.abs(e.velocity_ned_mps)) <= m.epsilon_vel_mps

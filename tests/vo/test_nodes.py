@@ -17,7 +17,6 @@ from schemas.image import image_to_frame
 from schemas.messages import AttitudeSample, CameraFrame, Contract, GroundTruth, Health, RangeSample, VoEstimate
 from schemas.profile import load_profile, save_profile
 from services.sim.camera_render import CameraRenderConfig, GroundCamera
-from services.vo.node import VoNodeConfig
 from tests.bus_probe import BusProbe, wait_running
 from tests.procs import spawn, stop
 
@@ -87,10 +86,9 @@ def test_injected_estimator_releases_truth_delta_late_within_epsilon_and_switche
     assert all(e.stamp_ns in set(truth_ns) for e in ests), "frame instants are truth samples"
     seqs = [e.frame_seq for e in ests]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs))), "one estimate per frame, none lost or repeated"
-    # released at stamp + delta - the budget kept for fusion/MPC/bus downstream: never earlier
-    lead_s = VoNodeConfig().downstream_budget_s
-    late_s = np.array([(t - e.stamp_ns) / 1e9 - (profile.mode(e.mode_id).delta_s - lead_s) for t, e in got])
-    assert late_s.min() >= 0.0, "released before stamp + delta - downstream budget"
+    # released at stamp + delta (the contract; the downstream budget is the MPC's): never earlier
+    late_s = np.array([(t - e.stamp_ns) / 1e9 - profile.mode(e.mode_id).delta_s for t, e in got])
+    assert late_s.min() >= 0.0, "released before stamp + delta"
     for e in ests:
         m = profile.mode(e.mode_id)
         assert np.max(np.abs(np.subtract(e.position_ned_m, HOVER_NED_M))) <= m.epsilon_m
@@ -100,7 +98,7 @@ def test_injected_estimator_releases_truth_delta_late_within_epsilon_and_switche
     assert {e.mode_id for e in ests if e.frame_seq < switch["from"]} == {3}
     assert {e.mode_id for e in ests if e.frame_seq >= switch["from"]} == {0}
     err = np.array([np.subtract(e.position_ned_m, HOVER_NED_M) for e in ests if e.mode_id == 3])
-    print(f"injected: {len(ests)} estimates, release after stamp+delta-{lead_s * 1e3:.0f}ms "
+    print(f"injected: {len(ests)} estimates, release after stamp+delta "
           f"p50 {np.median(late_s) * 1e3:.2f} ms "
           f"max {late_s.max() * 1e3:.2f} ms; mode 3 error std {err.std(0)} (profile {profile.mode(3).sigma_m})")
 
