@@ -18,6 +18,18 @@ that bin, and fit the line to the bins of the window by least squares:
 
 Until two bins exist the line is flat (b = 0). A remote time that jumps back by more than
 a second (autopilot reboot) clears both. Stamps are never put after the arrival instant.
+
+The newest one-way samples bound the offset from above, whichever line is used: offset <= d
+for every sample, so a line that lies under the minimum of d (skew taken out) over the
+samples that arrived in the last ``RECENT_S`` by more than the window's minimum latency is
+stale: the offset rose, a step a window-long fit follows only after the window (PX4 SITL in
+lockstep on a loaded machine: its clock stalls and falls behind the wall by 20-250 ms at
+a time, 9 s in 80 s at load 24, and the 10 s fit stamped samples up to 470 ms early). So
+``offset = max(line, recent minimum - min latency)`` (the min latency: the one-way line
+minus the TIMESYNC line, 0 when only one-way exists). The window is in arrival time, so a
+stall longer than it leaves no sample from before it. A step down needs no rule: the
+lower envelope takes it at the next closed bin, and the stamp is clamped to the arrival
+meanwhile.
 """
 from __future__ import annotations
 
@@ -27,6 +39,9 @@ from dataclasses import dataclass
 REBOOT_JUMP_NS = 1_000_000_000
 #: bins per window (the points of the line fit)
 BINS = 20
+#: arrival-time span of the newest one-way samples whose minimum floors the offset [s]
+#: (module doc): longer follows latency bursts better, shorter a stalling clock
+RECENT_S = 0.05
 
 
 @dataclass
@@ -103,6 +118,36 @@ class _DriftLine:
         self.fitted = False
 
 
+class _RecentMin:
+    """Sliding minimum of the one-way samples that arrived in the last ``span_ns``, skew
+    taken out: ``at(r) = min_i (d_i + b (r - r_i))`` (a monotonic deque of d_i - b r_i)."""
+
+    def __init__(self, span_ns: int) -> None:
+        self.span_ns = span_ns
+        self._q: collections.deque[tuple[int, int, float]] = collections.deque()   # (arrival, remote, key)
+        self._b = 0.0
+
+    def add(self, remote_ns: int, arrival_ns: int, skew: float) -> None:
+        d_ns = arrival_ns - remote_ns
+        if skew != self._b:                       # a new fit: the keys are re-based on its skew
+            db = self._b - skew
+            self._q = collections.deque((a, r, k + db * r) for a, r, k in self._q)
+            self._b = skew
+        key = d_ns - skew * remote_ns
+        q = self._q
+        while q and q[-1][2] >= key:
+            q.pop()
+        q.append((arrival_ns, remote_ns, key))
+        while q[0][0] < arrival_ns - self.span_ns:
+            q.popleft()
+
+    def at(self, remote_ns: int) -> float | None:
+        return self._q[0][2] + self._b * remote_ns if self._q else None
+
+    def clear(self) -> None:
+        self._q.clear()
+
+
 class ClockOffset:
     """See the module doc. Times in ns; ``offset_ns()`` is None until a first sample."""
 
@@ -110,6 +155,7 @@ class ClockOffset:
         w = int(window_s * 1e9)
         self._oneway = _DriftLine(w, lower_envelope=True)
         self._timesync = _DriftLine(w, lower_envelope=False)
+        self._recent = _RecentMin(int(RECENT_S * 1e9))
         self._last_remote: int | None = None
         self.resets = 0
         self.source = "none"
@@ -124,6 +170,7 @@ class ClockOffset:
         """Forget everything (a reboot, or a new connection to the autopilot)."""
         self._oneway.clear()
         self._timesync.clear()
+        self._recent.clear()
         self._last_remote = None
 
     def one_way(self, remote_ns: int, arrival_ns: int) -> None:
@@ -132,6 +179,7 @@ class ClockOffset:
         d = arrival_ns - remote_ns
         line = self._oneway
         line.add(remote_ns, d, d - line.b * (remote_ns % line.bin_ns))   # d with the skew taken out
+        self._recent.add(remote_ns, arrival_ns, self.skew)
 
     def timesync(self, remote_ns: int, sent_ns: int, received_ns: int) -> None:
         """An answer to our TIMESYNC request sent at ``sent_ns``, received at ``received_ns``."""
@@ -152,13 +200,13 @@ class ClockOffset:
         if r is None:
             self.source = "none"
             return None
-        off = self._timesync.at(r)
-        if off is not None:
-            self.source = "timesync"
+        oneway, ts, recent = self._oneway.at(r), self._timesync.at(r), self._recent.at(r)
+        off = ts if ts is not None else oneway
+        self.source = "none" if off is None else ("timesync" if ts is not None else "one_way")
+        if off is None or recent is None:
             return off
-        off = self._oneway.at(r)
-        self.source = "none" if off is None else "one_way"
-        return off
+        min_latency = max(0, oneway - ts) if ts is not None and oneway is not None else 0
+        return max(off, int(round(recent)) - min_latency)
 
     def to_stack(self, remote_ns: int, arrival_ns: int) -> int:
         """Stack time of an autopilot stamp (arrival time when no estimate yet)."""

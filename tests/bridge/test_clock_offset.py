@@ -85,3 +85,24 @@ def test_a_reboot_clears_the_fit_and_the_new_clock_is_followed():
         c.one_way(t - 10 * S, t + MS)
     assert c.resets == 1
     assert c.to_stack(10 * S - 10 * S, 30 * S) == pytest.approx(10 * S + MS, abs=MS // 10)
+
+
+def test_a_lockstep_clock_that_stalls_is_followed_within_5_ms_p99():
+    """PX4 SITL in lockstep on a loaded machine: its clock stops for 5-250 ms every 3-8 s
+    (the simulator or the firmware got no CPU), then runs on at the stack's rate, so the
+    offset steps up each time (issue 17; 9 s behind in 80 s at load 24). A 10 s line alone
+    stamped samples up to 470 ms early; the recent floor follows each step."""
+    rng = random.Random(11)
+    c = ClockOffset(10.0)
+    errors, behind, next_stall = [], 0, 3 * S
+    for k in range(int(120 * 200)):
+        t = k * 5 * MS                                                # true stack instant of sample k
+        if t >= next_stall:
+            behind += int(rng.uniform(5, 250) * MS)
+            next_stall = t + int(rng.uniform(3, 8) * S)
+        remote = t - behind                                           # the autopilot clock lost the stalls
+        arrival = t + int(0.2 * MS + rng.expovariate(1 / (0.5 * MS)))
+        c.one_way(remote, arrival)
+        errors.append(c.to_stack(remote, arrival) - t)
+    assert behind > 1 * S
+    assert _p99_abs(errors) <= 5 * MS, f"p99 {_p99_abs(errors) / MS:.2f} ms"
