@@ -48,7 +48,6 @@ from pymavlink import mavutil  # noqa: E402
 
 from bridge.commands import Pending  # noqa: E402
 from bridge.config import LinkConfig  # noqa: E402
-from bridge.mavlink_parse import parse_chunk  # noqa: E402
 from bridge.param_sync import ParamOut, ParamWrite  # noqa: E402
 from bridge.setpoint_map import MavSetpoint  # noqa: E402
 from bridge.tlog import TlogWriter  # noqa: E402
@@ -61,6 +60,7 @@ from schemas.mavlink_protocol import (  # noqa: E402
     signing_key,
     signing_timestamp,
 )
+from schemas.mavlink_wire import parse_chunk  # noqa: E402
 from services.runtime import mavlink_pipe  # noqa: E402
 from services.runtime.clock import Clock, WallClock  # noqa: E402
 from services.runtime.ratelog import RateLimitedLog  # noqa: E402

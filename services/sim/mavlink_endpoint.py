@@ -29,6 +29,7 @@ import time
 import msgspec
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from schemas import mavlink_wire
 from schemas.mavlink_protocol import (
     TYPEMASK_ATTITUDE_IGNORE,
     TYPEMASK_BODY_PITCH_RATE_IGNORE,
@@ -110,7 +111,7 @@ class MavlinkEndpoint:
     def _send(self, link, peer, msg) -> None:
         if msg is None or peer.address is None:
             return
-        link.send(peer, msg.pack(self._parser(peer)))
+        link.send(peer, mavlink_wire.pack(msg, self._parser(peer)))
 
     # -- receive ----------------------------------------------------------------------------
     def poll(self) -> int:
@@ -134,11 +135,12 @@ class MavlinkEndpoint:
             _rlog.warning("foreign", "MAVLink from %s dropped: the link is locked to %s", addr, peer.address)
             return 0
         parser = self._parser(peer)
-        if link.kind in ("udp", "inproc"):   # each datagram / pipe send holds whole messages
+        datagram = link.kind in ("udp", "inproc")   # each datagram / pipe send holds whole messages
+        if datagram:
             _start_datagram(parser)
         before = parser.signing.reject_count + parser.signing.badsig_count
         try:
-            msgs = parser.parse_buffer(data) or []
+            msgs = mavlink_wire.parse_chunk(parser, data) if datagram else parser.parse_buffer(data) or []
         except Exception as e:  # pymavlink raises on some malformed input: drop it
             self.bad_data += 1
             _rlog.warning("parse", "undecodable MAVLink bytes dropped: %s", e)

@@ -16,6 +16,7 @@ it with downward speed it stops (no bounce) and levels.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import msgspec
 
@@ -73,7 +74,10 @@ class HexrotorPhysics:
         self.ground_d_m = ground_d_m
         self._kt = cfg.rotor_thrust_max_n / cfg.rotor_speed_max_radps ** 2
         self._rotors = rotor_positions(cfg.arm_length_m)
-        self._jx, self._jy, self._jz = cfg.inertia_kgm2
+        self._jx, self._jy, self._jz = jx, jy, jz = cfg.inertia_kgm2
+        self._jzy, self._jxz, self._jyx = jz - jy, jx - jz, jy - jx   # gyroscopic terms of omega x J omega
+        self._m, self._cw = cfg.mass_kg, cfg.angular_drag_nmspr
+        self._kd_lin, self._kd_quad = cfg.drag_linear_nspm, cfg.drag_quadratic_ns2pm2
         self.reset()
 
     def reset(self, position_ned_m: V3 = (0.0, 0.0, 0.0), yaw_rad: float = 0.0,
@@ -117,49 +121,51 @@ class HexrotorPhysics:
         return [self._kt * o * o for o in self.omega]
 
     # -- rigid body -------------------------------------------------------------------
-    def _deriv(self, s, thrust: float, tau: V3, wind: V3):
-        """Time derivative of s = (px,py,pz, vx,vy,vz, qw,qx,qy,qz, wx,wy,wz)."""
-        _, _, _, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = s
-        c = self.cfg
-        m = c.mass_kg
+    def _rates(self, s: Sequence[float], thrust: float, tau: V3, wind: V3) -> tuple[float, ...]:
+        """(v', q', omega') of the module doc's equations at s = (v, q, omega); p' = v."""
+        vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = s
+        m = self._m
         # thrust along -z body: R(q) (0,0,-T) = -T * third column of R(q)
         fx = -thrust * 2.0 * (qx * qz + qw * qy)
         fy = -thrust * 2.0 * (qy * qz - qw * qx)
         fz = -thrust * (1.0 - 2.0 * (qx * qx + qy * qy))
         rx, ry, rz = vx - wind[0], vy - wind[1], vz - wind[2]
         sp = math.sqrt(rx * rx + ry * ry + rz * rz)
-        kd = c.drag_linear_nspm + c.drag_quadratic_ns2pm2 * sp
-        ax = (fx - kd * rx) / m
-        ay = (fy - kd * ry) / m
-        az = (fz - kd * rz) / m + GRAVITY_MPS2
-        jx, jy, jz = self._jx, self._jy, self._jz
-        cw = c.angular_drag_nmspr
-        dwx = (tau[0] - (jz - jy) * wy * wz - cw * wx) / jx
-        dwy = (tau[1] - (jx - jz) * wz * wx - cw * wy) / jy
-        dwz = (tau[2] - (jy - jx) * wx * wy - cw * wz) / jz
-        return (vx, vy, vz, ax, ay, az,
+        kd = self._kd_lin + self._kd_quad * sp
+        cw = self._cw
+        return ((fx - kd * rx) / m, (fy - kd * ry) / m, (fz - kd * rz) / m + GRAVITY_MPS2,
                 0.5 * (-qx * wx - qy * wy - qz * wz),
                 0.5 * (qw * wx + qy * wz - qz * wy),
                 0.5 * (qw * wy - qx * wz + qz * wx),
                 0.5 * (qw * wz + qx * wy - qy * wx),
-                dwx, dwy, dwz)
+                (tau[0] - self._jzy * wy * wz - cw * wx) / self._jx,
+                (tau[1] - self._jxz * wz * wx - cw * wy) / self._jy,
+                (tau[2] - self._jyx * wx * wy - cw * wz) / self._jz)
 
     def step(self, dt_s: float, motor_cmd, wind_ned_mps: V3 = (0.0, 0.0, 0.0)) -> None:
-        """Advance dt_s: rotors (exact lag), then RK4 on the rigid body, then contact."""
+        """Advance dt_s: rotors (exact lag), then RK4 on the rigid body, then contact.
+        RK4 runs on (v, q, omega) with p' = v taken from each stage's v (the same floats
+        as RK4 on the whole 13-state)."""
         thrust, tau = self._update_rotors(dt_s, motor_cmd)
-        s0 = (*self.p, *self.v, *self.q, *self.w)
-        d = self._deriv
-        h = dt_s
-        k1 = d(s0, thrust, tau, wind_ned_mps)
-        k2 = d([a + 0.5 * h * b for a, b in zip(s0, k1, strict=False)], thrust, tau, wind_ned_mps)
-        k3 = d([a + 0.5 * h * b for a, b in zip(s0, k2, strict=False)], thrust, tau, wind_ned_mps)
-        k4 = d([a + h * b for a, b in zip(s0, k3, strict=False)], thrust, tau, wind_ned_mps)
+        f, w = self._rates, wind_ned_mps
+        h, hh = dt_s, 0.5 * dt_s
+        s1 = (*self.v, *self.q, *self.w)
+        k1 = f(s1, thrust, tau, w)
+        s2 = [a + hh * b for a, b in zip(s1, k1, strict=True)]
+        k2 = f(s2, thrust, tau, w)
+        s3 = [a + hh * b for a, b in zip(s1, k2, strict=True)]
+        k3 = f(s3, thrust, tau, w)
+        s4 = [a + h * b for a, b in zip(s1, k3, strict=True)]
+        k4 = f(s4, thrust, tau, w)
         h6 = h / 6.0
-        s = [a + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(s0, k1, k2, k3, k4, strict=False)]
-        self.p = (s[0], s[1], s[2])
-        self.v = (s[3], s[4], s[5])
-        self.q = qnormalize((s[6], s[7], s[8], s[9]))
-        self.w = (s[10], s[11], s[12])
+        px, py, pz = self.p
+        self.p = (px + h6 * (s1[0] + 2.0 * s2[0] + 2.0 * s3[0] + s4[0]),
+                  py + h6 * (s1[1] + 2.0 * s2[1] + 2.0 * s3[1] + s4[1]),
+                  pz + h6 * (s1[2] + 2.0 * s2[2] + 2.0 * s3[2] + s4[2]))
+        s = [a + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(s1, k1, k2, k3, k4, strict=True)]
+        self.v = (s[0], s[1], s[2])
+        self.q = qnormalize((s[3], s[4], s[5], s[6]))
+        self.w = (s[7], s[8], s[9])
         self._contact(thrust)
         self._specific_force(thrust, wind_ned_mps)
 
