@@ -69,7 +69,7 @@ def start_firmware(cfg: SimConfig, server: Any, vehicle: VehicleConfig) -> Firmw
     if cfg.backend == "px4-hil":
         work = run_dir / "work"
         work.mkdir(exist_ok=True)
-        argv, env = px4_command(binary, fc, px4_rootfs(binary, run_dir, vehicle), work)
+        argv, env = px4_command(binary, fc, px4_rootfs(binary, run_dir, vehicle, fc.params), work)
         return FirmwareProcess(argv, run_dir, env=env, owns_dir=owns)
     raise ValueError(f"backend {cfg.backend!r} cannot start a firmware")
 

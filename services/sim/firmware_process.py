@@ -51,7 +51,7 @@ class FirmwareProcessConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=
     instance: SITL instance N (ports + 10 N for ArduPilot, + N for PX4); never 0 here.
     run_dir: where it runs and logs ("" = a fresh temporary folder, removed at stop).
     home: ArduPilot --home "lat,lon,alt,heading" [deg, deg, m AMSL, deg].
-    params: extra parameter files for ArduPilot, loaded after ours.
+    params: extra parameter files, loaded after ours (ArduPilot: --defaults; PX4: NAME VALUE lines, px4_airframe.py).
     px4_model: PX4_SIM_MODEL, the airframe (default ours, written from the vehicle file).
     speedup: ArduPilot --speedup / PX4_SIM_SPEED_FACTOR (sim s per wall s).
     """

@@ -13,7 +13,13 @@ as gazebo-classic's mavlink_interface does it:
   period, send HIL_SENSOR (+ HIL_GPS, DISTANCE_SENSOR when due). An answer that does not
   come within reply_timeout_s of wall time is counted (unanswered) and the frame goes
   anyway, so a stalled firmware never freezes the world.
+
+``frame_log_path`` records, per HIL_SENSOR frame, PX4's time_usec and the injected wall
+clock's instant just before the frame is handed to the socket [ns]: in lockstep that
+instant is when PX4's clock reads time_usec (its sensor sample time), the truth against
+which the bridge's autopilot-to-stack stamp mapping is measured (tests/autopilot).
 """
+
 from __future__ import annotations
 
 import logging
@@ -45,6 +51,7 @@ class Px4HilConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     speed: pacing (sim s per wall s). reply_timeout_s: wall time a frame waits for PX4's
     answer before it goes anyway [s]. max_lag_s: behind the wall by more than this, pacing
     restarts from now instead of racing [s]. home: origin and magnetic field (px4_hil.py).
+    frame_log_path: CSV file "connection,time_usec,sent_ns" per frame ("" = none; module doc).
     """
 
     port: Annotated[int, Meta(ge=0, le=65535)] = 4563
@@ -55,6 +62,25 @@ class Px4HilConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     reply_timeout_s: Annotated[float, Meta(gt=0.0)] = 0.5
     max_lag_s: Annotated[float, Meta(gt=0.0)] = 0.25
     home: HilHome = msgspec.field(default_factory=HilHome)
+    frame_log_path: str = ""
+
+
+class FrameLog:
+    """The frame record of ``frame_log_path`` (module doc), flushed every ``flush_every`` frames."""
+
+    def __init__(self, path: str, flush_every: int = 250) -> None:
+        self._f = open(path, "w", encoding="ascii")
+        self._f.write("connection,time_usec,sent_ns\n")
+        self._flush_every, self._n = flush_every, 0
+
+    def write(self, connection: int, time_us: int, sent_ns: int) -> None:
+        self._f.write(f"{connection},{time_us},{sent_ns}\n")
+        self._n += 1
+        if self._n % self._flush_every == 0:
+            self._f.flush()
+
+    def flush(self) -> None:
+        self._f.flush()
 
 
 class HilLockstep:
@@ -71,6 +97,7 @@ class HilLockstep:
         self.connected = False
         self.frames = self.answers = self.unanswered = self.connections = self.slips = 0
         self.lockstepped = False   # PX4 has answered once: frames wait for its answers
+        self.frame_log = FrameLog(self.cfg.frame_log_path) if self.cfg.frame_log_path else None
 
     # -- the firmware's side ----------------------------------------------------------------
     def on_connect(self) -> bytes:
@@ -120,6 +147,8 @@ class HilLockstep:
 
     def on_disconnect(self) -> None:
         self.connected = False
+        if self.frame_log is not None:
+            self.frame_log.flush()
 
     # -- frames -------------------------------------------------------------------------------
     def _anchor(self, now_s: float) -> None:
@@ -146,7 +175,10 @@ class HilLockstep:
         if rng is not None and sim.now_ns >= self._next_range:
             self._next_range = _next_instant(self._next_range, self._range_ns, sim.now_ns)
             out.append(distance_sensor(t_us // 1000, rng.distance_m, rng.min_m, rng.max_m))
-        return b"".join(self._pack(m) for m in out)
+        data = b"".join(self._pack(m) for m in out)
+        if self.frame_log is not None:   # packed: the socket gets it next
+            self.frame_log.write(self.connections, t_us, int(round(self.wall_s() * 1e9)))
+        return data
 
     def _pack(self, msg) -> bytes:
         data = msg.pack(self._mav)
