@@ -51,6 +51,9 @@ class Mode(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     epsilon_vel_mps / sigma_vel_mps: the same for the velocity error [m/s].
     power_w: average estimator power while computing [W]; energy_per_frame_j [J].
     dominated: another mode has both smaller delta and smaller epsilon.
+    breach_fraction: share of frames that broke the contract (compute time > delta_s,
+    position error > epsilon_m, or LOST) when the mode ran at its own delta [1]
+    (profile.assumptions says on which frames; 0 in profiles that did not measure it).
     """
 
     id: Annotated[int, Meta(ge=0)]
@@ -63,6 +66,7 @@ class Mode(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     power_w: NonNegFloat
     energy_per_frame_j: NonNegFloat = 0.0
     dominated: bool = False
+    breach_fraction: Annotated[float, Meta(ge=0.0, le=1.0)] = 0.0
 
 
 class Measurement(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):

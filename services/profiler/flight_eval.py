@@ -2,14 +2,19 @@
 VII-A: play back the recording at each knob setting; error = estimate - truth)."""
 from __future__ import annotations
 
+from typing import Literal
+
 import msgspec
 import numpy as np
 
 from schemas.messages import QUALITY_LOST
 from services.profiler.flight_replay import Flight
 from services.vo.contract_vo import ContractVo, VoFrame
-from services.vo.deadline import CostModel, ModelComputeClock, WallComputeClock
+from services.vo.deadline import CostModel, ModelComputeClock, ThreadCpuComputeClock, WallComputeClock
 from services.vo.vo_config import VoConfig, VoMode
+
+#: what a measured compute clock reads: the wall clock or the thread's CPU time
+Measure = Literal["wall", "cpu"]
 
 
 class FlightResult(msgspec.Struct, kw_only=True):
@@ -34,11 +39,12 @@ class _Run:
     """One VO over one flight, frame by frame, collecting per-frame rows."""
 
     def __init__(self, flight: Flight, modes: dict[int, VoMode], mode_id: int, config: VoConfig | None,
-                 cost_model: CostModel | None) -> None:
+                 cost_model: CostModel | None, measure: Measure = "wall") -> None:
         if not flight.frames:
             raise ValueError(f"flight {flight.name!r} has no frame with attitude and ground truth on its clock "
                              "(services/profiler/dataset_check.py lists what a data set must hold)")
-        clock = ModelComputeClock(cost_model) if cost_model is not None else WallComputeClock()
+        clock = (ModelComputeClock(cost_model) if cost_model is not None
+                 else ThreadCpuComputeClock() if measure == "cpu" else WallComputeClock())
         self.vo = ContractVo(flight.camera, modes, config, initial_mode=mode_id,
                              initial_position_ned_m=flight.frames[0].truth_position_ned_m, clock=clock)
         self.rows: list[tuple] = []
@@ -80,12 +86,13 @@ def run_vo_on_flight(flight: Flight, modes: dict[int, VoMode], mode_id: int,
 
 
 def run_modes_interleaved(flight: Flight, modes: list[VoMode], config: VoConfig | None = None,
-                          cost_model: CostModel | None = None) -> list[FlightResult]:
+                          cost_model: CostModel | None = None, measure: Measure = "wall") -> list[FlightResult]:
     """One independent VO per mode, all fed each frame in turn, so that every mode's
     compute time is measured under the same machine load (a shared machine's load
     drifts over seconds; interleaving keeps the modes' timings comparable).
-    cost_model: as in run_vo_on_flight."""
-    runs = [_Run(flight, {m.mode_id: m}, m.mode_id, config, cost_model) for m in modes]
+    cost_model: as in run_vo_on_flight; measure: without one, the wall clock or the
+    thread's CPU time (services/vo/deadline.py)."""
+    runs = [_Run(flight, {m.mode_id: m}, m.mode_id, config, cost_model, measure) for m in modes]
     for f in flight.frames:
         for run in runs:
             run.step(f)

@@ -15,6 +15,7 @@ from services.profiler.flight_replay import load_flight
 from services.profiler.profile_plots import plot_compute_cdf, plot_error_delay
 from services.profiler.profiler import ProfilerConfig, profile_flights
 from services.profiler.synth_flight import SynthFlightConfig, record_synthetic_flight
+from services.profiler.trajectory import TrajectoryConfig
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -26,6 +27,14 @@ def _parser() -> argparse.ArgumentParser:
                    help="fly N closed-loop lockstep sim flights (MPC on the truth-injected estimator, "
                         "random smooth references, camera rendering; services/profiler/sitl_flight.py) first")
     p.add_argument("--duration", type=float, default=20.0, help="synthetic flight length [s]")
+    p.add_argument("--grounds", default="mat", help="grounds of the synthetic flights, cycled per flight: "
+                   "mat,grass,gravel,brick (the photographs need scikit-image)")
+    p.add_argument("--altitudes", default="1.0", help="mean heights of the synthetic flights [m], cycled")
+    p.add_argument("--amplitudes", default="0.5", help="horizontal amplitudes of the synthetic flights [m] "
+                   "(speed: up to ~1.5 m/s at 1.0), cycled")
+    p.add_argument("--compute-clock", choices=["wall", "cpu", "model"],
+                   help="compute time: wall, the VO thread's CPU time (a shared machine), or the cost model "
+                        "(overrides config)")
     p.add_argument("--sitl-duration", type=float, default=16.0, help="SITL reference length [s]")
     p.add_argument("--seed", type=int, default=100, help="first seed of the synthetic and SITL flights")
     p.add_argument("--workdir", default="build/vo-datasets", help="where generated flights are written")
@@ -51,6 +60,14 @@ def _dataset_label(generated: dict[str, list[Path]], given: list[Path], n_frames
     return f"{sum(map(len, groups.values()))} flights, {n_frames} frames; " + "; ".join(parts)
 
 
+def _synth(args: argparse.Namespace, seed: int) -> SynthFlightConfig:
+    """The synthetic flight of a seed: ground, height and amplitude cycled over the lists."""
+    k = seed - args.seed
+    pick = lambda text: text.split(",")[k % len(text.split(","))]  # noqa: E731
+    trajectory = TrajectoryConfig(altitude_m=float(pick(args.altitudes)), horizontal_amp_m=float(pick(args.amplitudes)))
+    return SynthFlightConfig(duration_s=args.duration, ground=pick(args.grounds), trajectory=trajectory)
+
+
 def _record(args: argparse.Namespace, n: int, kind: str, record: Callable[[Path, int], int]) -> list[Path]:
     """Generate n flights ``<kind>-<seed>.mcap`` in the workdir with record(path, seed)."""
     work = Path(args.workdir)
@@ -73,6 +90,8 @@ def main(argv: list[str]) -> int:
     config = load_toml_struct(args.config, ProfilerConfig) if args.config else ProfilerConfig()
     if args.watts_per_core is not None:
         config.watts_per_core_w = args.watts_per_core
+    if args.compute_clock:
+        config.compute_clock = args.compute_clock
     given = [Path(d) for d in args.datasets]
     out = Path(args.out or f"build/profiles/{args.name}.toml")
     if out.exists() and not args.force:
@@ -85,9 +104,8 @@ def main(argv: list[str]) -> int:
     except MissingStreams as e:
         print(f"contractflight profile: {e}", file=sys.stderr)
         return 2
-    synth = SynthFlightConfig(duration_s=args.duration)
     generated = {"synth": _record(args, args.synthetic, "synth",
-                                  lambda path, seed: record_synthetic_flight(path, synth, seed))}
+                                  lambda path, seed: record_synthetic_flight(path, _synth(args, seed), seed))}
     if args.sitl:  # imported here: profiling recorded flights needs neither the sim nor the experiment
         from services.profiler.sitl_flight import SitlFlightConfig, record_sitl_flight
         sitl = SitlFlightConfig(duration_s=args.sitl_duration)
@@ -108,7 +126,7 @@ def main(argv: list[str]) -> int:
     fig17 = plot_compute_cdf(runs, plots / f"{args.name}-compute-cdf.png")
     for m in profile.modes:
         print(f"mode {m.id}: #C={m.knobs.n_corners:4d} delta={m.delta_s * 1e3:6.2f} ms "
-              f"eps={m.epsilon_m * 100:5.2f} cm eps_v={m.epsilon_vel_mps:.3f} m/s "
+              f"eps={m.epsilon_m * 100:5.2f} cm eps_v={m.epsilon_vel_mps:.3f} m/s breach={m.breach_fraction:.1%} "
               f"E={m.energy_per_frame_j * 1e3:.2f} mJ{'  dominated' if m.dominated else ''}")
     print(f"wrote {out}, {fig9}, {fig17}")
     return 0

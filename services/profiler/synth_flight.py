@@ -14,14 +14,16 @@ from schemas.frames import vec3
 from schemas.image import image_to_frame
 from schemas.messages import AttitudeSample, GroundTruth, ImuSample, RangeSample
 from services.profiler.dataset import DatasetWriter
+from services.profiler.ground_photo import ground_camera
 from services.profiler.trajectory import SmoothTrajectory, TrajectoryConfig
-from services.sim.camera_render import CameraRenderConfig, GroundCamera
+from services.sim.camera_render import CameraRenderConfig
 
 
 class SynthFlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """duration_s [s]; frame_period_s: camera period T [s]; imu_per_frame: IMU samples per frame.
     range_noise_std_m [m]; attitude_noise_std_rad: std of the autopilot attitude error [rad];
-    attitude_noise_tau_s: its correlation time [s]."""
+    attitude_noise_tau_s: its correlation time [s]. ground: what the camera sees
+    (services/profiler/ground_photo.py GROUNDS)."""
 
     duration_s: float = 20.0
     frame_period_s: float = 0.05
@@ -29,6 +31,7 @@ class SynthFlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True
     range_noise_std_m: float = 0.005
     attitude_noise_std_rad: float = 0.002
     attitude_noise_tau_s: float = 1.0
+    ground: str = "mat"
     trajectory: TrajectoryConfig = msgspec.field(default_factory=TrajectoryConfig)
     camera: CameraRenderConfig = msgspec.field(default_factory=lambda: CameraRenderConfig(blur_sigma_px=0.6))
 
@@ -42,7 +45,7 @@ def record_synthetic_flight(path: str | Path, config: SynthFlightConfig, seed: i
     """Write one flight to ``path``; returns the number of frames."""
     rng = np.random.default_rng(seed)
     traj = SmoothTrajectory(config.trajectory, rng)
-    camera = GroundCamera(config.camera)
+    camera = ground_camera(config.ground, config.camera)
     T = config.frame_period_s
     n_frames = int(round(config.duration_s / T))
     phi = math.exp(-T / config.attitude_noise_tau_s)

@@ -4,6 +4,8 @@ The VO reads compute time from a ComputeClock it is given:
 
 - WallComputeClock: ``time.perf_counter`` from the frame's arrival (the quantity the
   profiler records, report Sec. VII-A); charging work is a no-op, the work takes the time;
+- ThreadCpuComputeClock: the thread's CPU time (profiling on a shared machine: the
+  compute an idle core would spend);
 - ModelComputeClock: deterministic compute time that advances only when the VO charges
   work, by a CostModel (per stage: fixed_s + per_unit_s * units). Tests assert the
   anytime mechanism exactly with it, and a lockstep run stays bit-identical.
@@ -71,6 +73,15 @@ class WallComputeClock:
 
     def charge(self, stage: Stage, units: float) -> None:
         return None
+
+
+class ThreadCpuComputeClock(WallComputeClock):
+    """Measured compute time as the thread's CPU time (time.thread_time): what the work
+    takes on a core of its own, whatever else the machine runs (a loaded machine stretches
+    wall time by waiting, not by work; cache and SMT effects remain). charge: a no-op."""
+
+    def now_s(self) -> float:
+        return time.thread_time()
 
 
 class Charge(NamedTuple):

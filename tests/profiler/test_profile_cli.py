@@ -37,15 +37,23 @@ def test_profile_cli_on_a_sim_data_set_writes_a_loadable_profile_and_plots(tmp_p
     assert all(0 < m.delta_s < profile.frame_period_s and m.epsilon_m > 0 and m.energy_per_frame_j > 0
                for m in profile.modes)
     assert "cost model" in profile.assumptions
-    # delta = p90 of the modelled compute times of the recorded flights (first frames skipped)
+    assert "each mode runs at its own delta" in profile.assumptions
+    # delta = p90 of the modelled compute times of the recorded flights at a free deadline
+    # (first frames skipped); epsilon = p95 of |error|_inf with each mode at its own delta
     flights = [load_flight(tmp_path / "ds" / name) for name in ("synth-100.mcap", "sitl-100.mcap")]
-    modes = [VoMode(mode_id=i, knobs=k, deadline_s=cfg.run_deadline_s) for i, k in enumerate(cfg.knobs)]
-    runs = [run_modes_interleaved(f, modes, cfg.vo, cfg.vo.cost_model) for f in flights]
+    cat = lambda rs, i, name: np.concatenate([getattr(r[i], name)[cfg.skip_frames:] for r in rs])  # noqa: E731
+    free = [VoMode(mode_id=i, knobs=k, deadline_s=cfg.run_deadline_s) for i, k in enumerate(cfg.knobs)]
+    runs = [run_modes_interleaved(f, free, cfg.vo, cfg.vo.cost_model) for f in flights]
+    deltas = [float(np.quantile(cat(runs, i, "compute_s"), 0.9)) for i in range(len(cfg.knobs))]
+    at = [VoMode(mode_id=i, knobs=k, deadline_s=d) for i, (k, d) in enumerate(zip(cfg.knobs, deltas, strict=True))]
+    runs_at = [run_modes_interleaved(f, at, cfg.vo, cfg.vo.cost_model) for f in flights]
     for i, knobs in enumerate(cfg.knobs):
-        compute = np.concatenate([r[i].compute_s[cfg.skip_frames:] for r in runs])
         mode = next(m for m in profile.modes if m.knobs == knobs)
-        assert mode.delta_s == float(np.percentile(compute, 90))
-        assert mode.energy_per_frame_j == float(np.mean(compute)) * cfg.watts_per_core_w
+        assert mode.delta_s == deltas[i]
+        assert mode.epsilon_m == float(np.quantile(np.abs(cat(runs_at, i, "pos_err")).max(axis=1), 0.95))
+        assert mode.energy_per_frame_j == float(np.mean(cat(runs_at, i, "compute_s"))) * cfg.watts_per_core_w
+        assert np.all(cat(runs_at, i, "compute_s") <= mode.delta_s)  # the schedule holds delta by design
+        assert 0.0 < mode.breach_fraction <= 1.0
     for fig in ("test-error-delay.png", "test-compute-cdf.png"):
         assert (out.parent / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -58,3 +66,18 @@ def test_committed_sim_profile_has_four_non_dominated_modes_spanning_2x():
     assert max(deltas) >= 2 * min(deltas)
     for m in profile.modes:
         assert m.dominated == any(o.delta_s < m.delta_s and o.epsilon_m < m.epsilon_m for o in profile.modes)
+
+
+def test_breach_fraction_counts_held_out_frames_over_delta_over_epsilon_or_lost():
+    from services.profiler.profiler import ModeRun, breach_fraction
+
+    # flight 0: errors 1..10 mm, flight 1: 2..20 mm; p50 of each fold: 5.5 mm and 11 mm
+    err = np.r_[np.arange(1, 11), np.arange(2, 21, 2)] * 1e-3
+    compute = np.full(20, 1e-3)
+    compute[3] = 2e-3                      # flight 0 frame 3 (1 + 3 mm: within 11 mm) over delta
+    lost = np.zeros(20, bool)
+    lost[15] = True                        # flight 1's 12 mm frame, LOST (over 5.5 mm anyway)
+    run = ModeRun(knobs=Knobs(n_corners=10), compute_s=compute, cpu_s=compute, pos_err=np.c_[err, 0 * err, 0 * err],
+                  vel_err=np.zeros((20, 3)), lost=lost, flight=np.r_[np.zeros(10), np.ones(10)].astype(int))
+    # flight 0 judged by flight 1's 11 mm: only the deadline miss; flight 1 by 5.5 mm: 6..20 mm = 8 frames
+    assert breach_fraction(run, 1.5e-3, 0.5) == (1 + 8) / 20

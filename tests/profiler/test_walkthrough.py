@@ -26,6 +26,7 @@ from tests.profiler.walkthrough_inputs import (
     write_calibration,
     write_dataflash,
     write_pose_csv,
+    write_ulog,
     write_video,
 )
 
@@ -78,6 +79,19 @@ def test_walkthrough_video_and_dataflash_log_to_a_profile_the_mpc_loads(inputs, 
         assert 0 < m.delta_s < profile.frame_period_s
     controller = ContractController(MpcConfig(), profile)  # what the MPC node does with --profile
     assert [m.id for m in controller.modes] == [m.id for m in profile.usable_modes()]
+
+
+def test_the_same_flight_logged_by_px4_as_a_ulog_aligns_the_same(inputs, tmp_path, capsys):
+    pytest.importorskip("pyulog")   # the ulog extra
+    d, traj = inputs
+    write_ulog(tmp_path / "flight.ulg", traj, VIDEO_START_S, LOG_S)
+    ds = tmp_path / "px4.mcap"
+    assert main(["import", str(d / "flight.avi"), "--camera", str(d / "camera.toml"), "--log",
+                 str(tmp_path / "flight.ulg"), "--out", str(ds)]) == 0
+    offset, corr = _offset(capsys.readouterr().out, "video")
+    assert abs(offset - VIDEO_START_S) < 0.25 / FPS and corr > 0.95
+    f = load_flight(ds).frames[80]
+    np.testing.assert_allclose(f.truth_position_ned_m, traj.position(f.stamp_ns * 1e-9 - VIDEO_START_S), atol=0.01)
 
 
 def test_a_recording_gets_mocap_truth_from_a_csv_on_another_clock(inputs, tmp_path, capsys):

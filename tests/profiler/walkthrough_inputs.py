@@ -3,14 +3,16 @@ honestly with the project's own sim: a flight along a random smooth trajectory
 (services/profiler/trajectory.py) seen by the sim's downward camera renderer and
 written as a compressed video file (OpenCV's MJPG writer, like a camera's), its
 calibration TOML (`camera calibrate`'s format), and the autopilot's view of the same
-flight on the autopilot's own clock: a DataFlash .bin (ATT 50 Hz with a 2 mrad
-Gauss-Markov attitude error, XKF1 25 Hz, RFND 20 Hz with 5 mm noise) written by
-tests/profiler/dataflash_log.py, or a motion-capture pose CSV. The video starts at
+flight on the autopilot's own clock (attitude 50 Hz with a 2 mrad Gauss-Markov error,
+position and velocity 25 Hz, range 10 Hz with 5 mm noise): a DataFlash .bin written by
+tests/profiler/dataflash_log.py or a ULog .ulg by tests/profiler/ulog_log.py (both in
+the documented formats), or a motion-capture pose CSV. The video starts at
 ``video_start_s`` of the log's clock, which only the test knows."""
 from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Protocol
 
@@ -22,6 +24,7 @@ from services.camera.calibration import save_calibration
 from services.profiler.trajectory import SmoothTrajectory, TrajectoryConfig
 from services.sim.camera_render import CameraRenderConfig, GroundCamera
 from tests.profiler.dataflash_log import DataFlashWriter
+from tests.profiler.ulog_log import ULogWriter
 
 FPS = 20.0
 
@@ -66,27 +69,59 @@ def write_calibration(path: Path, camera: GroundCamera) -> None:
     save_calibration(camera.camera_info(), path)
 
 
-def write_dataflash(path: Path, traj: Trajectory, video_start_s: float, log_s: float, seed: int = 1) -> None:
-    """The autopilot log of the flight: trajectory time t = t_log - video_start_s."""
+def autopilot_samples(traj: Trajectory, video_start_s: float, log_s: float,
+                      seed: int = 1) -> Iterator[tuple[str, float, Rotation | np.ndarray | float]]:
+    """(stream, t_log [s], value) of the autopilot's log of the flight (trajectory time
+    t = t_log - video_start_s): "att" its attitude estimate at 50 Hz (2 mrad Gauss-Markov
+    error), "pos" p and v at 25 Hz (np.r_[p, v]), "range" at 10 Hz (5 mm noise)."""
     rng = np.random.default_rng(seed)
+    phi, err = math.exp(-0.02), rng.normal(0, 0.002, 3)
+    for k in range(int(log_s * 50)):
+        t_log = k * 0.02
+        t = t_log - video_start_s
+        rot = traj.rotation(t)
+        err = phi * err + math.sqrt(1 - phi ** 2) * rng.normal(0, 0.002, 3)
+        yield "att", t_log, rot * Rotation.from_rotvec(err)
+        if k % 2 == 0:
+            yield "pos", t_log, np.r_[traj.position(t), traj.velocity(t)]
+        if k % 5 == 0:
+            yield "range", t_log, float(-traj.position(t)[2] / rot.as_matrix()[2, 2] + rng.normal(0, 0.005))
+
+
+def write_dataflash(path: Path, traj: Trajectory, video_start_s: float, log_s: float, seed: int = 1) -> None:
+    """The autopilot log as ArduPilot writes it: ATT (deg), XKF1 (core 0), RFND."""
     w = DataFlashWriter()
     w.define("ATT", ["TimeUS", "Roll", "Pitch", "Yaw"], "Qfff")
     w.define("XKF1", ["TimeUS", "C", "VN", "VE", "VD", "PN", "PE", "PD"], "QBffffff")
     w.define("RFND", ["TimeUS", "Instance", "Dist"], "QBf")
-    phi, err = math.exp(-0.02), rng.normal(0, 0.002, 3)
-    for k in range(int(log_s * 50)):
-        t_log = k * 0.02
-        t, us = t_log - video_start_s, int(round(t_log * 1e6))
-        rot = traj.rotation(t)
-        err = phi * err + math.sqrt(1 - phi ** 2) * rng.normal(0, 0.002, 3)
-        yaw, pitch, roll = (rot * Rotation.from_rotvec(err)).as_euler("ZYX", degrees=True)
-        w.write("ATT", [us, roll, pitch, yaw])
-        if k % 2 == 0:
-            p, v = traj.position(t), traj.velocity(t)
-            w.write("XKF1", [us, 0, *v, *p])
-        if k % 5 == 0:
-            p = traj.position(t)
-            w.write("RFND", [us, 0, -p[2] / rot.as_matrix()[2, 2] + rng.normal(0, 0.005)])
+    for _, t_log, value in autopilot_samples(traj, video_start_s, log_s, seed):
+        us = int(round(t_log * 1e6))
+        if isinstance(value, Rotation):
+            yaw, pitch, roll = value.as_euler("ZYX", degrees=True)
+            w.write("ATT", [us, roll, pitch, yaw])
+        elif isinstance(value, np.ndarray):
+            w.write("XKF1", [us, 0, *value[3:], *value[:3]])
+        else:
+            w.write("RFND", [us, 0, value])
+    w.save(path)
+
+
+def write_ulog(path: Path, traj: Trajectory, video_start_s: float, log_s: float, seed: int = 1) -> None:
+    """The autopilot log as PX4 writes it: vehicle_attitude, vehicle_local_position,
+    distance_sensor."""
+    w = ULogWriter()
+    w.topic("vehicle_attitude", [("uint64_t", "timestamp"), ("float[4]", "q")])
+    w.topic("vehicle_local_position",
+            [("uint64_t", "timestamp")] + [("float", n) for n in ("x", "y", "z", "vx", "vy", "vz")])
+    w.topic("distance_sensor", [("uint64_t", "timestamp"), ("float", "current_distance")])
+    for _, t_log, value in autopilot_samples(traj, video_start_s, log_s, seed):
+        us = int(round(t_log * 1e6))
+        if isinstance(value, Rotation):
+            w.write("vehicle_attitude", [us, *_q(value)])
+        elif isinstance(value, np.ndarray):
+            w.write("vehicle_local_position", [us, *value])
+        else:
+            w.write("distance_sensor", [us, value])
     w.save(path)
 
 

@@ -6,7 +6,10 @@ import msgspec
 import numpy as np
 
 from services.profiler.flight_replay import Flight, ReplayFrame
+from services.profiler.ground_photo import camera_with_ground
 from services.sim.camera_render import GroundCamera
+
+__all__ = ["camera_with_ground", "camera_with_patch", "line_flight", "rerender"]
 
 
 def camera_with_patch(camera: GroundCamera, north_m: tuple[float, float], east_m: tuple[float, float],
@@ -51,21 +54,3 @@ def line_flight(camera: GroundCamera, start_ned_m: tuple[float, float, float],
             q_wxyz=q, range_m=float(-p[2] + rng.normal(0.0, 0.005)),
             truth_position_ned_m=p, truth_velocity_ned_mps=v.copy()))
     return Flight(name="line", camera=camera.camera_info(), frames=frames)
-
-
-def camera_with_ground(camera: GroundCamera, tile: np.ndarray) -> GroundCamera:
-    """``camera`` whose ground mat is ``tile`` (a gray photograph, texels of the camera's
-    texture_m_per_px) repeated over the mat, with the renderer's pyramid levels and
-    wrap-around margins rebuilt from it."""
-    import cv2
-
-    c = camera.config
-    size, margin = c.texture_size_px, max(c.texture_margin_px, 0)
-    reps = -(-size // tile.shape[0]), -(-size // tile.shape[1])
-    level = np.ascontiguousarray(np.tile(tile, reps)[:size, :size])
-    padded = []
-    for _ in camera._padded:
-        padded.append(np.pad(level, ((0, margin), (0, margin)), mode="wrap"))
-        level = cv2.pyrDown(level)
-    camera._padded = tuple(padded)
-    return camera
