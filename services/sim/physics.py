@@ -43,6 +43,15 @@ def _quat(q) -> tuple[float, float, float, float]:
     return (w, x, y, z)
 
 
+def _stage(s: Sequence[float], c: float, k: Sequence[float]) -> tuple[float, ...]:
+    """s + c k on the 10 floats (v, q, omega) of an RK4 stage (unrolled: a comprehension
+    over zip costs more than the arithmetic)."""
+    a0, a1, a2, a3, a4, a5, a6, a7, a8, a9 = s
+    b0, b1, b2, b3, b4, b5, b6, b7, b8, b9 = k
+    return (a0 + c * b0, a1 + c * b1, a2 + c * b2, a3 + c * b3, a4 + c * b4,
+            a5 + c * b5, a6 + c * b6, a7 + c * b7, a8 + c * b8, a9 + c * b9)
+
+
 class BodyState(msgspec.Struct, frozen=True, kw_only=True):
     """True state of the vehicle at ``t_ns`` (the input of every sensor model).
 
@@ -74,6 +83,9 @@ class HexrotorPhysics:
         self.ground_d_m = ground_d_m
         self._kt = cfg.rotor_thrust_max_n / cfg.rotor_speed_max_radps ** 2
         self._rotors = rotor_positions(cfg.arm_length_m)
+        #: (x, y, s_i k_M) of each rotor: thrust -> roll/pitch arm and reaction yaw moment
+        self._geometry = [(x, y, s * cfg.yaw_moment_per_thrust_m) for (x, y), s in zip(self._rotors, ROTOR_SPIN,
+                                                                                        strict=True)]
         self._jx, self._jy, self._jz = jx, jy, jz = cfg.inertia_kgm2
         self._jzy, self._jxz, self._jyx = jz - jy, jx - jz, jy - jx   # gyroscopic terms of omega x J omega
         self._m, self._cw = cfg.mass_kg, cfg.angular_drag_nmspr
@@ -101,20 +113,18 @@ class HexrotorPhysics:
     def _update_rotors(self, dt_s: float, motor_cmd) -> tuple[float, V3]:
         """Exact first-order lag of each rotor; returns (total thrust [N], body torque [N m])."""
         a = 1.0 - math.exp(-dt_s / self.cfg.motor_time_constant_s)
-        wmax = self.cfg.rotor_speed_max_radps
-        kt, km = self._kt, self.cfg.yaw_moment_per_thrust_m
+        wmax, kt = self.cfg.rotor_speed_max_radps, self._kt
         thrust = tx = ty = tz = 0.0
         omega = self.omega
-        for i in range(6):
+        for i, (x, y, spin_km) in enumerate(self._geometry):
             u = motor_cmd[i]
             u = 0.0 if not (u > 0.0) else (1.0 if u > 1.0 else u)  # saturation; NaN -> 0
-            omega[i] += (u * wmax - omega[i]) * a
-            t_i = kt * omega[i] * omega[i]
-            x, y = self._rotors[i]
+            o = omega[i] = omega[i] + (u * wmax - omega[i]) * a
+            t_i = kt * o * o
             thrust += t_i
             tx -= y * t_i
             ty += x * t_i
-            tz += ROTOR_SPIN[i] * km * t_i
+            tz += spin_km * t_i
         return thrust, (tx, ty, tz)
 
     def rotor_thrusts_n(self) -> list[float]:
@@ -151,11 +161,11 @@ class HexrotorPhysics:
         h, hh = dt_s, 0.5 * dt_s
         s1 = (*self.v, *self.q, *self.w)
         k1 = f(s1, thrust, tau, w)
-        s2 = [a + hh * b for a, b in zip(s1, k1, strict=True)]
+        s2 = _stage(s1, hh, k1)
         k2 = f(s2, thrust, tau, w)
-        s3 = [a + hh * b for a, b in zip(s1, k2, strict=True)]
+        s3 = _stage(s1, hh, k2)
         k3 = f(s3, thrust, tau, w)
-        s4 = [a + h * b for a, b in zip(s1, k3, strict=True)]
+        s4 = _stage(s1, h, k3)
         k4 = f(s4, thrust, tau, w)
         h6 = h / 6.0
         px, py, pz = self.p

@@ -49,19 +49,19 @@ class ImuModel:
         if self._last_ns is not None and t_ns < self._last_ns:
             raise ValueError(f"IMU sample at {t_ns} ns is older than the previous ({self._last_ns} ns)")
         c = self.cfg
-        n = rng.standard_normal(12)
+        n = rng.standard_normal(12).tolist()   # the same floats as float(n[i]), in one call
         if self._last_ns is not None and t_ns > self._last_ns:
             sq = math.sqrt((t_ns - self._last_ns) * 1e-9)
             wa, wg = c.accel_bias_walk_mps2_sqrt_s * sq, c.gyro_bias_walk_radps_sqrt_s * sq
             for i in range(3):
-                self._ba[i] += wa * float(n[6 + i])
-                self._bg[i] += wg * float(n[9 + i])
+                self._ba[i] += wa * n[6 + i]
+                self._bg[i] += wg * n[9 + i]
         self._last_ns = t_ns
         f, w = state.specific_force_body_mps2, state.rates_radps
         na, ng = c.accel_noise_mps2, c.gyro_noise_radps
         ba, bg = self._ba, self._bg
-        accel = (f[0] + ba[0] + na * float(n[0]), f[1] + ba[1] + na * float(n[1]), f[2] + ba[2] + na * float(n[2]))
-        gyro = (w[0] + bg[0] + ng * float(n[3]), w[1] + bg[1] + ng * float(n[4]), w[2] + bg[2] + ng * float(n[5]))
+        accel = (f[0] + ba[0] + na * n[0], f[1] + ba[1] + na * n[1], f[2] + ba[2] + na * n[2])
+        gyro = (w[0] + bg[0] + ng * n[3], w[1] + bg[1] + ng * n[4], w[2] + bg[2] + ng * n[5])
         self._seq += 1
         return ImuSample(seq=self._seq, stamp_ns=t_ns, accel_mps2=accel, gyro_radps=gyro)
 
