@@ -129,7 +129,7 @@ def truth_messages(truth: PoseLog, offset_s: float, t_s: np.ndarray, attitude_at
 
 def _write(out: str | Path, messages: list[tuple[str, Message]]) -> None:
     """All messages in stamp order (CameraInfo first) to a new data set."""
-    messages.sort(key=lambda tm: (tm[0] != "sim/camera_info", tm[1].stamp_ns))
+    messages.sort(key=lambda tm: (not isinstance(tm[1], CameraInfo), tm[1].stamp_ns))
     with DatasetWriter(out) as w:
         for topic, msg in messages:
             w.write(topic, msg)
@@ -183,9 +183,9 @@ def import_video(video: str | Path, camera: CameraInfo, log: PoseLog, out: str |
     lo, hi = t_frames[0] - cfg.margin_s, t_frames[-1] + cfg.margin_s
     att_t = log.att_t_s[(log.att_t_s >= lo) & (log.att_t_s <= hi)]
     t_off = _checked_truth(att_t, log.attitude_at(att_t), truth, truth_offset_s, cfg, report)
-    messages: list[tuple[str, Message]] = [("sim/camera_info", camera)] + _log_messages(log, lo, hi)
+    messages: list[tuple[str, Message]] = [("camera/info", camera)] + _log_messages(log, lo, hi)
     messages += [("sim/truth", g) for g in truth_messages(truth or log, t_off, t_frames, log.attitude_at)]
-    messages += [("sim/camera", image_to_frame(img, seq=k, stamp_ns=int(round(t * 1e9))))
+    messages += [("camera/frame", image_to_frame(img, seq=k, stamp_ns=int(round(t * 1e9))))
                  for k, (img, t) in enumerate(zip(images, t_frames, strict=True))]
     _write(out, messages)
     return report
