@@ -5,11 +5,10 @@ fusion and the MPC fly on the sim-vo profile): a frame at every instant kT, each
 processed in the mode the MPC contracted for it, the VO's flags and deadline misses
 counted from what it published, and the flight repeats bit for bit.
 
-What it does NOT show is good tracking: the sim-vo profile's deltas (1.5-4.6 ms) are
-shorter than fusion's wait for the IMU samples up to t_s,k (the bridge forwards IMU at
-200 Hz), so most setpoints reach the bridge after their apply_at and are applied late, and
-the VO loses track for longer than the bridge's stale-setpoint time in some flights (the
-bridge then fails safe and the score names it). Those are findings about the stack, not
+What it does NOT show is good tracking: the VO loses track for longer than the bridge's
+stale-setpoint time in some flights (the bridge then fails safe and the score names it).
+(Setpoints are no longer late here: fusion does not wait for the IMU sample after t_s,k and
+apply_at = t_s,k + delta_k + L, DESIGN.md §1; tests/mpc/test_latency_budget.py.) Those are findings about the stack, not
 about the wiring; the tests assert the mechanism."""
 from __future__ import annotations
 
