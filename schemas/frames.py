@@ -119,6 +119,27 @@ def quat_to_matrix(q_wxyz: np.ndarray | Q) -> np.ndarray:
     return _quats_to_matrices(q)
 
 
+def rotvec_to_matrix(rotvec: np.ndarray) -> np.ndarray:
+    """R = exp([v]x) of a rotation vector v (3,) [rad]: q = (cos(|v|/2), sin(|v|/2) v / |v|),
+    then R(q); scipy's ``Rotation.from_rotvec(v).as_matrix()`` with its operations in its
+    order (Taylor series of sin(t/2)/t below 1e-3 rad), so the same float64 values."""
+    v0, v1, v2 = float(rotvec[0]), float(rotvec[1]), float(rotvec[2])
+    angle = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    if angle <= 1e-3:
+        angle2 = angle * angle
+        scale = 0.5 - angle2 / 48 + angle2 * angle2 / 3840
+    else:
+        scale = math.sin(angle / 2) / angle
+    x, y, z, w = scale * v0, scale * v1, scale * v2, math.cos(angle / 2)
+    x2, y2, z2, w2 = x * x, y * y, z * z, w * w
+    xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w
+    return np.array([
+        [x2 - y2 - z2 + w2, 2 * (xy - zw), 2 * (xz + yw)],
+        [2 * (xy + zw), -x2 + y2 - z2 + w2, 2 * (yz - xw)],
+        [2 * (xz - yw), 2 * (yz + xw), -x2 - y2 + z2 + w2],
+    ])
+
+
 def _quats_to_matrices(q: np.ndarray) -> np.ndarray:
     """quat_to_matrix of a batch (..., 4) -> (..., 3, 3)."""
     qw, qx, qy, qz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]

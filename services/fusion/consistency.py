@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections import deque
 
-from scipy.stats import chi2
+from services.fusion.chi2 import chi2_ppf
 
 
 class NisMonitor:
@@ -21,8 +21,8 @@ class NisMonitor:
         self.dof = dof
         self.window = window
         tail = (1.0 - prob) / 2.0
-        self.lower = float(chi2.ppf(tail, dof * window) / window)
-        self.upper = float(chi2.ppf(1.0 - tail, dof * window) / window)
+        self.lower = chi2_ppf(tail, dof * window) / window
+        self.upper = chi2_ppf(1.0 - tail, dof * window) / window
         self._values: deque[float] = deque(maxlen=window)
 
     def add(self, nis: float) -> None:

@@ -19,13 +19,13 @@ from typing import Literal
 
 import msgspec
 import numpy as np
-from scipy.stats import chi2
 
 from schemas import AttitudeSample, ImuSample, RangeSample, StateEstimate, VoEstimate
 from schemas.frames import quat_to_matrix
 from schemas.messages import QUALITY_DEGRADED, QUALITY_LOST, QUALITY_OK
 from schemas.profile import ContractProfile
 from services.fusion.attitude_history import AttitudeHistory
+from services.fusion.chi2 import chi2_ppf
 from services.fusion.config import FusionConfig
 from services.fusion.consistency import NisMonitor
 from services.fusion.delayed_filter import DelayedFilter
@@ -59,8 +59,8 @@ class FusionCore:
         self.trust_vo_covariance = True
         self.last_vo_ns: int | None = None
         self.last_nis = 0.0
-        self._gates = {n: float(chi2.ppf(cfg.vo.gate_prob, n)) for n in (3, 6)}
-        self._range_gate = float(chi2.ppf(cfg.range.gate_prob, 1))
+        self._gates = {n: chi2_ppf(cfg.vo.gate_prob, n) for n in (3, 6)}
+        self._range_gate = chi2_ppf(cfg.range.gate_prob, 1)
         self._max_gap_ns = int(cfg.limits.imu_max_gap_s * 1e9)
         self._max_att_age_ns = int(cfg.limits.attitude_max_age_s * 1e9)
         self._reinits_seen = 0

@@ -1,8 +1,11 @@
 """filterpy's UnscentedKalmanFilter with the sigma-point functions run over all points at once.
 
 filterpy calls fx and hx once per sigma point and builds the sigma points and the cross
-covariance in Python loops. ``BatchedUKF`` keeps filterpy's object (x, P, Q, R, weights,
-x_prior/x_post, K, y, S, SI) and its ``unscented_transform``, but:
+covariance in Python loops. ``BatchedUKF`` keeps filterpy's state (x, P, Q, R, weights,
+x_prior/x_post, K, y, S, SI, with filterpy's initial values), its Merwe weights and its
+``unscented_transform`` (the same numpy operations, so the same numbers: importing
+filterpy imports scipy.stats, ~1.5 s and ~50 MB; tests/fusion/test_batched_ukf.py checks
+against filterpy itself), but:
 
 - sigma points: X = [x, x + U_k, x - U_k] with U = chol((n + lambda) P) (upper factor,
   rows U_k), the same points and order as ``MerweScaledSigmaPoints.sigma_points``;
@@ -18,17 +21,46 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter, unscented_transform
 
 BatchFn = Callable[[np.ndarray], np.ndarray]
 
 
-class BatchedUKF(UnscentedKalmanFilter):
+def merwe_weights(n: int, alpha: float, beta: float, kappa: float) -> tuple[np.ndarray, np.ndarray]:
+    """(Wm, Wc) of Merwe's scaled sigma points, lambda = alpha^2 (n + kappa) - n
+    (filterpy ``MerweScaledSigmaPoints._compute_weights``, Labbe eq. 10.10)."""
+    lambda_ = alpha**2 * (n + kappa) - n
+    c = .5 / (n + lambda_)
+    wc = np.full(2 * n + 1, c)
+    wm = np.full(2 * n + 1, c)
+    wc[0] = lambda_ / (n + lambda_) + (1 - alpha**2 + beta)
+    wm[0] = lambda_ / (n + lambda_)
+    return wm, wc
+
+
+def unscented_transform(sigmas: np.ndarray, wm: np.ndarray, wc: np.ndarray,
+                        noise_cov: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """x = sum_k Wm_k X_k, P = sum_k Wc_k (X_k - x)(X_k - x)^T + noise (filterpy's, Labbe eq. 10.6)."""
+    x = np.dot(wm, sigmas)
+    y = sigmas - x[np.newaxis, :]
+    p = np.dot(y.T, np.dot(np.diag(wc), y))
+    if noise_cov is not None:
+        p += noise_cov
+    return x, p
+
+
+class BatchedUKF:
     """UKF over ``dim_x`` states whose predict/update take batched functions."""
 
-    def __init__(self, dim_x: int, alpha: float, beta: float, kappa: float) -> None:
-        points = MerweScaledSigmaPoints(dim_x, alpha=alpha, beta=beta, kappa=kappa)
-        super().__init__(dim_x=dim_x, dim_z=3, dt=0.0, hx=None, fx=None, points=points)
+    def __init__(self, dim_x: int, alpha: float, beta: float, kappa: float, dim_z: int = 3) -> None:
+        self.Wm, self.Wc = merwe_weights(dim_x, alpha, beta, kappa)
+        self.x, self.P = np.zeros(dim_x), np.eye(dim_x)
+        self.Q, self.R = np.eye(dim_x), np.eye(dim_z)
+        self.x_prior, self.P_prior = self.x.copy(), self.P.copy()
+        self.x_post, self.P_post = self.x.copy(), self.P.copy()
+        self.sigmas_f = np.zeros((2 * dim_x + 1, dim_x))
+        self.K = np.zeros((dim_x, dim_z))
+        self.y, self.z = np.zeros(dim_z), np.array([[None] * dim_z]).T
+        self.S, self.SI = np.zeros((dim_z, dim_z)), np.zeros((dim_z, dim_z))
         self._scale = alpha**2 * (dim_x + kappa)  # n + lambda of Merwe's points
 
     def sigma_points(self) -> np.ndarray:

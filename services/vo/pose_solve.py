@@ -13,8 +13,8 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+from schemas.frames import rotvec_to_matrix
 from services.vo.ground_geometry import GroundCameraModel
 
 
@@ -86,7 +86,7 @@ def refine_pose(model: GroundCameraModel, pixels: np.ndarray, ground: np.ndarray
         b[5] -= (p[2] - prior.z_m) / prior.z_sigma_m ** 2
         step = np.linalg.solve(A, b)
         theta += step[:3]
-        R = Rotation.from_rotvec(step[:3]).as_matrix() @ R
+        R = rotvec_to_matrix(step[:3]) @ R
         p += step[3:]
         done += 1
         rms = float(np.sqrt(np.mean(r ** 2)))

@@ -1,12 +1,13 @@
 """The vectorised UKF is filterpy's UKF, and the pre-integrated process model is exact."""
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+from filterpy.kalman import unscented_transform as filterpy_unscented_transform
 from scipy.spatial.transform import Rotation
 
 from schemas.frames import quat_to_matrix
 from services.fusion.imu_history import ImuHistory
 from services.fusion.model import DIM_X, VO_POSITION_VELOCITY, process_noise, propagate_one, propagate_sigmas
-from services.fusion.ukf import BatchedUKF
+from services.fusion.ukf import BatchedUKF, merwe_weights, unscented_transform
 
 
 def _imu_history(rng, n=40, period_ns=4_000_000):
@@ -68,3 +69,20 @@ def test_quaternion_matrix_is_body_to_ned_like_scipy():
     rot = Rotation.from_euler("ZYX", [0.7, -0.2, 0.3])
     x, y, z, w = rot.as_quat()
     np.testing.assert_allclose(quat_to_matrix(np.array([w, x, y, z])), rot.as_matrix(), atol=1e-12)
+
+
+def test_weights_transform_and_initial_state_are_filterpys_bit_for_bit():
+    for n, alpha, beta, kappa in ((9, 0.5, 2.0, 0.0), (9, 1e-3, 2.0, 0.0), (4, 0.3, 1.0, 3.0 - 4)):
+        points = MerweScaledSigmaPoints(n, alpha, beta, kappa)
+        wm, wc = merwe_weights(n, alpha, beta, kappa)
+        np.testing.assert_array_equal(wm, points.Wm)
+        np.testing.assert_array_equal(wc, points.Wc)
+        sigmas, noise = np.random.default_rng(n).normal(size=(2 * n + 1, n)), np.eye(n) * 0.1
+        for ours, ref in zip(unscented_transform(sigmas, wm, wc, noise),
+                             filterpy_unscented_transform(sigmas, wm, wc, noise), strict=True):
+            np.testing.assert_array_equal(ours, ref)
+        fast = BatchedUKF(n, alpha, beta, kappa)
+        ref_ukf = UnscentedKalmanFilter(n, 3, 0.0, hx=None, fx=None, points=points)
+        for name in ("x", "P", "Q", "R", "Wm", "Wc", "x_prior", "P_prior", "x_post", "P_post",
+                     "sigmas_f", "K", "y", "S", "SI"):
+            np.testing.assert_array_equal(getattr(fast, name), getattr(ref_ukf, name), err_msg=name)

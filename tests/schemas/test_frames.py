@@ -21,6 +21,7 @@ from schemas.frames import (
     quat_to_matrix,
     rotate,
     rotate_inverse,
+    rotvec_to_matrix,
     to_euler,
     yaw_of,
 )
@@ -98,3 +99,10 @@ def test_normalise_picks_w_nonnegative_and_maps_degenerate_input_to_identity():
 
 def test_level_with_yaw_is_the_pure_heading():
     assert level_with_yaw(0.7) == pytest.approx(from_euler(0.0, 0.0, 0.7))
+
+
+@pytest.mark.parametrize("scale", [0.0, 1e-9, 1e-5, 9.99e-4, 1e-3, 1.001e-3, 0.05, 1.0, 3.0])
+def test_rotvec_to_matrix_is_scipys_from_rotvec_bit_for_bit(scale: float):
+    rng = np.random.default_rng(11)
+    for v in rng.normal(size=(500, 3)) * scale:
+        np.testing.assert_array_equal(rotvec_to_matrix(v), Rotation.from_rotvec(v).as_matrix())
