@@ -70,11 +70,12 @@ class _Spec:
         self.fields = _fields_from_wire(cls)
 
 
-def _fields_from_wire(cls: Any) -> Callable[[tuple], list[Any]]:
+def _fields_from_wire(cls: Any) -> Callable[[tuple], Sequence[Any]]:
     """The unpacked wire tuple -> the constructor's arguments (pymavlink's decode order)."""
     orders, lens = cls.orders, cls.lengths
     if sum(lens) == len(lens):
-        return lambda t: [t[o] for o in orders]
+        pick = operator.itemgetter(*orders)
+        return pick if len(orders) > 1 else (lambda t: (pick(t),))
     starts = [sum(lens[:o]) for o in orders]
     spans = [(s, lens[o]) for s, o in zip(starts, orders, strict=True)]
     return lambda t: [t[s] if n == 1 else list(t[s:s + n]) for s, n in spans]
