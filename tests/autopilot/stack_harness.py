@@ -110,6 +110,12 @@ def kill_in_flight(run: StackRun, service: str, safe_modes: tuple[str, ...], hov
     n0 = len(run.obs.truth)
     t0 = time.monotonic()
     os.kill(run.health[service].pid, signal.SIGKILL)
+    return safe_state_since(run, t0, n0, safe_modes)
+
+
+def safe_state_since(run: StackRun, t0: float, n0: int, safe_modes: tuple[str, ...]) -> SafeState:
+    """The SafeState of a fault at monotonic ``t0`` (truth samples from index ``n0`` on);
+    ``safe_modes`` as in kill_in_flight."""
     failsafe_s = seconds_until(t0, lambda: run.obs.failsafe() != "", 10.0)
     mode_s = seconds_until(t0, lambda: run.obs.mode() in safe_modes, 15.0)
 
@@ -265,3 +271,33 @@ def stack_run(name: str, tmp: Path, instance: int, firmware: Path,
         raise
     finally:
         run.close()
+
+
+#: the bridge's late budget and stale-setpoint timeout widened (0.05 -> 0.25 s, 0.25 -> 0.6 s):
+#: for flights whose figure is not the loop's timing, so a loaded machine's late MPC frames do
+#: not end them in the stale-setpoint failsafe
+LOAD_TOLERANT = (("late_budget_s = 0.05", "late_budget_s = 0.25"), ("stale_after_s = 0.25", "stale_after_s = 0.6"))
+
+
+def config_copy(src: Path, dest: Path, replacements: tuple[tuple[str, str], ...]) -> Path:
+    """``src`` with each (old, new) replaced (each old must be in it), written to ``dest``."""
+    text = src.read_text()
+    for old, new in replacements:
+        assert old in text, (src, old)
+        text = text.replace(old, new)
+    dest.write_text(text)
+    return dest
+
+
+def service_configs(configs: dict[str, tuple[str, Path]]) -> Callable[[str], str]:
+    """A stack-file edit: service -> (its shipped config line's path, the new file); a service
+    without a config line ("" as the path) gets one after its command."""
+    def edit(text: str) -> str:
+        for service, (shipped, new) in configs.items():
+            if shipped:
+                assert f'"{shipped}"' in text, shipped
+                text = text.replace(f'"{shipped}"', f'"{new}"')
+            else:
+                text = text.replace(f'command = "{service}"\n', f'command = "{service}"\nconfig = "{new}"\n', 1)
+        return text
+    return edit
