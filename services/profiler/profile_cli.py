@@ -19,7 +19,9 @@ from services.profiler.trajectory import TrajectoryConfig
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="contractflight profile", description=__doc__)
+    p = argparse.ArgumentParser(prog="contractflight profile", description=__doc__,
+                                epilog="`contractflight profile import --help`: make a data set from a video + an "
+                                       "autopilot log, or a recording + motion capture (docs/VO.md walkthrough)")
     p.add_argument("datasets", nargs="*", help="data set files (.mcap recordings, e.g. from `contractflight record`)")
     p.add_argument("--synthetic", type=int, default=0, metavar="N",
                    help="generate N random synthetic sim flights (renderer + smooth trajectories) first")
