@@ -8,8 +8,8 @@ logged at most once per second.
 """
 from __future__ import annotations
 
-import functools
 import logging
+import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -40,6 +40,11 @@ _PUBLISHER_QOS: dict[QoS, dict[str, Any]] = {
 
 #: payloads at least this large go through shared memory when the session has it
 SHM_MIN_BYTES = 64 * 1024
+#: the pool holds this many payloads of the size of the first one that uses it (a frame
+#: buffer is free again once every subscriber's callback has copied it out; more in flight
+#: than this go as plain bytes)
+SHM_POOL_PAYLOADS = 8
+_PAGE_BYTES = 4096
 
 
 class Publisher:
@@ -51,22 +56,25 @@ class Publisher:
         self._codec: Codec[Any] = codec_for(topic.type)
         self._pub = bus.session.declare_publisher(self.key, **_PUBLISHER_QOS[topic.qos])
         self._counter = bus.stats.counter(self.key, "out")
-        self._shm = bus.shm_provider if topic.qos is QoS.FRAME else None
+        self._bus = bus if topic.qos is QoS.FRAME else None
         self.seq = 0
 
     def put(self, msg: Message) -> None:
         msg.seq = self.seq
         self.seq += 1
         payload = self._codec.encode(msg)
-        if self._shm is not None and len(payload) >= SHM_MIN_BYTES:
+        if self._bus is not None and len(payload) >= SHM_MIN_BYTES:
             payload = self._to_shm(payload)
         self._pub.put(payload)
         self._counter.count += 1
 
     def _to_shm(self, payload: bytes) -> Any:
-        assert self._shm is not None
-        try:
-            buf = self._shm.alloc(len(payload))
+        assert self._bus is not None
+        pool = self._bus.shm_pool(len(payload))
+        if pool is None:
+            return payload
+        try:   # reuse the buffers every subscriber has released (garbage collection)
+            buf = pool.provider.alloc(len(payload), pool.policy)
         except Exception:  # pool exhausted: plain bytes still work
             return payload
         buf[:] = payload
@@ -129,13 +137,21 @@ class Bus:
         self.vehicle = vehicle
         self.stats = stats or Stats()
         self._shm = shm
+        self._shm_pool: ShmPool | None = None
+        self._shm_lock = threading.Lock()
         self._entities: list[Any] = []   # Publisher, Subscription, a tap's subscriber
 
-    @functools.cached_property
-    def shm_provider(self) -> Any:
-        """The shared-memory pool, made by the first frame publisher that asks (None when off
-        or unavailable): a process that never publishes frames does not pay its 32 MiB."""
-        return _make_shm_provider() if self._shm else None
+    def shm_pool(self, payload_bytes: int) -> ShmPool | None:
+        """The shared-memory pool, made by the first large frame put (None when off or
+        unavailable), sized for SHM_POOL_PAYLOADS payloads of its size: a process that
+        publishes no frames has none, and one that does pays for its frame size only."""
+        if not self._shm:
+            return None
+        with self._shm_lock:
+            if self._shm_pool is None:
+                self._shm_pool = _make_shm_pool(SHM_POOL_PAYLOADS * payload_bytes)
+                self._shm = self._shm_pool is not None
+            return self._shm_pool
 
     def publisher(self, what: type | str | Topic, service: str = "") -> Publisher:
         p = Publisher(self, topic_for(what), service)
@@ -188,12 +204,22 @@ class Bus:
         self._entities.clear()
 
 
-def _make_shm_provider():
-    """A 32 MiB shared-memory pool (room for ~100 VGA frames in flight), or None."""
+class ShmPool:
+    """A Zenoh shared-memory provider and the allocation policy its buffers are taken with."""
+
+    def __init__(self, provider: Any, policy: Any) -> None:
+        self.provider = provider
+        self.policy = policy
+
+
+def _make_shm_pool(size_bytes: int) -> ShmPool | None:
+    """A shared-memory pool of size_bytes rounded up to whole pages (Zenoh touches every page
+    at creation: its size is resident at once), or None when shared memory is unavailable."""
+    size = -(-size_bytes // _PAGE_BYTES) * _PAGE_BYTES
     try:
         import zenoh.shm
 
-        return zenoh.shm.ShmProvider.default_backend(32 * 1024 * 1024)
+        return ShmPool(zenoh.shm.ShmProvider.default_backend(size), zenoh.shm.GarbageCollect())
     except Exception as e:
         log.info("shared memory unavailable, frames go as plain bytes: %s", e)
         return None

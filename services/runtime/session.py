@@ -33,6 +33,10 @@ log = logging.getLogger(__name__)
 PEER_LISTEN_DEFAULT = ("tcp/127.0.0.1:0",)
 #: how long a client's open waits for its router (a router restarting) [ms]
 CLIENT_CONNECT_TIMEOUT_MS = 10_000
+#: Zenoh's transport-optimisation pool (non-SHM payloads >= 3 KiB copied into SHM for local
+#: peers; Zenoh's default 16 MiB is resident in every process that makes it). The bus puts
+#: frames in its own pool (services/runtime/bus.py); 1 MiB is room for the rest.
+SHM_TRANSPORT_POOL_BYTES = 1 << 20
 #: the identity of a tool without one of its own (read-only in the router's access control)
 DEFAULT_IDENTITY = "gcs"
 _TLS = "transport/link/tls/"
@@ -104,6 +108,8 @@ def build_config(cfg: ZenohConfig, identity: str = DEFAULT_IDENTITY) -> zenoh.Co
         "scouting/multicast/enabled": cfg.multicast_scouting,
         "transport/shared_memory/enabled": cfg.shm,
     }
+    if cfg.shm and not cfg.config_file:   # Zenoh's own pool, touched whole when made
+        settings["transport/shared_memory/transport_optimization/pool_size"] = SHM_TRANSPORT_POOL_BYTES
     if cfg.low_latency:
         settings["transport/unicast/lowlatency"] = True
         settings["transport/unicast/qos/enabled"] = False
