@@ -6,16 +6,6 @@ from __future__ import annotations
 import argparse
 import sys
 
-import cv2
-import numpy as np
-
-from services.camera.calibration import (
-    DOWNWARD_Q_BODY_CAM,
-    CalibrationError,
-    calibrate_with_report,
-    save_calibration,
-)
-
 #: acceptance of a calibration: image coverage [0..1], held-out rms [px], corner shift [share of width]
 MIN_COVERAGE, MAX_HELD_OUT_RMS_PX, MAX_CORNER_SHIFT = 0.5, 1.0, 0.1
 
@@ -33,6 +23,16 @@ def _problems(report, width_px: int) -> list[str]:
 
 
 def calibrate_main(argv: list[str]) -> int:
+    import cv2  # here: the ingest of sim frames runs without OpenCV
+    import numpy as np
+
+    from services.camera.calibration import (
+        DOWNWARD_Q_BODY_CAM,
+        CalibrationError,
+        calibrate_with_report,
+        save_calibration,
+    )
+
     p = argparse.ArgumentParser(prog="contractflight camera calibrate",
                                 description="Pinhole + plumb_bob calibration from chessboard images.")
     p.add_argument("images", nargs="+", help="chessboard image files")

@@ -4,7 +4,6 @@ once (cv2.initUndistortRectifyMap, new camera matrix with alpha = 0: no black bo
 so a frame costs one cv2.remap (and one cv2.resize when downsizing)."""
 from __future__ import annotations
 
-import cv2
 import msgspec
 import numpy as np
 
@@ -50,6 +49,8 @@ class FrameIngest:
         size = (raw.width, raw.height)
         self._maps = None
         if not raw.rectified and D.size and np.any(D != 0):
+            import cv2  # OpenCV only where a frame needs it (rectified mono8 sim frames do not)
+
             K_new, _ = cv2.getOptimalNewCameraMatrix(K, D, size, 0.0, size)
             self._maps = cv2.initUndistortRectifyMap(K, D, None, K_new, size, cv2.CV_16SC2)
             K = K_new
@@ -70,6 +71,8 @@ class FrameIngest:
         if image.dtype == np.uint16:
             image = (image >> 8).astype(np.uint8)
         if image.ndim == 3:
+            import cv2
+
             code = cv2.COLOR_BGRA2GRAY if image.shape[2] == 4 else cv2.COLOR_BGR2GRAY
             image = cv2.cvtColor(image, code)
         if image.dtype != np.uint8:
@@ -82,8 +85,12 @@ class FrameIngest:
             raise ValueError(f"frame is {gray.shape[1]}x{gray.shape[0]}, calibration is "
                              f"{self.raw.width}x{self.raw.height}")
         if self._maps is not None:
+            import cv2
+
             gray = cv2.remap(gray, self._maps[0], self._maps[1], cv2.INTER_LINEAR)
         if self._out_size != (self.raw.width, self.raw.height):
+            import cv2
+
             gray = cv2.resize(gray, self._out_size, interpolation=cv2.INTER_AREA)
         return gray
 

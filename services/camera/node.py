@@ -16,9 +16,7 @@ import msgspec
 
 from schemas.image import frame_to_image
 from schemas.messages import CameraFrame, CameraInfo
-from services.camera.calibration import load_calibration
 from services.camera.ingest import FrameIngest, IngestConfig, exposure_stamp_ns
-from services.camera.video_source import VideoSource, next_file_frame_s
 from services.runtime.node import Node, run_node
 
 
@@ -37,12 +35,16 @@ class CameraNode(Node):
         self.frames = self.stats.counter(f"source:{c.source}", "in")
         self._last_stamp: int | None = None
         if c.calibration:  # intrinsics from the file, the mounting from this node's config
+            from services.camera.calibration import load_calibration  # OpenCV: only with a file
+
             self._start_ingest(msgspec.structs.replace(load_calibration(c.calibration), q_body_cam=c.q_body_cam))
         self.every(1.0, lambda now: self.ingest and self.info_pub.put(self.ingest.info))
         if c.source == "sim":
             self.subscribe("sim/camera_info", self.on_sim_info, latest=True)
             self.subscribe("sim/camera", self.on_sim_frame, latest=True)
             return
+        from services.camera.video_source import VideoSource  # OpenCV: not for sim frames
+
         self.source = VideoSource(c.source, c.use_device_timestamp)
         self._slot: tuple | None = None
         self._lock = threading.Lock()
@@ -55,6 +57,8 @@ class CameraNode(Node):
         self.info_pub.put(self.ingest.info)
 
     def _read_loop(self) -> None:
+        from services.camera.video_source import next_file_frame_s
+
         period_s = self.source.file_period_s
         next_t = time.monotonic()
         while not self.stop_event.is_set():

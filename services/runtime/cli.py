@@ -36,6 +36,15 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bridge": ("bridge.cli", "MAVLink bridge to PX4/ArduPilot: setpoints out, telemetry in, failsafe"),
 }
 
+#: environment defaults of a subcommand's process, set before its module is imported: on
+#: import pymavlink's mavutil loads the dialect MAVLINK_DIALECT names ("all" unless set,
+#: ~12 MB); the sim and the bridge use ardupilotmega and its common subset only
+#: (bridge/link.py sets ardupilotmega), so they load that one dialect, not two.
+_ENV_DEFAULTS: dict[str, dict[str, str]] = {
+    "sim": {"MAVLINK_DIALECT": "ardupilotmega"},
+    "bridge": {"MAVLINK_DIALECT": "ardupilotmega"},
+}
+
 
 def _usage() -> str:
     width = max(len(c) for c in COMMANDS)
@@ -76,6 +85,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     setup_logging()
     module_name, _ = COMMANDS[name]
+    for key, value in _ENV_DEFAULTS.get(name, {}).items():
+        os.environ.setdefault(key, value)
     try:
         module = importlib.import_module(module_name)
     except ModuleNotFoundError as e:

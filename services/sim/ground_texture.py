@@ -12,7 +12,10 @@ its vectorised in-bounds path (its per-pixel BORDER_WRAP path costs ~5x more).
 With ``cache_dir`` the mat itself (``make_texture``, the ~1 s part) is also kept as a .npy
 file, keyed by its parameters, this module's source and the cv2/numpy versions, so that
 every flight process of an experiment loads it instead of drawing it again (the same
-texels: a file is only ever written from ``make_texture``).
+texels: a file is only ever written from ``make_texture``). The padded pyramid itself is
+kept there too and memory-mapped read-only (``np.load(mmap_mode="r")``): a camera starts
+without building it (~60 MB of pyrDown and pad), its resident pages are the texels the
+frames actually sampled, and the processes of an experiment share them in the page cache.
 """
 from __future__ import annotations
 
@@ -113,11 +116,7 @@ def cached_texture(seed: int, size_px: int, m_per_px: float, shapes_per_m2: floa
             log.warning("ignoring unreadable texture cache %s: %s", path, e)
     img = make_texture(seed, size_px, m_per_px, shapes_per_m2)
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        with tmp.open("wb") as f:
-            np.save(f, img)
-        tmp.replace(path)
+        _save_atomic(path, img)
     except OSError as e:
         log.warning("texture cache %s not written: %s", path, e)
     return img
@@ -129,8 +128,56 @@ def texture_pyramid(seed: int, size_px: int, m_per_px: float, shapes_per_m2: flo
     """Level 0 is the texture; level L has texel size m_per_px * 2**L (cv2.pyrDown).
 
     Level L is (n_L + margin_px, n_L + margin_px) uint8, n_L = size_px >> L: the tile
-    is ``level[:n_L, :n_L]`` and the rest repeats it (``np.pad`` mode "wrap").
+    is ``level[:n_L, :n_L]`` and the rest repeats it (``np.pad`` mode "wrap"). With
+    ``cache_dir`` the levels are read-only memory maps of files written from this build.
     """
+    if not cache_dir:
+        return _build_pyramid(seed, size_px, m_per_px, shapes_per_m2, levels, margin_px, cache_dir)
+    key = texture_key(seed, size_px, m_per_px, shapes_per_m2)
+    paths = [Path(cache_dir).expanduser() / f"pyramid-{key}-{levels}-{margin_px}-L{i}.npy"
+             for i in range(len(_level_sizes(size_px, levels)))]
+    mapped = _map_levels(paths, [n + margin_px for n in _level_sizes(size_px, levels)])
+    if mapped is not None:
+        return mapped
+    pyr = _build_pyramid(seed, size_px, m_per_px, shapes_per_m2, levels, margin_px, cache_dir)
+    try:
+        for path, level in zip(paths, pyr, strict=True):
+            _save_atomic(path, level)
+    except OSError as e:
+        log.warning("texture pyramid cache in %s not written: %s", cache_dir, e)
+        return pyr
+    return _map_levels(paths, [level.shape[0] for level in pyr]) or pyr
+
+
+def _level_sizes(size_px: int, levels: int) -> list[int]:
+    """The tile side of each level _build_pyramid makes (cv2.pyrDown: (n + 1) // 2)."""
+    sizes = [size_px]
+    while len(sizes) < levels and sizes[-1] >= 64:
+        sizes.append((sizes[-1] + 1) // 2)
+    return sizes
+
+
+def _map_levels(paths: list[Path], sides: list[int]) -> tuple[np.ndarray, ...] | None:
+    """The levels memory-mapped read-only, or None unless every file has its expected shape."""
+    try:
+        out = tuple(np.load(p, mmap_mode="r") for p in paths)
+    except (OSError, ValueError):
+        return None
+    if any(a.shape != (n, n) or a.dtype != np.uint8 for a, n in zip(out, sides, strict=True)):
+        return None
+    return out
+
+
+def _save_atomic(path: Path, array: np.ndarray) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+    with tmp.open("wb") as f:
+        np.save(f, array)
+    tmp.replace(path)
+
+
+def _build_pyramid(seed: int, size_px: int, m_per_px: float, shapes_per_m2: float,
+                   levels: int, margin_px: int, cache_dir: str) -> tuple[np.ndarray, ...]:
     pyr = [cached_texture(seed, size_px, m_per_px, shapes_per_m2, cache_dir)]
     for _ in range(levels - 1):
         if pyr[-1].shape[0] < 64:
