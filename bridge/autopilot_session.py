@@ -10,7 +10,9 @@ messages (bridge/telemetry.py), COMMAND_ACKs resolve commands (bridge/commands.p
 offboard entry runs (bridge/offboard.py), and the failsafe's safe-mode request goes out.
 With ``fcu_estimate`` the autopilot's LOCAL_POSITION_NED / ODOMETRY becomes a VoEstimate
 (bridge/fcu_estimate.py); with ``vision_out`` the stack's estimate goes to the autopilot as
-ODOMETRY (bridge/vision_out.py, ``on_estimate``).
+ODOMETRY (bridge/vision_out.py, ``on_estimate``). A HEARTBEAT leaving the attitude mode for a
+mode the bridge did not ask for (bridge/mode_watch.py: e.g. ArduCopter's boot-time reset to
+STABILIZE) becomes the fcu/status note.
 Deferred command answers go to ``reply(request, ok, text)``.
 """
 from __future__ import annotations
@@ -24,11 +26,13 @@ from bridge.clock_offset import ClockOffset
 from bridge.config import BridgeConfig, SetpointConfig
 from bridge.fcu_estimate import FcuEstimator
 from bridge.link import MavLink, mavlink
+from bridge.mode_watch import ModeWatch
 from bridge.offboard import OffboardEntry, OffboardResult
 from bridge.param_sync import ParamOut, ParamSync
 from bridge.setpoint_map import SetpointMapper
 from bridge.telemetry import AutopilotState, TelemetryDecoder
 from bridge.vision_out import VisionOut
+from schemas.mavlink_protocol import ATTITUDE_MODES
 from schemas.messages import AttitudeSample, ImuSample, RangeSample, StateEstimate, VoEstimate
 
 log = logging.getLogger(__name__)
@@ -64,6 +68,7 @@ class AutopilotSession:
                              else None)
         self.vision = VisionOut(cfg.vision_out, mavlink) if cfg.vision_out.enabled else None
         self.attitude: AttitudeSample | None = None   # the autopilot's latest, for vision_out
+        self.modes = ModeWatch()   # mode changes the bridge did not ask for
         self.now_ns = 0  # stack time of the call being served [ns]
 
     # ---- received ---------------------------------------------------------------------------
@@ -87,7 +92,10 @@ class AutopilotSession:
             self._send_params(self.params.on_value(m.param_id, m.param_value, arrival_ns))
         elif m.get_srcComponent() == ap.component_id:
             why = self._discovery_due(m, arrival_ns)
+            old_mode = self.ap.mode
             self.ap.on_message(m, arrival_ns)
+            if kind == "HEARTBEAT":
+                self._check_mode(old_mode)
             if kind == "STATUSTEXT":
                 self.text = self.ap.text
                 log.info("autopilot: %s", self.ap.text)
@@ -162,6 +170,8 @@ class AutopilotSession:
 
     def command(self, mc: cmds.MavCommand | None, now_ns: int, done: Callable[[bool, str], None]) -> None:
         if mc is not None:
+            if mc.label.startswith("mode ") or mc.label == "land":   # the mode the bridge asks for
+                self.modes.requested(mc.label[5:] if mc.label != "land" else cmds.LAND_MODE.get(self.personality, ""))
             self._send_commands(self.tracker.start(mc, now_ns, done))
 
     def verb(self, request: Any, now_ns: int, streaming_since_ns: int | None) -> tuple[bool, str] | None:
@@ -194,6 +204,13 @@ class AutopilotSession:
             if done is not None:
                 done(ok, text)
         self.command(mc, now_ns, answered)
+
+    def _check_mode(self, old: str) -> None:
+        """A HEARTBEAT came: note a mode change out of the attitude mode the bridge did not ask for."""
+        note = self.modes.on_mode(old, self.ap.mode, ATTITUDE_MODES.get(self.personality, frozenset()))
+        if note:
+            self.text = note
+            log.warning("%s", note)
 
     def cancel_offboard(self, why: str) -> None:
         self._offboard(self.offboard.cancel(why), self.now_ns)
