@@ -157,6 +157,7 @@ class ClockOffset:
         self._timesync = _DriftLine(w, lower_envelope=False)
         self._recent = _RecentMin(int(RECENT_S * 1e9))
         self._last_remote: int | None = None
+        self._last_map: tuple[int, int] | None = None   # (remote, stack) of the latest remote time mapped
         self.resets = 0
         self.source = "none"
 
@@ -172,6 +173,7 @@ class ClockOffset:
         self._timesync.clear()
         self._recent.clear()
         self._last_remote = None
+        self._last_map = None
 
     def one_way(self, remote_ns: int, arrival_ns: int) -> None:
         """A stamped message: the autopilot's sample time and our arrival time [ns]."""
@@ -209,8 +211,15 @@ class ClockOffset:
         return max(off, int(round(recent)) - min_latency)
 
     def to_stack(self, remote_ns: int, arrival_ns: int) -> int:
-        """Stack time of an autopilot stamp (arrival time when no estimate yet)."""
+        """Stack time of an autopilot stamp (arrival time when no estimate yet), never after
+        the arrival, and increasing with the remote time: a later sample is never mapped
+        before an earlier one (a falling offset would reorder them, and fusion drops an IMU
+        sample older than the one before it), at worst 1 ns after it."""
         off = self.offset_ns(remote_ns)
-        if off is None:
-            return arrival_ns
-        return min(remote_ns + off, arrival_ns)
+        out = arrival_ns if off is None else min(remote_ns + off, arrival_ns)
+        last = self._last_map
+        if last is not None and remote_ns > last[0] and out <= last[1]:
+            out = last[1] + 1
+        if last is None or remote_ns >= last[0]:
+            self._last_map = (remote_ns, out)
+        return out

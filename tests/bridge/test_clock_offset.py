@@ -106,3 +106,18 @@ def test_a_lockstep_clock_that_stalls_is_followed_within_5_ms_p99():
         errors.append(c.to_stack(remote, arrival) - t)
     assert behind > 1 * S
     assert _p99_abs(errors) <= 5 * MS, f"p99 {_p99_abs(errors) / MS:.2f} ms"
+
+
+def test_stamps_increase_with_the_remote_time_when_the_offset_falls():
+    """A burst of late arrivals, then a prompt one: the floor falls by the burst, and the
+    samples after it would be mapped before those of the burst; they are not (fusion drops
+    an IMU sample older than the one before it)."""
+    c = ClockOffset(10.0)
+    out = []
+    for k in range(400):
+        remote = k * 5 * MS
+        lat = 30 * MS if 200 <= k < 240 else int(0.3 * MS)
+        c.one_way(remote, remote + 1 * S + lat)
+        out.append(c.to_stack(remote, remote + 1 * S + lat))
+    assert all(b > a for a, b in zip(out, out[1:], strict=False))
+    assert out[-1] == 399 * 5 * MS + 1 * S + int(0.3 * MS)
