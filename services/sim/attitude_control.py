@@ -24,6 +24,9 @@ class AttitudeController:
         self.g = gains
         self.airframe = airframe
         self.mixer = Mixer(airframe)
+        #: per axis (K_p, K_i, K_d, J): the rate PID's gains and the inertia
+        self._axes = tuple(zip(gains.rate_p_per_s, gains.rate_i_per_s2, gains.rate_d, airframe.inertia_kgm2,
+                               strict=True))
         self._i = [0.0, 0.0, 0.0]
         self._prev_rates: tuple[float, float, float] | None = None
         self._sat_rp = False
@@ -57,17 +60,12 @@ class AttitudeController:
         if landed:
             self.reset()
         prev = self._prev_rates if self._prev_rates is not None else rates
-        g = self.g
-        j = self.airframe.inertia_kgm2
-        lim = g.rate_i_limit_radps2
-        tau = []
-        for k in range(3):
+        lim, integ, tau = self.g.rate_i_limit_radps2, self._i, [0.0, 0.0, 0.0]
+        for k, (kp, ki, kd, jk) in enumerate(self._axes):
             e = sp[k] - rates[k]
-            frozen = self._sat_yaw if k == 2 else self._sat_rp
-            if not frozen:
-                self._i[k] = max(-lim, min(lim, self._i[k] + g.rate_i_per_s2[k] * e * dt_s))
-            alpha = g.rate_p_per_s[k] * e + self._i[k] - g.rate_d[k] * (rates[k] - prev[k]) / dt_s
-            tau.append(j[k] * alpha)
+            if not (self._sat_yaw if k == 2 else self._sat_rp):    # frozen while the mixer saturates
+                integ[k] = max(-lim, min(lim, integ[k] + ki * e * dt_s))
+            tau[k] = jk * (kp * e + integ[k] - kd * (rates[k] - prev[k]) / dt_s)
         self._prev_rates = rates
         thrust_n = min(max(thrust_norm, 0.0), 1.0) * 6.0 * self.airframe.rotor_thrust_max_n
         cmds, self._sat_rp, self._sat_yaw = self.mixer.mix(thrust_n, (tau[0], tau[1], tau[2]))
