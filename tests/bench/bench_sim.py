@@ -35,15 +35,21 @@ TARGET_RTF_STACK = {"injected": 50.0, "vo": 25.0}
 STACK_SETTING = Setting(controller="rampc", alpha=0.0)
 
 
-def stack_rtf(stack: str) -> tuple[float, float, float, float]:
+def stack_rtf(stack: str, repeat: int = 3) -> tuple[float, float, float, float]:
     """(real-time factor, simulated s, wall s, CPU-time factor) of one experiment flight of
-    ``stack``. The CPU-time factor (simulated s per CPU s of this process) is what the
-    wall factor would be on an otherwise idle core: on a shared machine it is the steadier one."""
-    flight = Flight(STACK_SETTING, FlightConfig(stack=stack))
-    c0, t0 = time.process_time(), time.perf_counter()
-    flight.run()
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return flight.sim_seconds / wall, flight.sim_seconds, wall, flight.sim_seconds / cpu
+    ``stack``, the best of ``repeat`` flights (each the same, bit for bit: the spread is the
+    machine's). The CPU-time factor (simulated s per CPU s of this process) is what the wall
+    factor would be on an otherwise idle core: on a shared machine it is the steadier one."""
+    best: tuple[float, float, float, float] | None = None
+    for _ in range(repeat):
+        flight = Flight(STACK_SETTING, FlightConfig(stack=stack))
+        c0, t0 = time.process_time(), time.perf_counter()
+        flight.run()
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        run = (flight.sim_seconds / wall, flight.sim_seconds, wall, flight.sim_seconds / cpu)
+        best = run if best is None else (max(best[0], run[0]), run[1], min(best[2], run[2]), max(best[3], run[3]))
+    assert best is not None
+    return best
 
 
 #: source path fragment -> who owns that time (first match wins)
@@ -143,7 +149,8 @@ def stack_section(bare_rtf: float) -> None:
           "arm, 3 s take-off, 1.5 s hover, the 14 s hourglass + 0.5 s, RAMPC alpha = 0): "
           f"{', '.join(STACK_FOR_ESTIMATOR.values())}. Beside it, the bare simulated vehicle's factor of the "
           f"same run ({bare_rtf:.0f}x, camera off, below): the stack's share of a loaded machine.\n")
-    print(f"Load average at the start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs.\n")
+    print(f"Load average at the start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs. Each row is the best "
+          "of 3 flights (the same flight bit for bit; the spread is the machine's).\n")
     print("| stack | simulated | wall | real-time factor | CPU-time factor | bare sim / stack | target |")
     print("|---|---|---|---|---|---|---|")
     for kind, stack in STACK_FOR_ESTIMATOR.items():
