@@ -12,21 +12,28 @@ import sys
 import threading
 import time
 import timeit
+from typing import Any
 
 import msgspec
 import numpy as np
 import zenoh
 
 from schemas.codec import codec_for
-from schemas.messages import CameraFrame
-from services.runtime.selfcheck import Figures, free_port, run_selfcheck
+from schemas.messages import CameraFrame, StateEstimate
+from schemas.stack import ZenohConfig
+from services.runtime.bus import Bus
+from services.runtime.liveliness import LivelinessWatcher
+from services.runtime.selfcheck import VEHICLE, Figures, free_port, measure_roundtrip, run_selfcheck
+from services.runtime.session import open_session
 from tests.schemas.samples import sample_messages
 
 N_PING = 5000
+#: interleaved rounds of (reference 2, typed) round trips, N_ROUND pings each
+ROUNDS, N_ROUND = 5, 1000
 
 
 #: the typed bus's StateEstimate publisher options (services/runtime/bus.py, QoS.STATE)
-STATE_QOS = dict(reliability=zenoh.Reliability.RELIABLE, express=True,
+STATE_QOS: dict[str, Any] = dict(reliability=zenoh.Reliability.RELIABLE, express=True,
                  priority=zenoh.Priority.INTERACTIVE_HIGH,
                  congestion_control=zenoh.CongestionControl.DROP)
 
@@ -101,6 +108,59 @@ def _rawpong(ep: str, qos: bool = False, low_latency: bool = False) -> None:
         pub = s.declare_publisher("bench/pong", **(STATE_QOS if qos else {"express": True}))
         s.declare_subscriber("bench/ping", lambda smp: pub.put(smp.payload))
         stop.wait(120)
+
+
+def typed_roundtrip(n: int) -> np.ndarray:
+    """The typed round trip of `contractflight selfcheck` (peer): a Bus here, the pong a
+    `selfcheck --role pong` Node process echoing from its subscriber [us]."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    with open_session(ZenohConfig(listen=[ep])) as session:
+        bus = Bus(session, VEHICLE)
+        watcher = LivelinessWatcher(session, VEHICLE)
+        pong = subprocess.Popen([sys.executable, "-m", "services.runtime.cli", "selfcheck", "--role",
+                                 "pong", "--connect", ep], env=dict(os.environ, CF_LOG="WARNING"),
+                                stdout=subprocess.DEVNULL)
+        try:
+            if not watcher.wait_for("selfcheck-pong", True, 15):
+                raise RuntimeError("the pong process did not come up within 15 s")
+            time.sleep(0.3)
+            rtts, _lost = measure_roundtrip(bus, n)
+        finally:
+            pong.terminate()
+            pong.wait(10)
+            watcher.close()
+    return np.array(rtts)
+
+
+def interleaved(rounds: int, n: int) -> list[tuple[float, float]]:
+    """(reference 2 p50, typed p50) [us] of each round, measured back to back so that the
+    machine's load drifts between rounds, not between the two sides of a ratio."""
+    return [(pct(raw_zenoh_roundtrip(n, same_harness=True), 50), pct(typed_roundtrip(n), 50))
+            for _ in range(rounds)]
+
+
+def hop_costs(n: int = 20000, repeat: int = 7) -> dict[str, float]:
+    """One hop in one process, one session (Zenoh calls a local subscriber inside put), best
+    of `repeat` x n [us]: raw bytes put -> callback, typed put -> sink, and the codec alone."""
+    conf = zenoh.Config()
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    msg = sample_messages()[6]
+    codec = codec_for(type(msg))
+    payload = codec.encode(msg)
+    with zenoh.open(conf) as s:
+        raw_sub = s.declare_subscriber("hop/raw", lambda _smp: None)
+        raw_pub = s.declare_publisher("hop/raw", **STATE_QOS)
+        bus = Bus(s, "hop")
+        bus.subscribe(StateEstimate, lambda _m: None)
+        typed_pub = bus.publisher(StateEstimate)
+        time.sleep(0.2)
+        out = {"raw put -> callback": min(timeit.repeat(lambda: raw_pub.put(payload), number=n, repeat=repeat)),
+               "typed put -> sink": min(timeit.repeat(lambda: typed_pub.put(msg), number=n, repeat=repeat)),
+               "encode": min(timeit.repeat(lambda: codec.encode(msg), number=n, repeat=repeat)),
+               "decode": min(timeit.repeat(lambda: codec.decode(payload), number=n, repeat=repeat))}
+        bus.close()
+        raw_sub.undeclare()
+    return {k: v / n * 1e6 for k, v in out.items()}
 
 
 def _json_pair(msg):
@@ -203,6 +263,22 @@ def main() -> None:
         target = f"p50 <= 150, p99 <= 400{met}" if "router" not in label else ""
         out.append(f"| {label} | {f.rtt_p50_us:.0f} | {f.rtt_p90_us:.0f} | {f.rtt_p99_us:.0f} | "
                    f"{f.rtt_lost} | {f.rtt_p50_us / pct(ref, 50):.2f} | {target} |")
+    pairs = interleaved(ROUNDS, N_ROUND)
+    ratios = [t / r for r, t in pairs]
+    out += ["", f"Typed against reference 2, interleaved: {ROUNDS} rounds of {N_ROUND} round trips "
+            "each side, back to back (the load drifts between rounds, not inside a ratio):", "",
+            "| round | reference 2 p50 (us) | typed p50 (us) | typed / reference 2 |",
+            "|---|---:|---:|---:|"]
+    out += [f"| {i} | {r:.0f} | {t:.0f} | {t / r:.2f} |" for i, (r, t) in enumerate(pairs, 1)]
+    med = float(np.median(ratios))
+    out.append(f"| median of the rounds | | | {med:.2f} (<= 1.05x{' ok' if med <= 1.05 else ' MISSED'}) |")
+    hop = hop_costs()
+    typed_extra = hop["typed put -> sink"] - hop["raw put -> callback"]
+    out += ["", "Where the typed cost is, one hop in one process (a local subscriber; best of 7 x "
+            "20000, us): " + ", ".join(f"{k} {v:.2f}" for k, v in hop.items())
+            + f". The typed bus adds {typed_extra:.2f} us per hop, {2 * typed_extra:.1f} us per "
+            f"round trip: {2 * typed_extra / pct(raw_fair, 50) * 100:.1f} % of "
+            f"reference 2's p50 ({pct(raw_fair, 50):.0f} us)."]
     out += ["", "Across CPUs the round trip is dominated by waking a thread on the other, idle core of "
             "this VM (raw Zenoh bytes pay it too, and it shrinks when the machine is busy); with "
             "the two processes on one core (CPU affinity, as `cpus` in a stack file sets for a "
