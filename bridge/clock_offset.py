@@ -157,7 +157,7 @@ class ClockOffset:
         self._timesync = _DriftLine(w, lower_envelope=False)
         self._recent = _RecentMin(int(RECENT_S * 1e9))
         self._last_remote: int | None = None
-        self._last_map: tuple[int, int] | None = None   # (remote, stack) of the latest remote time mapped
+        self._last_map: dict[str, tuple[int, int]] = {}   # per stream: (remote, stack) of its latest remote time
         self.resets = 0
         self.source = "none"
 
@@ -173,7 +173,7 @@ class ClockOffset:
         self._timesync.clear()
         self._recent.clear()
         self._last_remote = None
-        self._last_map = None
+        self._last_map = {}
 
     def one_way(self, remote_ns: int, arrival_ns: int) -> None:
         """A stamped message: the autopilot's sample time and our arrival time [ns]."""
@@ -210,16 +210,17 @@ class ClockOffset:
         min_latency = max(0, oneway - ts) if ts is not None and oneway is not None else 0
         return max(off, int(round(recent)) - min_latency)
 
-    def to_stack(self, remote_ns: int, arrival_ns: int) -> int:
+    def to_stack(self, remote_ns: int, arrival_ns: int, stream: str = "") -> int:
         """Stack time of an autopilot stamp (arrival time when no estimate yet), never after
-        the arrival, and increasing with the remote time: a later sample is never mapped
-        before an earlier one (a falling offset would reorder them, and fusion drops an IMU
-        sample older than the one before it), at worst 1 ns after it."""
+        the arrival, and increasing with the remote time within a ``stream`` (one message
+        type): a later sample is never mapped before an earlier one (a falling offset would
+        reorder them, and fusion drops an IMU or attitude sample older than the one before
+        it), at worst 1 ns after it."""
         off = self.offset_ns(remote_ns)
         out = arrival_ns if off is None else min(remote_ns + off, arrival_ns)
-        last = self._last_map
+        last = self._last_map.get(stream)
         if last is not None and remote_ns > last[0] and out <= last[1]:
             out = last[1] + 1
         if last is None or remote_ns >= last[0]:
-            self._last_map = (remote_ns, out)
+            self._last_map[stream] = (remote_ns, out)
         return out

@@ -29,10 +29,11 @@ class TelemetryDecoder:
         self.offset = offset
         self.dropped = 0
 
-    def stamp(self, remote_ns: int, arrival_ns: int) -> int:
-        """Feed the clock offset with a stamped message; its stamp on the stack clock."""
+    def stamp(self, remote_ns: int, arrival_ns: int, stream: str = "") -> int:
+        """Feed the clock offset with a stamped message; its stamp on the stack clock
+        (increasing within ``stream``, the message type)."""
         self.offset.one_way(remote_ns, arrival_ns)
-        return self.offset.to_stack(remote_ns, arrival_ns)
+        return self.offset.to_stack(remote_ns, arrival_ns, stream)
 
     def decode(self, m: Any, arrival_ns: int) -> ImuSample | AttitudeSample | RangeSample | None:
         """The bus message of a telemetry message (None for others; TIMESYNC answers feed
@@ -54,7 +55,7 @@ class TelemetryDecoder:
         if fields & HIGHRES_IMU_ACCEL_GYRO != HIGHRES_IMU_ACCEL_GYRO or not all(map(math.isfinite, vals)):
             self.dropped += 1
             return None
-        return ImuSample(stamp_ns=self.stamp(int(m.time_usec) * 1000, arrival_ns),
+        return ImuSample(stamp_ns=self.stamp(int(m.time_usec) * 1000, arrival_ns, "imu"),
                          accel_mps2=(float(m.xacc), float(m.yacc), float(m.zacc)),
                          gyro_radps=(float(m.xgyro), float(m.ygyro), float(m.zgyro)))
 
@@ -66,7 +67,7 @@ class TelemetryDecoder:
             self.dropped += 1
             return None
         w, x, y, z = (float(c) / n for c in q)
-        return AttitudeSample(stamp_ns=self.stamp(int(m.time_boot_ms) * 1_000_000, arrival_ns),
+        return AttitudeSample(stamp_ns=self.stamp(int(m.time_boot_ms) * 1_000_000, arrival_ns, "attitude"),
                               q_wxyz=(w, x, y, z), rates_radps=(float(rates[0]), float(rates[1]), float(rates[2])))
 
     def range(self, m, arrival_ns: int) -> RangeSample | None:
@@ -77,7 +78,7 @@ class TelemetryDecoder:
         dist = cur / 100.0 if lo <= cur <= hi else math.nan
         q = int(getattr(m, "signal_quality", 0))
         quality = -1 if q == 0 else max(0, min(100, q if q > 1 else 0))  # MAVLink: 0 unknown, 1 invalid
-        return RangeSample(stamp_ns=self.stamp(int(m.time_boot_ms) * 1_000_000, arrival_ns),
+        return RangeSample(stamp_ns=self.stamp(int(m.time_boot_ms) * 1_000_000, arrival_ns, "range"),
                            distance_m=dist, min_m=lo / 100.0, max_m=hi / 100.0, quality=quality)
 
 
