@@ -11,6 +11,13 @@ the share of frames whose setpoint met its LET instant (on the bus before apply_
 the wire within LET_TOL_S after it); one run on the machine as it is, one with both cores
 loaded by two busy processes.
 
+The downstream latency budget L (deploy/mpc.toml downstream_latency_s, DESIGN.md §1):
+apply_at = t_s + delta_k + L, and L must hold everything after the estimate's release at
+t_s + delta_k. Measured here: (setpoint on the test's bus - (t_s,k + delta_k)), the
+estimator's release (estimate on the bus - (t_s,k + delta_k)), and the share of setpoints
+the bridge itself counted late (fcu/status late_setpoints over the flown window), with the
+load average at the start of each run.
+
 Run: .venv/bin/python -m tests.bench.bench_e2e
 """
 from __future__ import annotations
@@ -22,12 +29,14 @@ import tempfile
 import time
 from pathlib import Path
 
+import msgspec
 import numpy as np
 
 from schemas.frames import to_euler
-from schemas.messages import AttitudeSetpoint
+from schemas.messages import AttitudeSetpoint, VehicleStatus, VoEstimate
+from services.mpc.config import load_mpc_config
 from tests.bench.machine import describe
-from tests.faults.flight import fault_stack
+from tests.faults.flight import ROOT, fault_stack
 from tests.faults.relay import Sent
 
 FLY_S = 15.0
@@ -44,9 +53,19 @@ def pin(pid: int, cpus: set[int]) -> None:
             pass
 
 
-def fly_once(loaded: bool, pinned: bool = False) -> tuple[list[tuple[float, AttitudeSetpoint]], list[Sent]]:
-    """(setpoints [(bus arrival s, AttitudeSetpoint)], relay arrivals [Sent]) of one flight.
-    pinned: the burners on CPU 0, every service of the stack and this process on CPU 1."""
+class Run(msgspec.Struct, kw_only=True):
+    """One flight: setpoints and estimates with their bus arrival [s], the relay's arrivals,
+    the bridge's late count over the window, the load average at the start."""
+
+    setpoints: list[tuple[float, AttitudeSetpoint]]
+    estimates: list[tuple[float, VoEstimate]]
+    sent: list[Sent]
+    late: int
+    load: tuple[float, float, float]
+
+
+def fly_once(loaded: bool, pinned: bool = False) -> Run:
+    """One flight. pinned: the burners on CPU 0, every service of the stack and this process on CPU 1."""
     burner_cpus = {0} if pinned else set(range(os.cpu_count() or 1))
     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"],
                                 preexec_fn=lambda: os.sched_setaffinity(0, burner_cpus))
@@ -56,14 +75,25 @@ def fly_once(loaded: bool, pinned: bool = False) -> tuple[list[tuple[float, Atti
             if pinned:
                 for pid in [os.getpid(), fs.pid("router")] + [h.pid for h in fs.rec.health.values()]:
                     pin(pid, {1})
+            load = os.getloadavg()
+            estimates: list[tuple[float, VoEstimate]] = []
+            fs.bus.subscribe(VoEstimate, lambda m: estimates.append((time.monotonic(), m)))
             t_start = fs.fly(hover_s=0.5)
+            late0 = _late(fs.rec.status, t_start)
             time.sleep(FLY_S)
-            sps = [(t, sp) for t, sp in fs.rec.setpoints if t >= t_start]
+            t_end = time.monotonic()
+            sps = [(t, sp) for t, sp in fs.rec.setpoints if t_start <= t <= t_end]
             sent = [s for s in fs.relay.sent if s.t_s >= t_start - 0.1]
-            return sps, sent
+            ests = [(t, e) for t, e in estimates if t_start <= t <= t_end]
+            return Run(setpoints=sps, estimates=ests, sent=sent, late=_late(fs.rec.status, t_end) - late0, load=load)
     finally:
         for b in burners:
             b.kill()
+
+
+def _late(status: list[tuple[float, VehicleStatus]], t_s: float) -> int:
+    """The bridge's late_setpoints count in the last fcu/status heard by t_s."""
+    return next((st.late_setpoints for t, st in reversed(status) if t <= t_s), 0)
 
 
 def match(sps: list[tuple[float, AttitudeSetpoint]], sent: list[Sent]) -> list[tuple[AttitudeSetpoint, float, float]]:
@@ -110,13 +140,36 @@ def rows(label: str, sps: list[tuple[float, AttitudeSetpoint]], sent: list[Sent]
     return out
 
 
+def budget_row(label: str, run: Run, budget_s: float) -> str:
+    """The downstream latency against L: setpoint and estimate on the bus after t_s + delta_k."""
+    def after_release_ms(t: float, stamp_ns: int, delta_s: float) -> float:
+        return (t - stamp_ns * 1e-9 - delta_s) * 1e3
+    down = np.array([after_release_ms(t, sp.stamp_ns, (sp.apply_at_ns - sp.stamp_ns) * 1e-9 - budget_s)
+                     for t, sp in run.setpoints])
+    est = np.array([after_release_ms(t, e.stamp_ns, e.deadline_s) for t, e in run.estimates])
+    n = len(run.setpoints)
+    load = "/".join(f"{v:.2f}" for v in run.load)
+    est_ms = f"{np.percentile(est, 50):.2f} / {np.percentile(est, 99):.2f}" if est.size else "none heard"
+    return (f"| {label} | {load} | {n} | {est_ms} | "
+            f"{np.percentile(down, 50):.2f} / {np.percentile(down, 99):.2f} / {down.max():.2f} | "
+            f"{100.0 * np.mean(down <= budget_s * 1e3):.1f} | {run.late} ({100.0 * run.late / max(n, 1):.2f} %) |")
+
+
 def main() -> None:
     head = describe()
-    table = []
+    budget_s = load_mpc_config(ROOT / "deploy" / "mpc.toml").downstream_latency_s
+    table, budget = [], []
     for label, loaded, pinned in (("as is", False, False), ("both cores loaded", True, False),
                                   ("loaded, burners on CPU 0, stack pinned to CPU 1", True, True)):
-        sps, sent = fly_once(loaded, pinned)
-        table += rows(label, sps, sent)
+        try:
+            run = fly_once(loaded, pinned)
+        except AssertionError as e:   # e.g. the bridge failed safe before the hourglass: say so, fly the next
+            why = str(e).splitlines()[0][:160].replace("|", "/")
+            table.append(f"| {label} | | | | | | | | | not flown: {why} |")
+            budget.append(f"| {label} | {'/'.join(f'{v:.2f}' for v in os.getloadavg())} | | | | | not flown |")
+            continue
+        table += rows(label, run.setpoints, run.sent)
+        budget.append(budget_row(label, run, budget_s))
     print("\n".join([
         "## End to end", "", f"Machine: {head}", "",
         f"The SITL stack as processes (`contractflight up`: sim, bridge over UDP through a relay, the "
@@ -129,7 +182,15 @@ def main() -> None:
         "(ms) | arrival - apply_at p50 / p99 / max (ms) | setpoint on the bus - t_s,k p50 / p99 (ms) | "
         "on the bus before apply_at (%) | LET met (%) |",
         "|---|---:|---:|---:|---:|---|---|---|---:|---:|", *table, "",
-        "Target: p99 of (arrival - apply_at) <= 1 ms on the idle machine."]))
+        "Target: p99 of (arrival - apply_at) <= 1 ms on the idle machine.", "",
+        f"Downstream latency budget L = {budget_s * 1e3:.1f} ms (deploy/mpc.toml downstream_latency_s; "
+        "apply_at = t_s,k + delta_k + L). After the estimator's release at t_s,k + delta_k: the estimate and "
+        "the setpoint on the test's bus (one hop, like the bridge's); late = the bridge's own count "
+        "(fcu/status late_setpoints) over the flown window.", "",
+        "| run | load average at start | setpoints | estimate on the bus - (t_s + delta) p50 / p99 (ms) | "
+        "setpoint on the bus - (t_s + delta) p50 / p99 / max (ms) | within L (%) | late (bridge) |",
+        "|---|---|---:|---|---|---:|---|", *budget, "",
+        "Target: late <= 1 % on the idle machine."]))
 
 
 if __name__ == "__main__":
