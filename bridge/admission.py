@@ -1,8 +1,8 @@
 """Which MPC setpoints the bridge admits to the LET (core, time passed in).
 
 1. Window: apply_at_ns in [now - late_budget_s, now + max_contract_delta_s + margin_s].
-   apply_at = t_s,k + delta_k (DESIGN.md §1) with t_s,k <= now and delta_k no larger than
-   the profile's largest delta, so a later instant is not a contract the stack can have
+   apply_at = t_s,k + delta_k + L (DESIGN.md §1) with t_s,k <= now and delta_k + L below
+   the frame period, so a later instant is not a contract the stack can have
    made (a wrong clock, a corrupt message); an instant older than the late budget is
    history, and applying it now would act on a stale state.
 2. Order: frame_seq strictly increasing (one setpoint per frame; a repeat or an older

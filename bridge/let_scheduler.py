@@ -1,5 +1,5 @@
 """Logical execution time (DESIGN.md §1): each setpoint takes effect exactly at its
-``apply_at_ns`` = t_s,k + delta_k, never earlier (core, time passed in).
+``apply_at_ns`` = t_s,k + delta_k + L, never earlier (core, time passed in).
 
 ``offer(value, apply_at_ns, now_ns)`` queues a setpoint; ``pop_due(now_ns)`` applies every
 queued one whose instant has come (the node calls it when the stack clock reaches

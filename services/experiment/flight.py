@@ -11,7 +11,7 @@ first (reference duration + extra_s) / T frames flown on the reference, or those
 until the bridge fails safe (e.g. a VO that lost track for longer than the bridge's
 stale-setpoint time: the score then names the failsafe). The timing per frame is the
 stack's own: frame at t_s,k, estimate released by the estimator service, fusion, MPC, and
-the bridge's LET scheduler sending SET_ATTITUDE_TARGET at apply_at = t_s,k + delta_k to
+the bridge's LET scheduler sending SET_ATTITUDE_TARGET at apply_at = t_s,k + delta_k + L to
 the sim's autopilot over MAVLink.
 """
 from __future__ import annotations
