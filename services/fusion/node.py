@@ -5,9 +5,12 @@ in:  fcu/imu (FIFO), fcu/attitude (FIFO), fcu/range (FIFO), vo/estimate (FIFO: e
 out: state/estimate (kind="frame", one per fused VO estimate, stamp = t_s,k),
      state/current (kind="current", every control_period_s)
 Health flags: vo_gap, vo_lost, nis_high, imu_stale, not_initialised, vo_covariance_dishonest.
-Command verb "reinit" re-initialises the filter.
+Command verb "reinit" re-initialises the filter; "counts" answers the core's counters as JSON
+(re-initialisations, range readings fused / gated / dropped, ...).
 """
 from __future__ import annotations
+
+import json
 
 from schemas import AttitudeSample, Command, ImuSample, RangeSample, StateEstimate, VoEstimate
 from schemas.profile import load_profile
@@ -75,6 +78,8 @@ class FusionNode(Node):
         if cmd.verb == "reinit":
             self.core.reset()
             return True, "filter re-initialises on the next VO estimate"
+        if cmd.verb == "counts":
+            return True, json.dumps(self.core.status(self.clock.now_ns()).counts, sort_keys=True)
         return None
 
 
