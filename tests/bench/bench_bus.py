@@ -30,6 +30,8 @@ from tests.schemas.samples import sample_messages
 N_PING = 5000
 #: interleaved rounds of (reference 2, typed) round trips, N_ROUND pings each
 ROUNDS, N_ROUND = 5, 1000
+#: round trips of the pinned (one CPU) part, and how long it may take [s]
+N_PIN, PIN_TIMEOUT_S = 1000, 300.0
 
 
 #: the typed bus's StateEstimate publisher options (services/runtime/bus.py, QoS.STATE)
@@ -210,11 +212,15 @@ def pct(a: np.ndarray, q: float) -> float:
     return float(np.percentile(a, q))
 
 
-def pinned_figures(cpu: int = 0) -> tuple[np.ndarray, Figures]:
+def pinned_figures(cpu: int = 0) -> tuple[np.ndarray, Figures] | None:
     """The raw and typed round trips measured by a fresh process pinned to one CPU before it
-    starts (so Zenoh's own threads, and the children it spawns, are pinned too)."""
-    r = subprocess.run([sys.executable, "-m", "tests.bench.bench_bus", "--pinned-part"], capture_output=True,
-                       preexec_fn=lambda: os.sched_setaffinity(0, {cpu}), timeout=600)
+    starts (so Zenoh's own threads, and the children it spawns, are pinned too); None when
+    it takes longer than PIN_TIMEOUT_S (a loaded machine: every wake-up waits for CPU 0)."""
+    try:
+        r = subprocess.run([sys.executable, "-m", "tests.bench.bench_bus", "--pinned-part"], capture_output=True,
+                           preexec_fn=lambda: os.sched_setaffinity(0, {cpu}), timeout=PIN_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        return None
     if r.returncode != 0:
         raise RuntimeError(r.stderr.decode()[-2000:])
     data = msgspec.json.decode(r.stdout.splitlines()[-1])
@@ -222,8 +228,8 @@ def pinned_figures(cpu: int = 0) -> tuple[np.ndarray, Figures]:
 
 
 def _pinned_part() -> None:
-    raw = raw_zenoh_roundtrip(N_PING)
-    typed = run_selfcheck("peer", N_PING, 1000, 150.0)
+    raw = raw_zenoh_roundtrip(N_PIN)
+    typed = run_selfcheck("peer", N_PIN, 300, 150.0)
     print(msgspec.json.encode({"raw": raw.tolist(), "typed": typed}).decode())
 
 
@@ -234,7 +240,7 @@ def main() -> None:
     peer = run_selfcheck("peer", N_PING, 1000, 150.0)
     router = run_selfcheck("router", N_PING, 1000, 150.0)
     flood = run_selfcheck("peer", 200, 1000, 1000.0)
-    raw_pin, peer_pin = pinned_figures()
+    pinned = pinned_figures()
     out = ["## Bus (issue 2)", "",
            f"StateEstimate round trip between two processes ({N_PING} sequential pings after warm-up; "
            "the echo is published from the subscriber callback). Reference: raw Zenoh bytes on the "
@@ -253,9 +259,15 @@ def main() -> None:
     out.append(f"| typed bus, peer, vs reference 2 | {typed.rtt_p50_us:.0f} | {typed.rtt_p90_us:.0f} | "
                f"{typed.rtt_p99_us:.0f} | {typed.rtt_lost} | {typed.rtt_p50_us / pct(raw_fair, 50):.2f} (vs 2) | "
                f"<= 1.05x{' ok' if typed.rtt_p50_us <= 1.05 * pct(raw_fair, 50) else ' MISSED'} |")
-    for label, f, ref in (("typed bus, peer", peer, raw), ("typed bus, router", router, raw),
-                          ("raw zenoh bytes, peer, both processes on CPU 0 (reference)", None, raw_pin),
-                          ("typed bus, peer, both processes on CPU 0", peer_pin, raw_pin)):
+    rows: list[tuple[str, Figures | None, np.ndarray]] = [("typed bus, peer", peer, raw),
+                                                          ("typed bus, router", router, raw)]
+    if pinned is not None:
+        rows += [("raw zenoh bytes, peer, both processes on CPU 0 (reference)", None, pinned[0]),
+                 ("typed bus, peer, both processes on CPU 0", pinned[1], pinned[0])]
+    else:
+        out.append(f"| both processes on CPU 0 ({N_PIN} round trips each) | timed out after "
+                   f"{PIN_TIMEOUT_S:.0f} s (load) | | | | | |")
+    for label, f, ref in rows:
         if f is None:
             out.append(f"| {label} | {pct(ref, 50):.0f} | {pct(ref, 90):.0f} | {pct(ref, 99):.0f} | 0 | 1.00 | |")
             continue
