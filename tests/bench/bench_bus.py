@@ -125,7 +125,7 @@ def typed_roundtrip(n: int) -> np.ndarray:
         try:
             if not watcher.wait_for("selfcheck-pong", True, 15):
                 raise RuntimeError("the pong process did not come up within 15 s")
-            time.sleep(0.3)
+            time.sleep(1.5)   # as raw_zenoh_roundtrip waits for its pong
             rtts, _lost = measure_roundtrip(bus, n)
         finally:
             pong.terminate()
