@@ -301,3 +301,19 @@ def service_configs(configs: dict[str, tuple[str, Path]]) -> Callable[[str], str
                 text = text.replace(f'command = "{service}"\n', f'command = "{service}"\nconfig = "{new}"\n', 1)
         return text
     return edit
+
+
+#: the PX4 stacks' bridge config (its path as the stack files give it, and the file)
+PX4_BRIDGE_ENTRY = "../autopilots/px4/bridge.toml"
+PX4_BRIDGE = ROOT / "deploy" / "autopilots" / "px4" / "bridge.toml"
+
+
+def px4_bridge_edit(tmp: Path, replacements: tuple[tuple[str, str], ...] = (),
+                    sim_config: Path | None = None) -> Callable[[str], str]:
+    """The stack-file edit of a PX4 stack: its bridge config copied with ``replacements`` and
+    LOAD_TOLERANT applied; the sim given ``sim_config`` when set."""
+    bridge = config_copy(PX4_BRIDGE, tmp / "bridge-edited.toml", (*replacements, *LOAD_TOLERANT))
+    configs = {"bridge": (PX4_BRIDGE_ENTRY, bridge)}
+    if sim_config is not None:
+        configs["sim"] = ("", sim_config)
+    return service_configs(configs)

@@ -11,7 +11,7 @@ import os
 from pathlib import Path
 
 from tests.autopilot.fusion_replay import InputRecorder, range_acceptance
-from tests.autopilot.stack_harness import LOAD_TOLERANT, ROOT, config_copy, service_configs, stack_run
+from tests.autopilot.stack_harness import px4_bridge_edit, stack_run
 from tests.autopilot.test_firmware_boots import free_px4_instance
 
 RANGE_ACCEPT_MIN = 0.90
@@ -19,9 +19,7 @@ RANGE_ACCEPT_MIN = 0.90
 
 def test_px4_flight_fusion_never_reinitialises_and_fuses_the_range(tmp_path: Path, px4_sitl_dir: Path,
                                                                     capsys) -> None:
-    bridge_cfg = config_copy(ROOT / "deploy" / "autopilots" / "px4" / "bridge.toml", tmp_path / "bridge.toml",
-                             LOAD_TOLERANT)
-    edit = service_configs({"bridge": ("../autopilots/px4/bridge.toml", bridge_cfg)})
+    edit = px4_bridge_edit(tmp_path)
     with stack_run("sitl-px4-truth.toml", tmp_path, free_px4_instance(), px4_sitl_dir, edit) as run:
         run.wait_ready()
         rec = InputRecorder(run.obs.bus)

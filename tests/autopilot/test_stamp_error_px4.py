@@ -20,23 +20,18 @@ from pathlib import Path
 import numpy as np
 
 from schemas.messages import ImuSample
-from tests.autopilot.stack_harness import LOAD_TOLERANT, ROOT, config_copy, service_configs, stack_run
+from tests.autopilot.stack_harness import px4_bridge_edit, stack_run
 from tests.autopilot.stamp_truth import frame_clock, imu_stamp_errors_s, tlog_imu_times
 from tests.autopilot.test_firmware_boots import free_px4_instance
 
 FLIGHT_S = 120.0
 P99_MAX_S = 0.005
-PX4_BRIDGE = ROOT / "deploy" / "autopilots" / "px4" / "bridge.toml"
-
-
 def recording_edit(tmp: Path, tlog: Path, frame_log: Path):
     """The stack-file edit: the sim writes its frame log, the bridge its .tlog, with the
     widened timing of the module doc (copies of the shipped configs, only those fields set)."""
     sim_cfg = tmp / "sim-frame-log.toml"
     sim_cfg.write_text(f'[px4_hil]\nframe_log_path = "{frame_log}"\n')
-    bridge_cfg = config_copy(PX4_BRIDGE, tmp / "bridge-tlog.toml",
-                             (('tlog_path = ""', f'tlog_path = "{tlog}"'), *LOAD_TOLERANT))
-    return service_configs({"bridge": ("../autopilots/px4/bridge.toml", bridge_cfg), "sim": ("", sim_cfg)})
+    return px4_bridge_edit(tmp, (('tlog_path = ""', f'tlog_path = "{tlog}"'),), sim_cfg)
 
 
 def test_px4_telemetry_stamps_within_5_ms_of_px4s_clock_over_2_minutes(tmp_path: Path, px4_sitl_dir: Path,

@@ -17,11 +17,10 @@ from pathlib import Path
 import numpy as np
 from pymavlink import mavutil
 
-from tests.autopilot.stack_harness import LOAD_TOLERANT, ROOT, config_copy, service_configs, stack_run
+from tests.autopilot.stack_harness import ROOT, px4_bridge_edit, stack_run
 from tests.autopilot.stamp_truth import frame_clock
 from tests.autopilot.test_firmware_boots import free_px4_instance
 
-PX4_BRIDGE = ROOT / "deploy" / "autopilots" / "px4" / "bridge.toml"
 VISION_PARAMS = ROOT / "deploy" / "autopilots" / "px4" / "vision.params"
 ESTIMATOR_POS_HORIZ_REL = mavutil.mavlink.ESTIMATOR_POS_HORIZ_REL
 RMS_MAX_M = 0.05
@@ -35,9 +34,7 @@ def vision_edit(tmp: Path, tlog: Path, frame_log: Path):
     (stack_harness.LOAD_TOLERANT: the figure is EKF2's, not the loop's timing)."""
     sim_cfg = tmp / "sim-vision.toml"
     sim_cfg.write_text(f'[firmware]\nparams = ["{VISION_PARAMS}"]\n\n[px4_hil]\nframe_log_path = "{frame_log}"\n')
-    bridge_cfg = config_copy(PX4_BRIDGE, tmp / "bridge-vision.toml",
-                             (('tlog_path = ""', f'tlog_path = "{tlog}"'), (VISION_OFF, VISION_ON), *LOAD_TOLERANT))
-    return service_configs({"bridge": ("../autopilots/px4/bridge.toml", bridge_cfg), "sim": ("", sim_cfg)})
+    return px4_bridge_edit(tmp, (('tlog_path = ""', f'tlog_path = "{tlog}"'), (VISION_OFF, VISION_ON)), sim_cfg)
 
 
 def px4_estimate(tlog: Path, system_id: int) -> tuple[np.ndarray, list[int]]:
