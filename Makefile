@@ -5,7 +5,7 @@ VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 
-.PHONY: demo test lint bench install clean wheel image test-containers test-autopilot
+.PHONY: demo test test-slow test-all lint bench install clean wheel image test-containers test-autopilot
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -28,8 +28,19 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 
-# test: lint first (a lint failure stops here), then the suite (README, "What make test runs").
+# The suite in two tiers (README, "What make test runs"). SLOW_TIER: the marker expression of
+# the slow tier; every test is in exactly one tier. test: lint first (a lint failure stops
+# here), then the fast tier. test-slow: the slow tier. test-all: lint, then both in one run.
+# pytest exits 5 when a target selects no test: make fails on it, never a silent pass.
+SLOW_TIER := slow or containers or autopilot
+
 test: lint
+	$(BIN)/python -m pytest -q -m "not ($(SLOW_TIER))"
+
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -q -m "$(SLOW_TIER)"
+
+test-all: lint
 	$(BIN)/python -m pytest -q
 
 # Containers (README, "Containers"; docs/containers.md). wheel: the project's wheel and every
@@ -55,15 +66,15 @@ image: wheel
 	WHEELHOUSE=$(WHEELHOUSE) deploy/image.sh
 
 # test-containers: the stack as containers (tests/containers, which build the image with
-# `make image` first); `make test` runs the same tests when podman is installed and skips
-# them, saying why, when not.
+# `make image` first); `make test-slow` runs the same tests when podman is installed and
+# skips them, saying why, when not.
 test-containers: $(STAMP)
 	$(BIN)/python -m pytest -q tests/containers
 
 # test-autopilot: the tests against real PX4 / ArduPilot SITL firmware (tests/autopilot), built
 # outside the repository by deploy/sitl/build-px4.sh and build-ardupilot.sh (deploy/sitl/README.md;
-# CF_PX4_SITL / CF_ARDUPILOT_SITL point elsewhere). `make test` runs them too, or skips them
-# with the reason when a binary is absent; the known-open ones (xfail, run=False) only here.
+# CF_PX4_SITL / CF_ARDUPILOT_SITL point elsewhere). `make test-slow` runs them too, or skips
+# them with the reason when a binary is absent; the known-open ones (xfail, run=False) only here.
 test-autopilot: $(STAMP)
 	$(BIN)/python -m pytest -q -m autopilot --runxfail tests/autopilot
 

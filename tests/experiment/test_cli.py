@@ -5,6 +5,7 @@ are those of the same flights flown directly (the CLI adds no wiring of its own)
 from __future__ import annotations
 
 import msgspec
+import pytest
 
 from services.experiment.cli import main
 from services.experiment.config import FlightConfig, Setting
@@ -12,6 +13,7 @@ from services.experiment.flight import fly
 from services.experiment.metrics import FlightScore, without_wall_clock
 
 
+@pytest.mark.slow  # a grid of lockstep flights, each flown twice
 def test_a_small_grid_flies_every_setting_and_writes_the_report(tmp_path):
     out = tmp_path / "exp"
     rc = main(["--trajectory", "deploy/trajectories/hourglass.toml", "--seeds", "1", "--alphas", "0.01",

@@ -11,6 +11,8 @@ from services.experiment.config import FlightConfig, Setting
 from services.experiment.metrics import without_wall_clock
 from services.experiment.parallel import Job, run_jobs
 
+pytestmark = pytest.mark.slow  # a process pool and a dask cluster, each flying the grid
+
 JOBS = [Job(Setting(controller=c, alpha=0.01, fixed_mode=3), FlightConfig(time_scale=2.0, seed=seed))
         for c in ("fixed_rmpc", "rampc") for seed in (0, 1)]
 

@@ -13,7 +13,7 @@ import uuid
 
 import pytest
 
-pytestmark = pytest.mark.netns
+pytestmark = [pytest.mark.netns, pytest.mark.slow]  # processes in network namespaces, in real time
 
 NEEDS = os.geteuid() == 0 and shutil.which("ip") is not None
 

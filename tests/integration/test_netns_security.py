@@ -23,7 +23,7 @@ from services.runtime.keys_cmd import make_keys
 from tests.integration.test_netns import two_hosts  # noqa: F401,F811  (the fixture)
 from tests.procs import stop
 
-pytestmark = pytest.mark.netns
+pytestmark = [pytest.mark.netns, pytest.mark.slow]  # stacks in network namespaces, in real time
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 LOCAL_PORT, REMOTE_PORT, MAV_PORT = 7447, 7448, 14640

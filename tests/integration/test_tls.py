@@ -84,12 +84,14 @@ def _reaches(pki, sender: str, suffix: str, receiver: str = "operator") -> bool:
     return bool(got)
 
 
+@pytest.mark.slow  # a TLS router process and client sessions, in real time
 def test_only_the_mpc_identity_publishes_setpoints(pki):
     assert _reaches(pki, "mpc", "control/setpoint", receiver="bridge")
     for intruder in ("vo", "fusion", "bridge", "operator", "gcs", "intruder"):
         assert not _reaches(pki, intruder, "control/setpoint", receiver="bridge"), intruder
 
 
+@pytest.mark.slow  # a TLS router process and client sessions, in real time
 def test_only_the_operator_identity_sends_commands_and_the_bridge_relays_to_the_mpc(pki):
     assert _reaches(pki, "operator", "cmd/bridge", receiver="bridge")
     for intruder in ("mpc", "vo", "gcs", "intruder", "bridge"):
@@ -98,6 +100,7 @@ def test_only_the_operator_identity_sends_commands_and_the_bridge_relays_to_the_
     assert not _reaches(pki, "vo", "cmd/mpc", receiver="mpc")
 
 
+@pytest.mark.slow  # a TLS router process and client sessions, in real time
 def test_services_publish_telemetry_and_replies_a_ground_station_only_reads(pki):
     assert _reaches(pki, "vo", "vo/estimate", receiver="gcs")
     assert _reaches(pki, "bridge", "cmd/bridge/reply", receiver="operator")
@@ -105,6 +108,7 @@ def test_services_publish_telemetry_and_replies_a_ground_station_only_reads(pki)
     assert not _reaches(pki, "intruder", "vo/estimate", receiver="gcs")
 
 
+@pytest.mark.slow  # a TLS router process and client sessions, in real time
 def test_the_router_is_seen_alive_by_a_ground_station(pki):
     with _client(pki, "gcs") as s:
         replies = list(s.liveliness().get(f"cf/{VEHICLE}/alive/*", timeout=5.0))
@@ -112,6 +116,7 @@ def test_the_router_is_seen_alive_by_a_ground_station(pki):
     assert f"cf/{VEHICLE}/alive/router" in keys, keys
 
 
+@pytest.mark.slow  # a TLS router process and client sessions, in real time
 def test_no_certificate_or_another_cas_certificate_does_not_connect(pki, tmp_path):
     d, ep = pki
     other = tmp_path / "other"
@@ -130,6 +135,7 @@ def test_no_certificate_or_another_cas_certificate_does_not_connect(pki, tmp_pat
         zenoh.open(conf)
 
 
+@pytest.mark.slow  # a TLS router process and client sessions, in real time
 def test_a_missing_identity_is_a_clear_error(pki):
     with pytest.raises(SessionConfigError, match="no nobody-key.pem for identity 'nobody'"):
         _client(pki, "nobody")

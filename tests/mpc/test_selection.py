@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import msgspec
 import numpy as np
+import pytest
 
 from services.mpc.discretisation import discretise
 from services.mpc.gains import lqr_gain, stage_weights
@@ -51,6 +52,7 @@ def test_with_equal_delays_the_more_accurate_mode_wins(config, profile):
     assert c[1] < c[0]
 
 
+@pytest.mark.slow  # a long LQR closed loop, averaged
 def test_the_noise_cost_is_the_lqr_loops_mean_stage_cost(config, profile):
     period = profile.frame_period_s
     cfg = with_noise(config, 2.0)

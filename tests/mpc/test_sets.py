@@ -66,6 +66,7 @@ def test_invariant_set_is_robustly_invariant_under_sampled_disturbances(robust, 
         assert np.all(nxt @ c_set.H.T <= c_set.h + 1e-9)
 
 
+@pytest.mark.slow  # the robust sets of a second error model
 def test_report_error_model_with_paper_velocity_bounds_is_refused(profile, config):
     cfg = msgspec.structs.replace(config, cache_dir="",
                                   errors=msgspec.structs.replace(config.errors, kind="independent"))
@@ -73,6 +74,7 @@ def test_report_error_model_with_paper_velocity_bounds_is_refused(profile, confi
         build_design(profile, cfg, "robust")
 
 
+@pytest.mark.slow  # `contractflight mpc sets` computes the sets in a fresh process
 def test_cli_sets_prints_volumes_and_refuses_empty_sets(capsys, config, tmp_path):
     import tomli_w
     cfg_path = tmp_path / "mpc.toml"

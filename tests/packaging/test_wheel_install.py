@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # builds a wheel and installs it into a fresh venv
+
 ROOT = Path(__file__).resolve().parents[2]
 #: what the wheel is built from (the rest of the tree is not needed, and not copied)
 SOURCES = ("pyproject.toml", "README.md", "schemas", "services", "bridge", "deploy")

@@ -39,6 +39,9 @@ def _offset(text: str, which: str) -> tuple[float, float]:
     return float(m.group(1)), float(m.group(2))
 
 
+pytestmark = pytest.mark.slow  # each test runs the profiler over a recorded flight
+
+
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory):
     d = tmp_path_factory.mktemp("walkthrough")

@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 
+import pytest
 from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 
@@ -30,6 +31,7 @@ def _comparable(path) -> list[tuple[str, int, int, int]]:
     return [(r.topic, r.log_time_ns, r.sequence, r.publish_time_ns) for r in read_recording(path, decode=False)]
 
 
+@pytest.mark.slow  # a recording process flown in real time, then killed
 def test_kill_9_mid_flight_loses_at_most_the_open_chunk(tmp_path, recorded_flight):
     child = subprocess.Popen([sys.executable, "-m", "tests.recorder.crash_child", str(tmp_path), str(KILL_AT_S)],
                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,

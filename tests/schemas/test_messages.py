@@ -73,16 +73,22 @@ def _mutations(valid: bytes, data: st.DataObject) -> list[bytes]:
     return out
 
 
+#: hypothesis examples per type: 40 (1 000 payloads) in the fast tier, 400 (10 000) in the slow one
+FUZZ_EXAMPLES = [40, pytest.param(400, marks=pytest.mark.slow)]
+
+
+@pytest.mark.parametrize("examples", FUZZ_EXAMPLES, ids=lambda n: f"{n * 25}")
 @pytest.mark.parametrize("msg_type", ALL_MESSAGES, ids=lambda t: t.__name__)
-def test_ten_thousand_bad_payloads_never_raise_and_are_counted(msg_type):
-    """400 hypothesis examples x 25 payloads = 10 000 per type, through the subscriber's
-    decode path: every payload is either a valid message or a counted decode error."""
+def test_bad_payloads_never_raise_and_are_counted(msg_type, examples):
+    """``examples`` hypothesis examples x 25 payloads per type (10 000 in the slow tier),
+    through the subscriber's decode path: every payload is either a valid message or a
+    counted decode error."""
     codec = codec_for(msg_type)
     valid = codec.encode(SAMPLES[msg_type])
     counter = TopicCounter("cf/test/x", "in")
     total = [0]
 
-    @settings(max_examples=400, deadline=None, database=None,
+    @settings(max_examples=examples, deadline=None, database=None,
               suppress_health_check=list(HealthCheck))
     @given(st.data())
     def run(data):
@@ -92,6 +98,6 @@ def test_ten_thousand_bad_payloads_never_raise_and_are_counted(msg_type):
             total[0] += 1
 
     run()
-    assert total[0] == 10_000
-    assert counter.count + counter.decode_errors == 10_000
-    assert counter.decode_errors > 1000
+    assert total[0] == examples * 25
+    assert counter.count + counter.decode_errors == examples * 25
+    assert counter.decode_errors > examples * 25 // 10

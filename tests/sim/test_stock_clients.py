@@ -40,6 +40,7 @@ def wait_for(what: str, fn, timeout_s: float = 20.0, period_s: float = 0.1):
     pytest.fail(f"timed out waiting for {what}")
 
 
+@pytest.mark.slow  # a take-off, offboard flight and landing in real time
 def test_mavsdk_arms_takes_off_flies_offboard_attitude_and_lands(px4_sim_ports) -> None:
     mavsdk = pytest.importorskip("mavsdk", reason="MAVSDK not installed (pip install mavsdk)")
     from mavsdk.plugins.action import Action

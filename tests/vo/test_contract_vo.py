@@ -38,6 +38,7 @@ def _p90_inf(err: np.ndarray) -> float:
     return float(np.max(np.nanpercentile(np.abs(err), 90, axis=0)))
 
 
+@pytest.mark.slow  # the VO over the 400 frames of the 20 s flight
 def test_best_mode_p90_position_error_within_5cm_over_20s_flight_at_1m(flight_20s):
     assert len(flight_20s.frames) == 400
     assert np.allclose([f.truth_position_ned_m[2] for f in flight_20s.frames], -1.0, atol=0.1)

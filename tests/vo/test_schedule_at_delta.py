@@ -37,6 +37,7 @@ def fast_line():
                        (1.06, 1.06, 0.0), 120)
 
 
+@pytest.mark.slow  # every shipped mode's VO over two flights
 @pytest.mark.parametrize("flight_name", ["fast_line", "flight_short"])
 def test_every_shipped_mode_at_its_own_delta_keeps_its_map_deadline_and_epsilon(shipped, flight_name, request):
     flight = request.getfixturevalue(flight_name)
