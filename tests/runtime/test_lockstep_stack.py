@@ -23,6 +23,7 @@ from schemas.messages import (
 )
 from schemas.profile import load_profile
 from schemas.stack import StackError
+from services.mpc.latency import apply_at_ns
 from services.runtime.lockstep import LockstepStack
 from services.runtime.node import Node
 
@@ -119,10 +120,11 @@ def test_the_real_fusion_and_mpc_nodes_fly_a_hover_in_lockstep(tmp_path):
     assert len(setpoints) >= 30 and all(f.kind == "frame" for f in frames)
     sensors = stack.nodes["sensors"]
     assert isinstance(sensors, HoverSensors)
-    delta = {m.id: int(round(m.delta_s * 1e9)) for m in sensors.profile.modes}
-    for sp in setpoints:   # LET: u_k applies at t_s,k + delta_k of the mode it was computed for
-        assert sp.apply_at_ns == sp.stamp_ns + delta[sp.mode_id]
-    tilt = stack.nodes["mpc"].config.inputs.tilt_max_rad
+    mpc_config = stack.nodes["mpc"].config
+    delta = {m.id: m.delta_s for m in sensors.profile.modes}
+    for sp in setpoints:   # LET: u_k applies at t_s,k + delta_k + L of the mode it was computed for
+        assert sp.apply_at_ns == apply_at_ns(sp.stamp_ns, delta[sp.mode_id], mpc_config.downstream_latency_s)
+    tilt = mpc_config.inputs.tilt_max_rad
     assert all(abs(sp.roll_rad) <= tilt and abs(sp.pitch_rad) <= tilt for sp in setpoints)
     stack.close()
 
