@@ -44,7 +44,9 @@ class MpcNode(Node):
         self.core = ContractController(self.config, self.profile)
         self.phases = FlightPhases(self.core.trajectory.sample(0.0))
         self.u_prev = np.zeros(3)
-        self.mode_k = self.config.initial_mode
+        usable = {m.id: m for m in self.core.modes}  # a profile may mark initial_mode dominated: then the most accurate
+        self.mode_k = (self.config.initial_mode if self.config.initial_mode in usable
+                       else min(usable.values(), key=lambda m: m.epsilon_m).id)
         self.last_frame = -1
         self._gap_timer = False
         self._last_estimate_ns: int | None = None   # stack time the last frame estimate came

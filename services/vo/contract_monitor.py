@@ -12,8 +12,8 @@ Per frame of mode m, two checks against the mode's contract:
 
 A frame breaks the contract when either check fails. Over the mode's last ``window``
 frames, more than ``max_broken_fraction`` broken ones is a violation (epsilon is the
-profile's p90, so 10 % of frames outside it is what the contract allows; the default
-allows 30 % within a short window). A violated mode is blocked until it is shown good
+profile's p95 at delta, so 5 % of frames outside it is what the contract allows; the
+default allows 30 % within a short window). A violated mode is blocked until it is shown good
 again: after ``hold_s`` the monitor clears it (a probation), the MPC may choose it again,
 and its frames are judged afresh; a repeat violation doubles the hold (up to max_hold_s).
 
@@ -35,11 +35,11 @@ log = logging.getLogger(__name__)
 
 
 class MonitorConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
-    """enabled: off by default until the shipped profile is regenerated at delta: with its
-    epsilons (p90 at a 45 ms deadline) every mode breaks its error contract in the lockstep
-    VO flight (deploy/stacks/lockstep-vo.toml), all modes are blocked in turn and the mode
-    churn costs flown frames (4 of 140 in tests/experiment/test_vo_flight.py). A stack
-    turns it on with ``[monitor] enabled = true`` in the VO node's config.
+    """enabled: off by default: the shipped profile, regenerated at delta, is not a 95 %
+    contract on held-out flights (breach 16-23 %, docs/VO.md); in the lockstep VO flight
+    at the profiled speeds it reports modes only in the take-off transient, at twice
+    those speeds every mode in turn (tests/vo/test_monitor_flight.py). A stack turns it
+    on with ``[monitor] enabled = true`` in the VO node's config.
     window: frames of a mode judged together. max_broken_fraction: share of broken
     frames above which the mode is violated [0..1]. min_frames: frames before a verdict.
     k_sigma: the reference's std added to epsilon, in stds [1]. max_reference_age_s: an

@@ -58,13 +58,14 @@ def test_profile_cli_on_a_sim_data_set_writes_a_loadable_profile_and_plots(tmp_p
         assert (out.parent / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_committed_sim_profile_has_four_non_dominated_modes_spanning_2x():
+def test_committed_sim_profile_is_measured_at_delta_with_its_breach_fractions():
+    """The shipped profile is of the at-delta method (docs/VO.md: its curve is nearly flat,
+    so most modes are dominated: a finding, not asserted away)."""
     profile = load_profile("deploy/profiles/sim-vo.toml")
-    usable = profile.usable_modes()
-    assert len(usable) >= 4
-    deltas = [m.delta_s for m in usable]
-    assert max(deltas) >= 2 * min(deltas)
+    assert "each mode runs at its own delta" in profile.assumptions and "CPU time" in profile.assumptions
+    assert profile.usable_modes()
     for m in profile.modes:
+        assert 0 < m.delta_s < profile.frame_period_s and 0 < m.breach_fraction < 1
         assert m.dominated == any(o.delta_s < m.delta_s and o.epsilon_m < m.epsilon_m for o in profile.modes)
 
 
