@@ -12,22 +12,25 @@ import time
 from pathlib import Path
 from typing import Any
 
-from schemas.messages import AttitudeSample, ImuSample, RangeSample, VoEstimate
+import numpy as np
+
+from schemas.messages import AttitudeSample, GroundTruth, ImuSample, RangeSample, StateEstimate, VoEstimate
 from schemas.profile import load_profile
 from services.fusion.config import FusionConfig
 from services.fusion.core import FusionCore
 
 INPUTS = (ImuSample, AttitudeSample, RangeSample, VoEstimate)
+RECORDED = (*INPUTS, GroundTruth)   # the truth too: the estimate's error of a replay
 RANGE_REJECTS = ("gate_reject_range", "range_low_quality", "range_tilt")
 
 
 class InputRecorder:
-    """Every fusion input on the bus as (arrival monotonic ns, message)."""
+    """Every fusion input (and sim/truth) on the bus as (arrival monotonic ns, message)."""
 
     def __init__(self, bus: Any) -> None:
         self.rows: list[tuple[int, Any]] = []
         self._lock = threading.Lock()
-        for kind in INPUTS:
+        for kind in RECORDED:
             bus.subscribe(kind, self._on)
 
     def _on(self, msg: Any) -> None:
@@ -46,21 +49,34 @@ def range_acceptance(counts: dict[str, int]) -> float:
     return fused / total if total else float("nan")
 
 
-def replay(rows: list[tuple[int, Any]], cfg: FusionConfig) -> dict[str, int]:
-    """The recorded inputs through a fresh FusionCore in arrival order; its counters."""
+def replay(rows: list[tuple[int, Any]], cfg: FusionConfig) -> tuple[dict[str, int], list[StateEstimate]]:
+    """The recorded inputs through a fresh FusionCore in arrival order; its counters and the
+    frame estimates it published."""
     core = FusionCore(cfg, load_profile(cfg.profile))
-    last = 0
+    last, frames = 0, []
     for arrival, msg in rows:
         if isinstance(msg, ImuSample):
-            core.on_imu(msg)
+            frames += core.on_imu(msg)
         elif isinstance(msg, AttitudeSample):
             core.on_attitude(msg)
         elif isinstance(msg, RangeSample):
-            core.on_range(msg)
+            frames += core.on_range(msg)
         elif isinstance(msg, VoEstimate):
-            core.on_vo(msg)
+            frames += core.on_vo(msg)
         last = arrival
-    return core.status(last).counts
+    return core.status(last).counts, frames
+
+
+def estimate_rms_m(frames: list[StateEstimate], truth: list[GroundTruth]) -> float:
+    """3D rms of the frame estimates against the truth interpolated at their stamps [m]."""
+    ts = np.array([g.stamp_ns for g in truth], dtype=float)
+    inside = [f for f in frames if ts[0] <= f.stamp_ns <= ts[-1]]
+    if not inside:
+        return float("nan")
+    t = np.array([f.stamp_ns for f in inside], dtype=float)
+    true_p = np.column_stack([np.interp(t, ts, [g.position_ned_m[i] for g in truth]) for i in range(3)])
+    d = np.array([f.position_ned_m for f in inside]) - true_p
+    return float(np.sqrt(np.mean(np.sum(d ** 2, axis=1))))
 
 
 def load_rows(path: Path) -> list[tuple[int, Any]]:
