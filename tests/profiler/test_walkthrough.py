@@ -1,9 +1,11 @@
 """docs/VO.md's walkthrough, run as a new user runs it: a video file and an autopilot
 DataFlash log of the same flight (made by the project's renderer and a DataFlash writer:
 tests/profiler/walkthrough_inputs.py) -> `profile import` (the clock offset found from
-the image motion) -> `profile` -> a profile the MPC loads. And the truth path: a
-recording + a motion-capture CSV on another clock (offset from the body rates, checked
-against the tilt), and the refusals: a hover and a log of another flight."""
+the image motion) -> `profile` -> a profile the MPC loads; the same flight as a PX4
+ULog. And the truth paths: a recording + a motion-capture CSV on another clock (offset
+from the body rates, checked against the tilt), a recording + the mocap node's
+estimates (on the stack clock), and the refusals: a hover, a log of another flight, a
+search window without the offset."""
 from __future__ import annotations
 
 import re
@@ -15,8 +17,11 @@ import tomli_w
 from scipy.spatial.transform import Rotation
 
 from schemas.profile import Knobs, load_profile
+from services.mocap.config import MocapConfig
+from services.mocap.core import MocapEstimator
 from services.mpc.config import MpcConfig
 from services.mpc.controller import ContractController
+from services.profiler.dataset import DatasetWriter
 from services.profiler.flight_replay import load_flight
 from services.profiler.profile_cli import main
 from services.profiler.profiler import ProfilerConfig
@@ -117,6 +122,30 @@ def test_a_recording_gets_mocap_truth_from_a_csv_on_another_clock(inputs, tmp_pa
     assert tilt < 0.5   # the autopilot's 2 mrad attitude error
     f = load_flight(ds).frames[50]
     np.testing.assert_allclose(f.truth_position_ned_m, traj.position(f.stamp_ns * 1e-9 - VIDEO_START_S), atol=2e-3)
+
+
+def test_a_recording_with_the_mocap_node_takes_its_truth_on_the_stack_clock(inputs, tmp_path, capsys):
+    """The mocap node's estimates (services/mocap/core.py: its real core, fed the flight's
+    poses at 100 Hz on the stack clock, 5 ms latency) recorded beside the frames."""
+    d, traj = inputs
+    rec = tmp_path / "rec.mcap"
+    assert main(["import", str(d / "flight.avi"), "--camera", str(d / "camera.toml"), "--log", str(d / "flight.bin"),
+                 "--offset", str(VIDEO_START_S), "--out", str(rec)]) == 0
+    core = MocapEstimator(MocapConfig(world_frame="ned", latency_s=0.005))
+    with DatasetWriter(tmp_path / "mocap.mcap") as w:
+        for k in range(int(VIDEO_S * 100) + 200):
+            t_rx = VIDEO_START_S - 1.0 + k / 100 + 0.005   # received 5 ms after the pose's instant
+            est = core.update(traj.position(t_rx - 0.005 - VIDEO_START_S), int(round(t_rx * 1e9)))
+            if est is not None:
+                w.write("vo/estimate", est)
+    capsys.readouterr()
+    ds = tmp_path / "with-mocap.mcap"
+    assert main(["import", str(rec), "--truth", str(tmp_path / "mocap.mcap"), "--out", str(ds)]) == 0
+    assert "no attitude, taken as on the data set's clock (offset 0)" in capsys.readouterr().out
+    for f in load_flight(ds).frames[5::30]:
+        t = f.stamp_ns * 1e-9 - VIDEO_START_S
+        np.testing.assert_allclose(f.truth_position_ned_m, traj.position(t), atol=1e-3)
+        np.testing.assert_allclose(f.truth_velocity_ned_mps, traj.velocity(t), atol=0.1)  # the node's low pass
 
 
 def test_a_hover_and_another_flight_are_refused_not_guessed(inputs, tmp_path, capsys):
