@@ -37,6 +37,8 @@ from tests.profiler.walkthrough_inputs import (
 
 VIDEO_S, LOG_S, VIDEO_START_S = 8.0, 40.0, 17.35
 
+pytestmark = pytest.mark.slow  # a rendered 8 s video, imports and a profile run: ~100 s at load 10
+
 
 def _offset(text: str, which: str) -> tuple[float, float]:
     m = re.search(rf"{which}: clock offset ([-+0-9.]+) s .* correlation ([0-9.]+)", text)
