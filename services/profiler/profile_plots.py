@@ -20,7 +20,8 @@ def plot_error_delay(profile: ContractProfile, path: str | Path) -> Path:
     modes = profile.modes
     d = np.array([m.delta_s for m in modes]) * 1e3
     fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=110)
-    ax.plot(d, [m.epsilon_m for m in modes], "o-", color="k", label="epsilon (p90, inf-norm)")
+    ax.plot(d, [m.epsilon_m for m in modes], "o-", color="k",
+            label="epsilon (|error|_inf quantile)")
     for axis, name in enumerate("xyz"):
         ax.plot(d, [m.sigma_m[axis] for m in modes], "s--", ms=4, label=f"sigma {name}")
     for i, (m, x) in enumerate(zip(modes, d, strict=True)):
@@ -34,7 +35,7 @@ def plot_error_delay(profile: ContractProfile, path: str | Path) -> Path:
         ax.plot([], [], " ", label=f"frame period T = {period_ms:.0f} ms (off scale, right)")
     ax.text(0.40, 0.70, "\n".join(f"mode {m.id}: {_knob_text(m.knobs)}" for m in modes), transform=ax.transAxes,
             va="top", ha="left", fontsize=6.5, family="monospace")
-    ax.set_xlabel("delta: p90 compute time [ms]")
+    ax.set_xlabel("delta: the mode's deadline, a compute-time quantile [ms]")
     ax.set_ylabel("position error [m]")
     ax.set_title(f"Error-delay curve ({profile.name})")
     ax.set_xlim(0, x_max)
@@ -58,7 +59,7 @@ def plot_compute_cdf(runs: list[ModeRun], path: str | Path) -> Path:
     for i, run in enumerate(runs):
         x = np.sort(run.compute_s) * 1e3
         ax.plot(x, np.arange(1, len(x) + 1) / len(x), label=f"mode {i}: {_knob_text(run.knobs)}")
-    ax.axhline(0.9, color="grey", lw=0.8, ls=":", label="p90 = delta")
+    ax.axhline(0.9, color="grey", lw=0.8, ls=":", label="p90 (delta: p90 of the free run)")
     x_max = max(float(np.percentile(r.compute_s, 99.5)) for r in runs) * 1e3 * 1.2
     worst = max(float(r.compute_s.max()) for r in runs) * 1e3
     ax.set_xlim(0, x_max)
