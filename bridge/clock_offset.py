@@ -39,6 +39,10 @@ from dataclasses import dataclass
 REBOOT_JUMP_NS = 1_000_000_000
 #: bins per window (the points of the line fit)
 BINS = 20
+#: a TIMESYNC answer with a longer round trip is not used (PX4's own MAX_RTT_SAMPLE, 10 ms): its
+#: error is up to half of it, and PX4 SITL stalled in lockstep answered 0.4 s late, pulling the
+#: TIMESYNC line 200 ms low and the stamps 413 ms early for 2.4 s of a flight [ns]
+MAX_RTT_NS = 10_000_000
 #: arrival-time span of the newest one-way samples whose minimum floors the offset [s]
 #: (module doc): longer follows latency bursts better, shorter a stalling clock
 RECENT_S = 0.05
@@ -159,6 +163,7 @@ class ClockOffset:
         self._last_remote: int | None = None
         self._last_map: dict[str, tuple[int, int]] = {}   # per stream: (remote, stack) of its latest remote time
         self.resets = 0
+        self.slow_timesync = 0
         self.source = "none"
 
     def _check_reboot(self, remote_ns: int) -> None:
@@ -184,8 +189,12 @@ class ClockOffset:
         self._recent.add(remote_ns, arrival_ns, self.skew)
 
     def timesync(self, remote_ns: int, sent_ns: int, received_ns: int) -> None:
-        """An answer to our TIMESYNC request sent at ``sent_ns``, received at ``received_ns``."""
+        """An answer to our TIMESYNC request sent at ``sent_ns``, received at ``received_ns``;
+        one whose round trip exceeds MAX_RTT_NS is not used (counted in ``slow_timesync``)."""
         if received_ns < sent_ns:
+            return
+        if received_ns - sent_ns > MAX_RTT_NS:
+            self.slow_timesync += 1
             return
         self._check_reboot(remote_ns)
         self._timesync.add(remote_ns, (sent_ns + received_ns) // 2 - remote_ns, float(received_ns - sent_ns))

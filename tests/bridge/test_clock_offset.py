@@ -121,3 +121,15 @@ def test_stamps_increase_with_the_remote_time_when_the_offset_falls():
         out.append(c.to_stack(remote, remote + 1 * S + lat))
     assert all(b > a for a, b in zip(out, out[1:], strict=False))
     assert out[-1] == 399 * 5 * MS + 1 * S + int(0.3 * MS)
+
+
+def test_a_timesync_answer_with_a_long_round_trip_is_not_used():
+    """A stalled autopilot answers late: (t0 + t1) / 2 - tc1 is then off by up to half the
+    round trip (PX4 SITL in lockstep: 0.4 s late). Over 10 ms (PX4's own MAX_RTT_SAMPLE) the
+    answer is dropped and counted; the offset stays the one-way estimate."""
+    c = ClockOffset(10.0)
+    for k in range(200):
+        c.one_way(k * 5 * MS, k * 5 * MS + 1 * S + int(0.3 * MS))
+    c.timesync(remote_ns=1 * S, sent_ns=1 * S + 1 * S - 200 * MS, received_ns=1 * S + 1 * S + 200 * MS)
+    assert c.offset_ns() == pytest.approx(1 * S + 0.3 * MS, abs=0.05 * MS)
+    assert c.slow_timesync == 1 and c.source == "one_way"
