@@ -36,7 +36,7 @@ from services.mpc.sets import AxisModel, error_box, process_noise
 
 def noise_covariance(config: MpcConfig, period_s: float) -> np.ndarray:
     """Sigma_w (2x2) of W (eq. 2) in x = (p, v): sum over generators of M diag(s^2) M'."""
-    return sum((g.m * g.s ** 2) @ g.m.T for g in process_noise(config, period_s).gens)
+    return sum(((g.m * g.s ** 2) @ g.m.T for g in process_noise(config, period_s).gens), np.zeros((2, 2)))
 
 
 def stage_noise_cost(am: AxisModel, weights: tuple[np.ndarray, float], sigma_w: np.ndarray,
