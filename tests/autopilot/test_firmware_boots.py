@@ -72,7 +72,7 @@ def free_ardupilot_instance() -> int:
     UDP 5501-5503, IRLock on UDP 9005 (its console: "Using Irlock at port : 9065" for -I6)."""
     for n in INSTANCES:
         tcp = [5760 + 10 * n + k for k in (0, 2, 3)]
-        udp = [5501 + 10 * n + k for k in (0, 1, 2)] + [9005 + 10 * n]
+        udp = [5501 + 10 * n + k for k in (0, 1, 2)] + [9005 + 10 * n, 9002 + 10 * n]   # 9002: the JSON physics
         if all(port_free(socket.SOCK_STREAM, p) for p in tcp) and all(port_free(socket.SOCK_DGRAM, p) for p in udp):
             return n
     pytest.fail(f"no free ArduPilot instance in {list(INSTANCES)} (TCP 5760+10N or UDP 5501+10N taken)")

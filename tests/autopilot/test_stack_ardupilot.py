@@ -17,8 +17,10 @@ from tests.autopilot.test_firmware_boots import free_ardupilot_instance
 RMS_MAX_M = 0.05
 #: known open (issue 11): not run by `make test`, run by `make test-autopilot` (--runxfail)
 KNOWN_OPEN = pytest.mark.xfail(run=False, strict=True, reason=(
-    "open: on real ArduCopter the stack's stale-setpoint failsafe fires 1-2 s after `start` (camera) "
-    "or flies the hourglass at ~17 cm rms (its own EKF); see docs/real-vehicle.md"))
+    "open: on real ArduCopter the hourglass is flown end to end without a failsafe (the VO on the MPC's profile, "
+    "ArduCopter's attitude response tuned in deploy/sitl/fil-ardupilot.parm) at 7.5 cm rms from the camera, of it a "
+    "6 cm steady North offset (ArduCopter's uncalibrated accelerometer: our IMU's 0.02 m/s^2 bias, no integral "
+    "action in the MPC); see docs/real-vehicle.md"))
 
 
 def fly_the_hourglass(stack: str, tmp_path: Path, firmware: Path, capsys, estimate_timeout_s: float = 0.0) -> None:
