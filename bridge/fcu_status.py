@@ -1,7 +1,8 @@
 """The content of ``fcu/status`` (VehicleStatus): the autopilot as reported, the failsafe, the
 setpoint counters, the hover thrust in use (learned, bridge/hover_thrust.py; 0 with
 climb-rate semantics, where the autopilot's own loop holds the height) and the message: the
-pre-flight check's failure first, else the autopilot's last STATUSTEXT or bridge note."""
+pre-flight check's failure first, then a mode change the bridge did not ask for (bridge/mode_watch.py),
+else the autopilot's last STATUSTEXT or bridge note."""
 from __future__ import annotations
 
 from typing import Any
@@ -17,4 +18,5 @@ def vehicle_status(now_ns: int, connected: bool, fcu: Any, failsafe: Any, sched:
         stamp_ns=now_ns, connected=connected, armed=ap.armed, mode=ap.mode, offboard=ap.offboard,
         autopilot=ap.personality, failsafe=failsafe.reason, setpoint_age_s=failsafe.setpoint_age_s(now_ns),
         late_setpoints=sched.late, rejected_setpoints=mapper.rejected + admission.dropped, battery_v=ap.battery_v,
-        message=(blocked or fcu.text)[:200], hover_thrust=mapper.hover_thrust if mapper.semantics == "thrust" else 0.0)
+        message=(blocked or fcu.modes.note or fcu.text)[:200],
+        hover_thrust=mapper.hover_thrust if mapper.semantics == "thrust" else 0.0)

@@ -6,8 +6,9 @@ and nothing else does (ArduPilot sends no text for it).
 
 ``requested(mode)`` when the bridge asks for a mode (offboard entry, land, hold, the failsafe's
 safe mode); ``on_mode(old, new)`` at each HEARTBEAT: a change out of the attitude mode to a
-mode the bridge did not ask for is counted (``unrequested``) and returns the note for
-fcu/status ("" otherwise).
+mode the bridge did not ask for is counted (``unrequested``) and returns the note ("" otherwise).
+``note`` keeps it for fcu/status until the bridge next asks for a mode (ArduCopter's boot texts
+would otherwise replace it within milliseconds).
 """
 from __future__ import annotations
 
@@ -20,13 +21,15 @@ class ModeWatch:
     def __init__(self) -> None:
         self.wanted = ""
         self.unrequested = 0
+        self.note = ""
 
     def requested(self, mode: str) -> None:
-        self.wanted = mode
+        self.wanted, self.note = mode, ""
 
     def on_mode(self, old: str, new: str, attitude_modes: Collection[str]) -> str:
         if not old or new == old or new == self.wanted or old not in attitude_modes:
             return ""
         self.unrequested += 1
-        return (f"mode {old} -> {new}, not asked for by the bridge (the autopilot's own: a boot-time mode reset, "
-                f"an RC mode switch or its failsafe); `offboard` again to fly")
+        self.note = (f"mode {old} -> {new}, not asked for by the bridge (the autopilot's own: a boot-time mode reset, "
+                     f"an RC mode switch or its failsafe); `offboard` again to fly")
+        return self.note

@@ -26,3 +26,13 @@ def test_a_mode_the_bridge_asked_for_or_a_change_between_other_modes_is_not_note
     assert w.on_mode("LAND", "STABILIZE", ATTITUDE) == ""             # not out of the attitude mode
     assert w.on_mode("STABILIZE", "STABILIZE", ATTITUDE) == "" and w.on_mode("", "GUIDED_NOGPS", ATTITUDE) == ""
     assert w.unrequested == 0
+
+
+def test_the_note_stays_until_the_bridge_asks_for_a_mode_again():
+    w = ModeWatch()
+    w.requested("GUIDED_NOGPS")
+    w.on_mode("STABILIZE", "GUIDED_NOGPS", ATTITUDE)
+    w.on_mode("GUIDED_NOGPS", "STABILIZE", ATTITUDE)
+    assert "not asked for" in w.note            # kept for fcu/status over the autopilot's later texts
+    w.requested("GUIDED_NOGPS")                 # `offboard` again
+    assert w.note == ""
