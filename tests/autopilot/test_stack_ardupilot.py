@@ -20,7 +20,8 @@ KNOWN_OPEN = pytest.mark.xfail(run=False, strict=True, reason=(
     "open: on real ArduCopter the hourglass is flown end to end without a failsafe (the VO on the MPC's profile, "
     "ArduCopter's attitude response tuned in deploy/sitl/fil-ardupilot.parm) at 7.5 cm rms from the camera, of it a "
     "6 cm steady North offset (ArduCopter's uncalibrated accelerometer: our IMU's 0.02 m/s^2 bias, no integral "
-    "action in the MPC); see docs/real-vehicle.md"))
+    "action in the MPC); on its own EKF the estimate is 4 cm off the truth when healthy and went 80 cm off in the "
+    "last run; see docs/real-vehicle.md"))
 
 
 def fly_the_hourglass(stack: str, tmp_path: Path, firmware: Path, capsys, estimate_timeout_s: float = 0.0) -> None:
