@@ -36,10 +36,12 @@ class MavRelay:
     SET_ATTITUDE_TARGETs (forwarded or dropped by a cut), ``kinds`` counts every message id
     the bridge sent."""
 
-    def __init__(self, bridge_port: int) -> None:
+    def __init__(self, bridge_port: int, sim_port: int = 0) -> None:
+        """sim_port: the port the autopilot sends to (0: a free one, told to the sim as its
+        --offboard-port; PX4 SITL instance N sends to 14540 + N, so the relay takes that one)."""
         self.bridge = ("127.0.0.1", bridge_port)
         self.sim_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sim_side.bind(("127.0.0.1", 0))
+        self.sim_side.bind(("127.0.0.1", sim_port))
         self.bridge_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.bridge_side.bind(("127.0.0.1", 0))
         self.sim_addr: tuple[str, int] | None = None
