@@ -21,6 +21,9 @@ Operator verbs (sent on ``cmd/bridge``; ``Verbs`` answers them):
   to the reference's start height, then the reference from ``start``; a height argument is
   refused, the height is the trajectory's); answered with the producer's reply.
 - reset_failsafe [force]: clears a latched failsafe; answered at once.
+- level: MAV_CMD_PREFLIGHT_CALIBRATION with param5 = 2 (board level: the autopilot takes the
+  present attitude as level, e.g. ArduPilot's AHRS_TRIM_X/Y), the first-flight step that
+  removes a tilt offset of the accelerometers; disarmed only, on level ground; answered on the ACK.
 
 The report is what counts, never the ACK alone (a mode set during ArduPilot's boot was
 ACKed, then reset to STABILIZE 1.5 s later). ``refusal`` says which verbs the bridge
@@ -68,6 +71,12 @@ def land_command() -> MavCommand:
     return _cmd(mav.MAV_CMD_NAV_LAND, "land")
 
 
+def level_command() -> MavCommand:
+    """MAV_CMD_PREFLIGHT_CALIBRATION, param5 = 2: board level (the other params 0: no gyro,
+    compass, baro or radio calibration)."""
+    return _cmd(mav.MAV_CMD_PREFLIGHT_CALIBRATION, "level", 0, 0, 0, 0, 2)
+
+
 def message_interval_command(msg_id: int, rate_hz: float) -> MavCommand:
     """MAV_CMD_SET_MESSAGE_INTERVAL: param2 = interval [us]."""
     return _cmd(mav.MAV_CMD_SET_MESSAGE_INTERVAL, f"interval {msg_id}", msg_id, 1e6 / rate_hz)
@@ -93,6 +102,8 @@ def safe_mode_command(personality: str, fs: FailsafeConfig) -> MavCommand | None
 RELAYED = ("takeoff", "start")
 #: verbs whose MAVLink command the bridge sends and whose outcome it waits for
 REPORTED = ("arm", "disarm", "land", "hold")
+#: verbs answered on the autopilot's COMMAND_ACK alone (nothing to see in the HEARTBEAT)
+ACKED = ("level",)
 #: the land mode each autopilot reports after MAV_CMD_NAV_LAND
 LAND_MODE = {PX4: "AUTO.LAND", ARDUPILOT: "LAND"}
 
@@ -114,13 +125,16 @@ def refusal(verb: str, f: VerbFacts) -> str:
     offboard entry, take-off or start while a failsafe is latched or a pre-flight check
     fails; no offboard entry of an armed vehicle whose setpoint producer is not alive (it
     would get thrust nobody controls); take-off and start only armed, in the attitude mode,
-    with the producer alive. land, hold and disarm are never refused once discovered."""
-    if f.personality not in (PX4, ARDUPILOT) and verb in (*REPORTED, "offboard", *RELAYED):
+    with the producer alive; level only disarmed. land, hold and disarm are never refused once
+    discovered."""
+    if f.personality not in (PX4, ARDUPILOT) and verb in (*REPORTED, *ACKED, "offboard", *RELAYED):
         return f"no autopilot discovered yet (is {f.personality or 'none'!r})"
     if verb in ("arm", "offboard", *RELAYED) and f.failsafe:
         return f"{verb} refused: failsafe {f.failsafe} latched (reset_failsafe first)"
     if verb in ("arm", "offboard", *RELAYED) and f.blocked:
         return f"{verb} refused: {f.blocked}"
+    if verb in ACKED and f.armed:
+        return f"{verb} refused: armed (level the vehicle on the ground, disarmed)"
     if verb == "offboard" and f.armed and not f.producer_alive:
         return f"offboard refused: armed and the setpoint producer {f.producer!r} is not alive"
     if verb in RELAYED and not (f.armed and f.attitude_mode and f.producer_alive):
@@ -189,6 +203,8 @@ class Verbs:
         elif cmd.verb in REPORTED:
             mc, want = verb_command(cmd, facts.personality, self.cfg)
             self.fcu.command(mc, now_ns, lambda ok, text: self.on_ack(cmd, want, ok, text, self.fcu.now_ns))
+        elif cmd.verb in ACKED:
+            self.fcu.command(level_command(), now_ns, lambda ok, text: self.reply(cmd, ok, text))
         elif cmd.verb == "offboard":
             answer = self.fcu.verb(cmd, now_ns, streaming_since_ns)
             return LATER if answer is None else answer

@@ -6,7 +6,7 @@ from __future__ import annotations
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from bridge.admission import SetpointAdmission
-from bridge.commands import MavCommand, VerbFacts, refusal
+from bridge.commands import MavCommand, VerbFacts, level_command, refusal
 from bridge.config import AdmissionConfig, SetpointConfig
 from bridge.let_scheduler import Applied
 from bridge.offboard import OffboardEntry, OffboardResult
@@ -186,3 +186,13 @@ def test_refusals():
     assert refusal("arm", _facts("", False, True, personality="")).startswith("no autopilot discovered yet")
     assert refusal("takeoff", _facts("", True, True, attitude_mode=True)) == ""
     assert refusal("start", _facts("", True, True)).startswith("start refused: needs the vehicle armed")
+
+
+def test_level_is_a_board_level_calibration_refused_while_armed():
+    mc = level_command()
+    assert mc.command == mav.MAV_CMD_PREFLIGHT_CALIBRATION and mc.params == (0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0)
+    assert refusal("level", _facts("", False, False)) == ""                # on the ground, even with a failsafe
+    assert refusal("level", _facts("dead:mpc", False, False)) == ""
+    assert refusal("level", _facts("", True, True)) == \
+        "level refused: armed (level the vehicle on the ground, disarmed)"
+    assert refusal("level", _facts("", False, True, personality="")).startswith("no autopilot discovered yet")
