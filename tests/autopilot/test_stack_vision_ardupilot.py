@@ -92,7 +92,7 @@ def vision_stack(tmp: Path) -> Callable[[str], str]:
     def edit(stack: str) -> str:
         stack = stack.replace('"--json-port", "9032"]', f'"--json-port", "9032", "--no-camera"]\nconfig = "{sim_cfg}"')
         stack = stack.replace('"../autopilots/ardupilot/bridge.toml"', f'"{bridge}"')
-        stack = stack.replace('"../autopilots/ardupilot/vo.toml"', '"../vo/injected-paper.toml"')
+        stack = stack.replace('"../vo/vo-paper.toml"', '"../vo/injected-paper.toml"')
         return stack.replace(CAMERA_SERVICE, "")
     return edit
 
