@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 from pymavlink import mavutil
 
 from tests.autopilot.stack_harness import ROOT, stack_run
@@ -97,6 +98,10 @@ def vision_stack(tmp: Path) -> Callable[[str], str]:
     return edit
 
 
+@pytest.mark.xfail(run=False, strict=True, reason=(
+    "open (issue 11): passed once for its author (flags 0x37f, 8.1 cm rms); in the fresh-clone CI of 2026-12-22 "
+    "(load ~1) the EKF took the estimate but its LOCAL_POSITION_NED was 1.2e6 m off the truth (an origin or "
+    "frame mismatch, not found); `make test-autopilot` runs it"))
 def test_arducopters_ekf_takes_the_stacks_estimate_and_follows_it(tmp_path: Path, ardupilot_sitl_bin: Path,
                                                                   capsys) -> None:
     n = free_ardupilot_instance()
