@@ -8,27 +8,21 @@ the safe mode, and PX4 disarms on the ground (figures printed: fault -> failsafe
 a safe mode reported, -> on the ground and still, -> disarmed)."""
 from __future__ import annotations
 
-import socket
 import time
 from pathlib import Path
 
 from tests.autopilot.stack_harness import safe_state_since, stack_run
 from tests.autopilot.test_firmware_boots import free_px4_instance
+from tests.bridge.harness import free_udp_port
 from tests.faults.relay import MavRelay
 
 CUT_S = 5.0          # longer than the bridge's connection_timeout_s (3 s) and PX4's COM_OF_LOSS_T
 SAFE_MODES = ("AUTO.LAND", "AUTO.LOITER")
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_a_link_cut_in_flight_px4_lands_and_disarms(tmp_path: Path, px4_sitl_dir: Path, capsys) -> None:
     n = free_px4_instance()
-    bridge_port = _free_udp_port()
+    bridge_port = free_udp_port()
     relay = MavRelay(bridge_port, sim_port=14540 + n)
 
     def via_relay(text: str) -> str:   # the bridge behind the relay, on an ephemeral port (not 145xx: stack_copy's)
