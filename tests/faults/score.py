@@ -11,11 +11,16 @@ reached the autopilot.
   attitude the MPC published (roll, pitch, yaw equal to AUDIT_RAD, after the bridge's clamp of
   roll and pitch to its max_tilt_rad), or the bridge's own level
   hover / brake (|roll|, |pitch| <= the brake's clamp), and never an attitude an injected (marker) setpoint
-  asked for. (The brake clamps roll and pitch each to its brake_max_tilt_rad.)
+  asked for. (The brake clamps roll and pitch each to its brake_max_tilt_rad.) The audit takes the
+  relay's log first and then waits for the recorder to hear a setpoint that arrived after that
+  instant: a SET_ATTITUDE_TARGET the bridge sent just before the score was taken comes from a
+  setpoint the recorder's own Zenoh thread may not have appended yet (a race that flagged the
+  last MPC attitude of a window as "never published").
 """
 from __future__ import annotations
 
 import math
+import time
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,6 +40,9 @@ GROUND_M = 0.08
 STILL_MPS = 0.15
 LANDING_SPEED_MPS = 1.2
 AUDIT_RAD = 2e-3
+#: how long the audit waits for the recorder to catch up with the relay's log [s] (setpoints
+#: come at the frame rate, 20 Hz: a quarter second holds several)
+AUDIT_SETTLE_S = 0.25
 #: yaw an injected (rogue) setpoint carries so that it cannot be confused with the MPC's [rad]
 MARKER_YAW_RAD = 2.0
 SAFE_MODES = ("AUTO.LAND", "AUTO.LOITER", "POSCTL", "ALTCTL")
@@ -131,13 +139,25 @@ def safe_state(rec: Recorder, after) -> tuple[float | None, str]:
     return first, end
 
 
+def caught_up(rec: Recorder, since_s: float, settle_s: float = AUDIT_SETTLE_S) -> None:
+    """Wait until the recorder has a setpoint that arrived after since_s (monotonic s), at most
+    settle_s: every setpoint published before since_s is then in rec.setpoints (one publisher,
+    reliable and in order)."""
+    deadline = since_s + settle_s
+    while time.monotonic() < deadline and not (rec.setpoints and rec.setpoints[-1][0] > since_s):
+        time.sleep(0.01)
+
+
 def audit(rec: Recorder, relay: MavRelay) -> list[str]:
     """The SET_ATTITUDE_TARGETs that are neither the MPC's attitude nor the bridge's level/brake one."""
+    t_log = time.monotonic()
+    sent_log = list(relay.sent)
+    caught_up(rec, t_log)
     mpc = np.array([(sp.roll_rad, sp.pitch_rad, sp.yaw_rad) for _t, sp in rec.setpoints
                     if abs(sp.yaw_rad - MARKER_YAW_RAD) > 0.1]).reshape(-1, 3)
     mpc[:, :2] = np.clip(mpc[:, :2], -MAX_TILT_RAD, MAX_TILT_RAD)
     bad = []
-    for sent in relay.sent:
+    for sent in sent_log:
         r, p, y = to_euler(sent.q)
         level = max(abs(r), abs(p)) <= BRAKE_MAX_TILT_RAD + 1e-3   # level hover / brake (clamped per axis)
         if abs(_wrap(y - MARKER_YAW_RAD)) < 0.1:
@@ -148,7 +168,8 @@ def audit(rec: Recorder, relay: MavRelay) -> list[str]:
             continue
         if len(mpc) and np.min(np.max(np.abs(mpc - (r, p, y)), axis=1)) <= AUDIT_RAD:
             continue
-        bad.append(f"t={sent.t_s:.3f}: roll {r:.3f} pitch {p:.3f} yaw {y:.3f} was never published by the MPC")
+        bad.append(f"t={sent.t_s:.3f} ({t_log - sent.t_s:.3f} s before the audit): roll {r:.3f} pitch {p:.3f} "
+                   f"yaw {y:.3f} was never published by the MPC ({len(mpc)} MPC setpoints heard)")
     return bad
 
 

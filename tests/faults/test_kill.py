@@ -15,12 +15,7 @@ from tests.faults.score import score
 pytestmark = pytest.mark.slow
 
 
-@pytest.mark.parametrize("service", ["mpc", "vo", "fusion", pytest.param("bridge", marks=pytest.mark.xfail(
-    strict=False, reason=("open: in both fresh-clone CI runs of 2026-12-22 (load ~1) the audit saw one "
-                          "SET_ATTITUDE_TARGET (roll -0.319, pitch 0.524 = the tilt clamp) that the test's "
-                          "recorder had not seen the MPC publish, after the bridge's restart; the vehicle "
-                          "stayed inside the volume and ended in a hold (it passed in the CI of 2026-12-15); "
-                          "cause not found")))])
+@pytest.mark.parametrize("service", ["mpc", "vo", "fusion", "bridge"])
 def test_kill_9_in_flight_ends_safe_inside_the_volume(tmp_path, report, service):
     with flying(tmp_path) as fs:
         t_fault = time.monotonic()
