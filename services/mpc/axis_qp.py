@@ -15,6 +15,10 @@ so s_{1..N+1} = T s1 + G w with w = (w_0..w_N) (N+1 variables). With e = T_c s1 
 
 As a solver sees it: simple bounds on w (w_N unbounded), then rows C w within
 [row_lo - C_s s1, row_hi - C_s s1] (C_s: the rows' dependence on s1).
+
+With the tracking terminal set (terminal = "tracking", tracking_set.py) the artificial steady
+state p_s is one more variable, last in w: (12g) reads H_f [s_{N+1}; w_N; p_s] <= h_f, and the
+cost gains q_s (p_s - r_N,p)^2 (its linear and constant parts are added per step, by the caller).
 """
 from __future__ import annotations
 
@@ -56,9 +60,10 @@ def axis_of(model: DelayModel, axis: int) -> AxisModel2:
 
 @dataclass
 class AxisQpData:
-    """The condensed QP of one axis of pair (i, j) (module doc). n = N + 1 variables,
-    m = 2N + n_terminal rows. lo/hi: (n + m,) simple bounds then rows, at s1 = 0;
-    c_s: (n + m, 2), the bounds' shift per unit s1 (zero on the simple bounds)."""
+    """The condensed QP of one axis of pair (i, j) (module doc). n = N + 1 variables (N + 2
+    with the tracking set's p_s), m = 2N + n_terminal rows. lo/hi: (n + m,) simple bounds then
+    rows, at s1 = 0; c_s: (n + m, 2), the bounds' shift per unit s1 (zero on the simple bounds).
+    offset_weight: q_s of p_s (0 without it)."""
 
     h: np.ndarray         # (n, n)
     f_map: np.ndarray     # F (n, 2N)
@@ -69,6 +74,7 @@ class AxisQpData:
     t: np.ndarray         # T (2(N+1), 2)
     g: np.ndarray         # G (2(N+1), n)
     q_tiled: np.ndarray   # Qb's diagonal (2N,)
+    offset_weight: float = 0.0
 
 
 def prediction(first: AxisModel2, rest: AxisModel2, horizon: int
@@ -88,22 +94,34 @@ def prediction(first: AxisModel2, rest: AxisModel2, horizon: int
 
 
 def build_axis_qp(design: Design, i: int, j: int, axis: int, q_diag: np.ndarray,
-                  r_diag: np.ndarray) -> AxisQpData:
-    """The condensed QP of axis `axis` of pair (i, j); q_diag (6,), r_diag (3,) of Q and R."""
+                  r_diag: np.ndarray, offset_weight: float = 0.0) -> AxisQpData:
+    """The condensed QP of axis `axis` of pair (i, j); q_diag (6,), r_diag (3,) of Q and R;
+    offset_weight: q_s [1/m^2], used when the pair's terminal set has p_s (4 columns)."""
     n_h = design.horizon
-    n = n_h + 1
+    sets = design.pairs[(i, j)]
+    zf = sets.terminal[axis]
+    tracking = zf.H.shape[1] == 4
+    n = n_h + 1 + tracking
     first = axis_of(design.modes[i].model, axis)
     rest = axis_of(design.modes[j].model, axis)
     t, g = prediction(first, rest, n_h)
+    if tracking:
+        g = np.hstack([g, np.zeros((g.shape[0], 1))])   # p_s moves no state
     qa = np.tile([q_diag[axis], q_diag[3 + axis]], n_h)
     g_c = g[:2 * n_h]
-    h = 2.0 * (g_c.T @ (qa[:, None] * g_c) + r_diag[AXIS_INPUT[axis]] * np.eye(n))
-    sets = design.pairs[(i, j)]
-    zf = sets.terminal[axis]
-    c = np.vstack([g_c, zf.H[:, :2] @ g[2 * n_h:] + np.outer(zf.H[:, 2], np.eye(n)[n_h])])
+    r_diag_w = np.full(n, r_diag[AXIS_INPUT[axis]])
+    if tracking:
+        r_diag_w[-1] = offset_weight
+    h = 2.0 * (g_c.T @ (qa[:, None] * g_c) + np.diag(r_diag_w))
+    eye = np.eye(n)
+    term = zf.H[:, :2] @ g[2 * n_h:] + np.outer(zf.H[:, 2], eye[n_h])
+    if tracking:
+        term += np.outer(zf.H[:, 3], eye[n_h + 1])
+    c = np.vstack([g_c, term])
     c_s = np.vstack([np.zeros((n, 2)), t[:2 * n_h], zf.H[:, :2] @ t[2 * n_h:]])
     box_lo, box_hi = sets.lo[1:, axis], sets.hi[1:, axis]   # (N, 3) over (p, v, u_{k-1})
-    lo = np.concatenate([box_lo[:, 2], [-QP_INF], box_lo[:, :2].ravel(),
-                         np.full(zf.h.size, -QP_INF)])
-    hi = np.concatenate([box_hi[:, 2], [QP_INF], box_hi[:, :2].ravel(), zf.h])
-    return AxisQpData(0.5 * (h + h.T), 2.0 * g_c.T * qa[None, :], c, c_s, lo, hi, t, g, qa)
+    free = [-QP_INF] * (1 + tracking)
+    lo = np.concatenate([box_lo[:, 2], free, box_lo[:, :2].ravel(), np.full(zf.h.size, -QP_INF)])
+    hi = np.concatenate([box_hi[:, 2], [-f for f in free], box_hi[:, :2].ravel(), zf.h])
+    return AxisQpData(0.5 * (h + h.T), 2.0 * g_c.T * qa[None, :], c, c_s, lo, hi, t, g, qa,
+                      offset_weight if tracking else 0.0)

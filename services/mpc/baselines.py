@@ -19,6 +19,7 @@ import numpy as np
 from services.mpc.config import MpcConfig
 from services.mpc.modesets import Design
 from services.mpc.rampc import ModeSelector
+from services.mpc.tracking_set import admits_hover
 
 
 def mode_index(design: Design, mode_id: int) -> int:
@@ -47,7 +48,10 @@ def refuse_uncovered_reference(design: Design, mode_id: int, positions_ned_m: np
     j = mode_index(design, mode_id)
     for axis, (zf, pts) in enumerate(zip(design.pairs[(j, j)].terminal, reference_points(positions_ned_m),
                                          strict=True)):
-        bad = [p for p in pts if not zf.contains(p, tol=1e-6)]
+        if zf.H.shape[1] == 4:   # the tracking set: hover at p for some steady state p_s
+            bad = [p for p in pts if not admits_hover(zf, float(p[0]), tol=1e-6)]
+        else:
+            bad = [p for p in pts if not zf.contains(p, tol=1e-6)]
         if bad:
             lo, hi = zf.bounding_box()
             raise ValueError(f"{design.kind} design, mode {mode_id}: the terminal set on axis {axis} "

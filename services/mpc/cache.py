@@ -23,6 +23,7 @@ def design_key(profile: ContractProfile, config: MpcConfig, kind: str) -> str:
     c = config.cost
     relevant = (config.horizon_steps, config.gravity_mps2, config.volume, config.inputs,
                 config.errors, config.gains, (c.q_pos, c.q_vel, c.r_input), config.terminal,
+                config.tracking if config.terminal == "tracking" else None,
                 config.downstream_latency_s,
                 config.sampc if kind == "stochastic" else None)
     blob = msgspec.json.encode([FORMAT_VERSION, kind, profile, relevant])

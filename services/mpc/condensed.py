@@ -60,6 +60,9 @@ class ModeStack:
         self.bounds = [slice(int(e - d.lo.size), int(e)) for e, d in zip(ends, flat, strict=True)]
         self.costs = [slice(q * self.n, (q + 1) * self.n) for q in range(len(flat))]
         self.g = np.stack([d.g for d in flat])                # (3 n_j, 2(N+1), n)
+        # the tracking set's p_s (last variable of each QP): its cost q_s (p_s - r_N,p)^2
+        self.offset_w = np.array([d.offset_weight for d in flat])
+        self.tracking = bool(self.offset_w.any())
         self.solvers: list[SmallQP] = [small_qp(config.solver.backend, d.h, d.c, d.lo, d.hi,
                                                 config.solver) for d in flat]
 
@@ -71,9 +74,10 @@ class CondensedModes:
         q_mat, r_mat = cost_matrices(config)
         self.q_diag, r_diag = np.diag(q_mat).copy(), np.diag(r_mat).copy()
         self.allowed = allowed
-        self.n = design.horizon + 1
+        self.n = design.horizon + 1          # inputs u_0..u_N (the QPs may add p_s)
         self.ref_index = reference_index(design.horizon)
-        self.stacks = [ModeStack([[build_axis_qp(design, i, j, a, self.q_diag, r_diag)
+        q_s = config.tracking.offset_weight_per_m2
+        self.stacks = [ModeStack([[build_axis_qp(design, i, j, a, self.q_diag, r_diag, q_s)
                                    for j in allowed] for a in range(3)], config)
                        for i in range(len(design.modes))]
         self.a = [m.model.a for m in design.modes]
@@ -89,9 +93,13 @@ class CondensedModes:
         e0 = x_hat - ref[0]
         const = float(e0 * self.q_diag @ e0) + float(e * st.q_tiled @ e)
         fs = st.f_map @ e
+        if st.tracking:   # q_s (p_s - r_N,p)^2 per axis: -2 q_s r_N,p on p_s, q_s r^2 constant
+            r_n = np.repeat(ref[-1, :3], n_j)
+            fs[st.n - 1::st.n] -= 2.0 * st.offset_w * r_n
+            const += float(st.offset_w[::n_j] @ ref[-1, :3] ** 2)
         shift = st.c_s @ s1
         lo, hi = st.lo - shift, st.hi - shift
-        w = np.zeros((3 * n_j, n))
+        w = np.zeros((3 * n_j, st.n))
         fval = np.zeros(3 * n_j)
         time_s = np.zeros(3 * n_j)
         ok = np.ones(3 * n_j, bool)
@@ -103,7 +111,7 @@ class CondensedModes:
                 w[q] = wq
         s = np.einsum("qrn,qn->qr", st.g, w).reshape(3, n_j, n, 2)
         s += ts.reshape(3, 1, n, 2)
-        u = w.reshape(3, n_j, n).transpose(1, 2, 0)[:, :, INPUT_AXIS]
+        u = w[:, :n].reshape(3, n_j, n).transpose(1, 2, 0)[:, :, INPUT_AXIS]
         x = s.transpose(1, 2, 3, 0).reshape(n_j, n, 6)
         cost = fval.reshape(3, n_j).sum(axis=0) + const
         ok_j = np.all(ok.reshape(3, n_j), axis=0).tolist()

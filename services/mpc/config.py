@@ -77,6 +77,16 @@ class SampcConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     bound: Literal["chebyshev", "hoeffding", "bernstein"] = "hoeffding"
 
 
+class TrackingConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """terminal = "tracking" (services/mpc/tracking_set.py). steady_state_fraction: lambda, the
+    share of Z_N's position range (about its centre) the artificial steady state p_s may take
+    (< 1: the invariant set is then finitely determined). offset_weight_per_m2: the QP's cost
+    on (p_s - r_N)^2 per axis [1/m^2] (keeps the QP strictly convex; not a feasibility matter)."""
+
+    steady_state_fraction: Annotated[float, Meta(gt=0.0, lt=1.0)] = 0.98
+    offset_weight_per_m2: Pos = 0.1
+
+
 class SolverConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """Which QP path solves eq. (12), and the OSQP settings (polish off, eps ~1e-4, warm start).
 
@@ -121,7 +131,10 @@ class MpcConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     (services/mpc/latency.py, DESIGN.md §1); delta_i + L must stay below the frame period.
     terminal: the robust designs' terminal constraint: "invariant" = Z_f of eq. (16)-(17) (the
     maximal RPI set around the hover point; Theorem V.1's recursive feasibility), "none" = only
-    (x_{N+1}, u_N) in the pair's Z_N box (no invariance, no guarantee: the comparison of issue 13).
+    (x_{N+1}, u_N) in the pair's Z_N box (no invariance, no guarantee: the comparison of issue 13),
+    "tracking" = an invariant set over the state and an artificial steady state the QP chooses
+    (services/mpc/tracking_set.py: any hover point of the tightened volume; recursive
+    feasibility kept).
     """
 
     profile_path: str = "deploy/profiles/paper-odroid-svo.toml"
@@ -133,7 +146,8 @@ class MpcConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     gravity_mps2: Pos = 9.81
     cache_dir: str = "~/.cache/contractflight/mpc"
     error_aware_weight: NonNeg = 1.0
-    terminal: Literal["invariant", "none"] = "invariant"
+    terminal: Literal["invariant", "tracking", "none"] = "invariant"
+    tracking: TrackingConfig = msgspec.field(default_factory=TrackingConfig)
     downstream_latency_s: Annotated[float, Meta(ge=0.0, lt=0.05)] = 0.005
     volume: FlightVolume = msgspec.field(default_factory=FlightVolume)
     inputs: InputLimits = msgspec.field(default_factory=InputLimits)

@@ -27,6 +27,7 @@ from services.mpc.model import AXIS_INPUT, continuous_model
 from services.mpc.polytope import GeneratorSet, HPolytope
 from services.mpc.sets import AXES, AxisModel, axis_model, error_box, w_hat, z_box
 from services.mpc.tightening import margins
+from services.mpc.tracking_set import tracking_invariant, tracking_terminal
 
 Kind = Literal["robust", "stochastic", "classical"]
 MarginFn = Callable[[AxisModel, np.ndarray, Mode, Mode, int], np.ndarray]
@@ -155,16 +156,8 @@ def build_design(profile: ContractProfile, config: MpcConfig, kind: Kind,
         if kind == "classical":
             d.invariant = nominal_terminal(config)
             continue
-        for axis, am in enumerate(d.axes):
-            phi = closed_loop(am, d.gains[axis])
-            l_n = np.linalg.matrix_power(phi, n)
-            w = _w_pair(config, kind, am, m, m, axis, period).mapped(l_n @ am.f_hat)
-            z_c = hover_point(config, axis)
-            try:
-                c0 = robust_invariant(phi, w, lo[-1, axis] - z_c, hi[-1, axis] - z_c)
-                d.invariant.append(HPolytope(c0.H, c0.h + c0.H @ z_c))
-            except EmptySetError as e:
-                raise EmptySetError(f"mode {m.id}: axis {AXES[axis]}: {e}") from None
+        d.invariant = [_invariant(config, kind, d, m, axis, lo[-1, axis], hi[-1, axis], period)
+                       for axis in range(3)]
     for i, mk in enumerate(modes):
         for j, (m, d) in enumerate(zip(modes, designs, strict=True)):
             lo, hi = _pair_boxes(config, d, fn, mk, m)
@@ -176,13 +169,33 @@ def build_design(profile: ContractProfile, config: MpcConfig, kind: Kind,
             for axis, am in enumerate(d.axes):
                 l_n = np.linalg.matrix_power(closed_loop(am, d.gains[axis]), n)
                 w = _w_pair(config, kind, am, mk, m, axis, period)
-                zf = terminal_set(d.invariant[axis], l_n, am.f_hat, w)
+                zf = (tracking_terminal(d.invariant[axis], l_n @ am.f_hat, w)
+                      if config.terminal == "tracking" and kind != "classical"
+                      else terminal_set(d.invariant[axis], l_n, am.f_hat, w))
                 if zf.is_empty():
                     raise EmptySetError(f"mode {m.id} (from mode {mk.id}): terminal set Z_f "
                                         f"is empty on axis {AXES[axis]}")
                 terms.append(zf)
             pairs[(i, j)] = PairSets(lo, hi, terms)
     return Design(kind, n, period, designs, pairs)
+
+
+def _invariant(config: MpcConfig, kind: Kind, d: ModeDesign, m: Mode, axis: int, lo_n: np.ndarray,
+               hi_n: np.ndarray, period_s: float) -> HPolytope:
+    """C of mode m on one axis inside Z_N (lo_n, hi_n): around the hover point (eq. 17), or
+    C_t over (z, p_s) with an artificial steady state (terminal = "tracking", tracking_set.py)."""
+    am = d.axes[axis]
+    phi = closed_loop(am, d.gains[axis])
+    l_n_f = np.linalg.matrix_power(phi, config.horizon_steps) @ am.f_hat
+    w = _w_pair(config, kind, am, m, m, axis, period_s)
+    try:
+        if config.terminal == "tracking":
+            return tracking_invariant(phi, l_n_f, w, lo_n, hi_n, config.tracking.steady_state_fraction)
+        z_c = hover_point(config, axis)
+        c0 = robust_invariant(phi, w.mapped(l_n_f), lo_n - z_c, hi_n - z_c)
+        return HPolytope(c0.H, c0.h + c0.H @ z_c)
+    except EmptySetError as e:
+        raise EmptySetError(f"mode {m.id}: axis {AXES[axis]}: {e}") from None
 
 
 def _pair_boxes(config: MpcConfig, d: ModeDesign, fn: MarginFn, mk: Mode, m: Mode

@@ -8,6 +8,10 @@ Decision vector y = [u_0 .. u_N, x_1 .. x_{N+1}] (3 (N+1) + 6 (N+1)), sparse for
        (x_j, u_{j-1}) in Z_j(eps_i, eps), j = 1..N                          (12f)
        (x_{N+1}, u_N) in Z_f(eps_i, eps)                                     (12g)
 
+With the tracking terminal set (tracking_set.py) y ends with the artificial steady state
+p_s (3, one per axis): (12g) reads (x_{N+1}, u_N, p_s) in the pair's set per axis, and the cost
+gains q_s |p_s - r_N,p|^2.
+
 The (x_0 - r_0)' Q (x_0 - r_0) term is a constant added to the cost. The problem is set up
 once; each step changes only q (reference) and the first equality rows' bounds (x_hat,
 u_{-1}), warm-started from the previous solution (of the same horizon mode j: when the
@@ -62,13 +66,16 @@ class QpData:
     a: np.ndarray
     b1_first: np.ndarray
     q_mat: np.ndarray
+    offset_weight: float = 0.0   # q_s of the tracking set's p_s (0: no p_s)
 
 
 def build_qp_data(design: Design, i: int, j: int, config: MpcConfig) -> QpData:
     import scipy.sparse as sp  # the reference path only (the default DAQP path needs no scipy)
     n = design.horizon
     mi, mj = design.modes[i].model, design.modes[j].model
-    nu, nx = 3 * (n + 1), 6 * (n + 1)
+    sets = design.pairs[(i, j)]
+    n_s = 3 if sets.terminal[0].H.shape[1] == 4 else 0     # p_s per axis (tracking set)
+    nu, nx = 3 * (n + 1), 6 * (n + 1) + n_s
     ui = lambda k: slice(3 * k, 3 * k + 3)                      # noqa: E731
     xi = lambda k: slice(nu + 6 * (k - 1), nu + 6 * k)          # x_k, k = 1..N+1  # noqa: E731
     eq = sp.lil_matrix((6 * (n + 1), nu + nx))
@@ -80,7 +87,6 @@ def build_qp_data(design: Design, i: int, j: int, config: MpcConfig) -> QpData:
         eq[rows, xi(k)] = -mj.a
         eq[rows, ui(k - 1)] = -mj.b1
         eq[rows, ui(k)] = -mj.b2
-    sets = design.pairs[(i, j)]
     box_rows, box_lo, box_hi = [], [], []
     for k in range(1, n + 1):
         for axis in range(3):
@@ -94,6 +100,8 @@ def build_qp_data(design: Design, i: int, j: int, config: MpcConfig) -> QpData:
     term_blocks, term_hi = [], []
     for axis, zf in enumerate(sets.terminal):
         cols = [nu + 6 * n + axis, nu + 6 * n + 3 + axis, 3 * n + AXIS_INPUT[axis]]
+        if n_s:
+            cols.append(nu + 6 * (n + 1) + axis)
         blk = sp.lil_matrix((zf.h.size, nu + nx))
         blk[:, cols] = zf.H
         term_blocks.append(blk.tocsr())
@@ -101,22 +109,30 @@ def build_qp_data(design: Design, i: int, j: int, config: MpcConfig) -> QpData:
     a_mat = sp.vstack([eq.tocsr(), box] + term_blocks, format="csc")
     q_mat, r_mat = cost_matrices(config)
     p_diag = [2.0 * r_mat] * (n + 1) + [2.0 * q_mat] * n + [np.zeros((6, 6))]
+    if n_s:
+        p_diag.append(2.0 * config.tracking.offset_weight_per_m2 * np.eye(3))
     p_mat = sp.triu(sp.block_diag(p_diag, format="csc"), format="csc")
     t_hi = np.concatenate(term_hi)
     lo = np.concatenate([np.zeros(6 * (n + 1)), box_lo, -INF * np.ones(t_hi.size)])
     hi = np.concatenate([np.zeros(6 * (n + 1)), box_hi, t_hi])
-    return QpData(p_mat, a_mat, lo, hi, 6 * (n + 1), n, mi.a, mi.b1, q_mat)
+    return QpData(p_mat, a_mat, lo, hi, 6 * (n + 1), n, mi.a, mi.b1, q_mat,
+                  config.tracking.offset_weight_per_m2 if n_s else 0.0)
 
 
-def tracking_terms(ref: np.ndarray, q_diag: np.ndarray, n_u: int, n_y: int
-                   ) -> tuple[np.ndarray, float]:
+def tracking_terms(ref: np.ndarray, q_diag: np.ndarray, n_u: int, n_y: int,
+                   offset_weight: float = 0.0) -> tuple[np.ndarray, float]:
     """The reference's part of eq. (12a) for y = [u; x_1..x_{N+1}]: q (n_y,) with
     q[x_j] = -2 Q r_j, j = 1..N, and the constant sum_{j=1}^{N} r_j' Q r_j (Q diagonal).
-    ref: (N+1, 6) r_0..r_N. Shared by every QP of a step (Q does not depend on the mode)."""
+    ref: (N+1, 6) r_0..r_N. Shared by every QP of a step (Q does not depend on the mode).
+    offset_weight q_s > 0: y ends with p_s (3), costed q_s |p_s - r_N,p|^2."""
     q = np.zeros(n_y)
     rq = ref[1:] * q_diag
     q[n_u:n_u + rq.size] = -2.0 * rq.ravel()
-    return q, float((rq * ref[1:]).sum())
+    const = float((rq * ref[1:]).sum())
+    if offset_weight > 0.0:
+        q[-3:] = -2.0 * offset_weight * ref[-1, :3]
+        const += offset_weight * float(ref[-1, :3] @ ref[-1, :3])
+    return q, const
 
 
 class ModeQP:
@@ -155,7 +171,7 @@ class ModeQP:
 
     def solve(self, x_hat: np.ndarray, u_prev: np.ndarray, ref: np.ndarray) -> QpResult:
         """ref: (N+1, 6) reference states r_0..r_N."""
-        q, const = tracking_terms(ref, self.q_diag, self.n_u, self.n_y)
+        q, const = tracking_terms(ref, self.q_diag, self.n_u, self.n_y, self.data.offset_weight)
         e0 = x_hat - ref[0]
         return self.solve_prepared(self.first_state(x_hat, u_prev), q,
                                    const + float(e0 * self.q_diag @ e0))
@@ -195,4 +211,4 @@ class ModeQP:
         self.last_x, self.last_y = x, y
         nu = self.n_u
         return QpResult(True, float(info.obj_val) + const, x[:nu].reshape(n + 1, 3),
-                        x[nu:].reshape(n + 1, 6), info.run_time, info.status)
+                        x[nu:nu + 6 * (n + 1)].reshape(n + 1, 6), info.run_time, info.status)

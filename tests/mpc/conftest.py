@@ -30,3 +30,25 @@ def robust(profile, config):
 @pytest.fixture(scope="session")
 def stochastic(profile, config):
     return load_design(profile, config, "stochastic")
+
+
+
+def _with_terminal(config, terminal: str):
+    return msgspec.structs.replace(config, terminal=terminal)
+
+
+@pytest.fixture(scope="session")
+def tracking(profile, config):
+    """The robust design with the tracking terminal set (services/mpc/tracking_set.py)."""
+    return load_design(profile, _with_terminal(config, "tracking"), "robust")
+
+
+@pytest.fixture(scope="session")
+def tracking_config(config):
+    return _with_terminal(config, "tracking")
+
+
+@pytest.fixture(scope="session")
+def invariant(profile, config):
+    """The robust design with the report's Z_f around the hover point (eq. 16-17)."""
+    return load_design(profile, _with_terminal(config, "invariant"), "robust")

@@ -21,10 +21,10 @@ def no_terminal(profile, config):
 
 
 @pytest.mark.parametrize("trajectory", TRAJECTORIES)
-def test_mode_0s_invariant_terminal_set_misses_the_reference(robust, no_terminal, trajectory):
+def test_mode_0s_invariant_terminal_set_misses_the_reference(invariant, no_terminal, trajectory):
     pos = reference_positions(load_trajectory(trajectory))
     with pytest.raises(ValueError, match="does not contain the reference"):
-        refuse_uncovered_reference(robust, robust.modes[0].mode_id, pos)
+        refuse_uncovered_reference(invariant, invariant.modes[0].mode_id, pos)
     for md in no_terminal.modes:
         refuse_uncovered_reference(no_terminal, md.mode_id, pos)
 

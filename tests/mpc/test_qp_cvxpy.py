@@ -24,18 +24,26 @@ def cvxpy_qp(design, i, j, config, x_hat, u_prev, ref):
         for axis in range(3):
             z = cp.hstack([x[k, axis], x[k, 3 + axis], u[k - 1, AXIS_INPUT[axis]]])
             cons += [z >= sets.lo[k, axis], z <= sets.hi[k, axis]]
+    p_s = cp.Variable(3)      # the tracking set's artificial steady state (unused otherwise)
+    tracking = sets.terminal[0].H.shape[1] == 4
     for axis, zf in enumerate(sets.terminal):
-        z = cp.hstack([x[n + 1, axis], x[n + 1, 3 + axis], u[n, AXIS_INPUT[axis]]])
+        z = cp.hstack([x[n + 1, axis], x[n + 1, 3 + axis], u[n, AXIS_INPUT[axis]]]
+                      + ([p_s[axis]] if tracking else []))
         cons.append(zf.H @ z <= zf.h)
     cost = sum(cp.quad_form(x[k] - ref[k], q_mat) for k in range(n + 1))
     cost += sum(cp.quad_form(u[k], r_mat) for k in range(n + 1))
+    if tracking:
+        cost += config.tracking.offset_weight_per_m2 * cp.sum_squares(p_s - ref[n, :3])
     prob = cp.Problem(cp.Minimize(cost), cons)
     prob.solve(solver=cp.CLARABEL)
     return prob.value, u.value
 
 
+@pytest.mark.parametrize("terminal", ["robust", "invariant"], ids=["tracking", "invariant"])
 @pytest.mark.parametrize("pair", [(3, 3), (0, 3), (2, 1)])
-def test_osqp_solution_equals_cvxpy(robust, config, pair: tuple[int, int]):
+def test_osqp_solution_equals_cvxpy(request, config, pair: tuple[int, int], terminal: str):
+    """robust: deploy/mpc.toml's design (the tracking set); invariant: Z_f (eq. 16-17)."""
+    robust = request.getfixturevalue(terminal)
     i, j = pair
     tight = msgspec.structs.replace(config, solver=msgspec.structs.replace(
         config.solver, eps_abs=1e-8, eps_rel=1e-8, polish=True, max_iter=20000))

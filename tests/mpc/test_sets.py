@@ -47,7 +47,10 @@ def test_tightening_matches_brute_force_sampled_disturbances(robust, profile, co
             assert reach + (e[comp] if comp < 2 else 0.0) == pytest.approx(m_n[comp], rel=1e-9)
 
 
-def test_invariant_set_is_robustly_invariant_under_sampled_disturbances(robust, profile, config):
+def test_invariant_set_is_robustly_invariant_under_sampled_disturbances(invariant, profile, config):
+    """Z_f's C around the hover point (terminal = "invariant"; the tracking set's own test is
+    tests/mpc/test_tracking_set.py)."""
+    robust = invariant
     rng = np.random.default_rng(2)
     j = 0
     md, mode = robust.modes[j], profile.usable_modes()[j]
