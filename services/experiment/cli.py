@@ -151,6 +151,10 @@ def main(argv: list[str]) -> int:
                    help="fly the reference S times faster (waypoint times / S)")
     p.add_argument("--volume-scale", type=float, default=1.0,
                    help="shrink X toward its centre by V (0 < V <= 1), and the speed limit")
+    p.add_argument("--terminal", choices=["invariant", "tracking", "none"], default="",
+                   help="the robust designs' terminal set (default: the stack's MPC config's): invariant "
+                   "= Z_f around the hover point, tracking = with an artificial steady state, none = "
+                   "only Z_N (no guarantee); docs/mpc.md")
     p.add_argument("--out", default="out/experiment", help="report directory")
     p.add_argument("--from-json", type=Path, help="do not fly: rewrite REPORT.md and the plots from the "
                    "scores.json of an earlier run")
@@ -163,7 +167,7 @@ def main(argv: list[str]) -> int:
         return 0
     trajs = args.trajectory or DEFAULT_TRAJECTORIES
     base = FlightConfig(stack=args.stack or STACK_FOR_ESTIMATOR[args.estimator], time_scale=args.time_scale,
-                        volume_scale=args.volume_scale)
+                        volume_scale=args.volume_scale, mpc_terminal=args.terminal)
     profile = stack_profile(base.stack)
     modes = args.modes or [m.id for m in profile.usable_modes()]
     grid = default_grid(tuple(args.alphas), tuple(modes))

@@ -52,7 +52,8 @@ class FlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     volume_scale: X shrunk toward its centre by this factor, speed limit too (scaling.py).
     Both 1 = the file's reference in the stack's MPC config's X.
     mpc_terminal: override the MPC config's ``terminal`` ("" = the stack's; "none" = no
-    terminal set, for the study with and without the robust Z_f).
+    terminal set, for the study with and without the robust Z_f; "tracking" = the invariant
+    set with an artificial steady state, services/mpc/tracking_set.py).
     """
 
     stack: str = STACK_FOR_ESTIMATOR["injected"]
@@ -63,7 +64,7 @@ class FlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     extra_s: NonNeg = 0.5
     time_scale: Pos = 1.0
     volume_scale: Annotated[float, Meta(gt=0.0, le=1.0)] = 1.0
-    mpc_terminal: Literal["", "invariant", "none"] = ""
+    mpc_terminal: Literal["", "invariant", "tracking", "none"] = ""
 
 
 #: the controllers that choose the mode (the rest fly one fixed mode)

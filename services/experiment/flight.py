@@ -29,10 +29,12 @@ import tomli_w
 from schemas.profile import ContractProfile, load_profile
 from schemas.stack import load_stack
 from services.experiment.config import FlightConfig, Setting
+from services.experiment.disturbance_check import DisturbanceFractions, fractions
 from services.experiment.metrics import FlightScore, estimator_energy, j_true, mode_fractions, violations, vo_figures
 from services.experiment.recorder import FlightLog, FlightRecorder
 from services.experiment.scaling import scaled_volume, time_scaled
 from services.mpc.config import MpcConfig
+from services.mpc.controller import load_design
 from services.mpc.reference import MinJerkTrajectory, load_trajectory
 from services.runtime.lockstep import LockstepStack
 from services.runtime.registry import is_node_command
@@ -148,6 +150,7 @@ class Flight:
         pos_err = np.linalg.norm(a["x_true"][:, :3] - a["x_ref"][:, :3], axis=1)
         late, late_scored = rec.late_since(t0)
         vo = rec.vo_since(t0)
+        dist = self._disturbances(a)
         return FlightScore(
             label=self.setting.label, trajectory=self.trajectory.name or self.cfg.trajectory,
             seed=self.cfg.seed, steps=len(a["t_s"]), duration_s=len(a["t_s"]) * period_s,
@@ -160,7 +163,15 @@ class Flight:
             infeasible=int(sum(f in ("shifted", "feedback") for f in a["fallback"])),
             late=late, mean_solve_ms=float(np.mean(a["solve_ms"])),
             estimator=vo[0].source if vo else "", late_scored=late_scored, failsafe=rec.failsafe(),
-            **vo_figures(vo))
+            residual_outside=dist.residual_outside, w_hat_outside=dist.w_hat_outside,
+            residual_worst=dist.residual_worst, w_hat_worst=dist.w_hat_worst, **vo_figures(vo))
+
+    def _disturbances(self, a: dict[str, np.ndarray]) -> DisturbanceFractions:
+        """The shares of steps outside W and W_hat (disturbance_check.py), on the robust design's
+        models (the classical baseline's zero-delay model is not the plant)."""
+        design = load_design(self.profile, self.mpc_cfg, "robust")
+        return fractions(a["x_true"], a["x_hat"], a["u"], a["mode"], design, self.mpc_cfg,
+                         self.profile.usable_modes())
 
 
 def _seeded(stack_path: str, seed: int) -> dict[str, Any]:

@@ -21,7 +21,11 @@ class FlightScore(msgspec.Struct, kw_only=True):
     applied late: a contract violation); vo_compute_p50_ms / vo_compute_max_ms: the VO's
     measured compute time [ms]; late_scored: setpoints applied late in the scored frames.
     failsafe: the bridge's failsafe reason when it ended the flight early ("" = none;
-    steps then counts the frames flown on the reference before it)."""
+    steps then counts the frames flown on the reference before it).
+    residual_outside / w_hat_outside: the shares of steps whose model residual on the true
+    state left W, and whose residual on the MPC's estimate left W_hat (disturbance_check.py:
+    Theorem V.1's assumptions; the guarantee is claimed only when both are <= 1 %);
+    residual_worst / w_hat_worst: the largest ratio to the set (1 = on its boundary)."""
 
     label: str
     trajectory: str
@@ -46,6 +50,10 @@ class FlightScore(msgspec.Struct, kw_only=True):
     vo_compute_p50_ms: float = 0.0
     vo_compute_max_ms: float = 0.0
     failsafe: str = ""
+    residual_outside: float = 0.0
+    w_hat_outside: float = 0.0
+    residual_worst: float = 0.0
+    w_hat_worst: float = 0.0
 
 
 #: FlightScore fields measured on the wall clock (MPC solve time, VO compute time): they

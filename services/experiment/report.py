@@ -33,6 +33,8 @@ def aggregate(scores: list[FlightScore]) -> dict[tuple[str, str], dict]:
             "vo_degraded": int(sum(s.vo_degraded for s in ss)),
             "vo_lost": int(sum(s.vo_lost for s in ss)),
             "vo_compute_p50_ms": float(np.mean([s.vo_compute_p50_ms for s in ss])),
+            "residual_outside": float(np.mean([s.residual_outside for s in ss])),
+            "w_hat_outside": float(np.mean([s.w_hat_outside for s in ss])),
             "flights": len(ss),
             "modes": {m: float(np.mean([s.mode_fraction[m] for s in ss])) for m in modes},
         }
@@ -58,19 +60,23 @@ def markdown_table(agg: dict[tuple[str, str], dict], trajectory: str,
     vo = [c for c in VO_COLUMNS if any(v.get("vo") for _, v in rows)]
     modes = sorted(rows[0][1]["modes"])
     head = ("| setting | J_true | s | vs best fixed (95 % CI) | vs equal-energy frontier | energy (J) | "
-            "rms err (m) | max err (m) | " + " | ".join(f"mode {m}" for m in modes) + " | X/U viol. | fallbacks |"
+            "rms err (m) | max err (m) | " + " | ".join(f"mode {m}" for m in modes)
+            + " | X/U viol. | fallbacks | outside W (%) | outside W_hat (%) |"
             + "".join(f" {h} |" for h, _, _ in vo))
-    lines = [f"### {trajectory}", "", head, "|" + "---|" * (10 + len(modes) + len(vo))]
+    lines = [f"### {trajectory}", "", head, "|" + "---|" * (12 + len(modes) + len(vo))]
     for label, v in sorted(rows, key=lambda r: r[0]):
         best, front = (c.text() for c in cmp[label]) if label in cmp else ("", "")
         lines.append(f"| {label} | {v['j_true']:.3f} | {v['j_std']:.3f} | {best} | {front} | {v['energy_j']:.2f} | "
                      f"{v['rms_pos_m']:.3f} | {v['max_pos_m']:.3f} | "
                      + " | ".join(f"{v['modes'][m]:.2f}" for m in modes)
-                     + f" | {v['violations']} | {v['fallbacks']} |"
+                     + f" | {v['violations']} | {v['fallbacks']} | {100 * v['residual_outside']:.1f} | "
+                     f"{100 * v['w_hat_outside']:.1f} |"
                      + "".join(f" {fmt.format(v[key])} |" for _, key, fmt in vo))
     n = max((v["flights"] for _, v in rows), default=0)
     lines += ["", f"s: sample std (ddof = 1) over {n} seeds; intervals: paired by seed, Student t; "
-              "* = the 95 % interval excludes 0."]
+              "* = the 95 % interval excludes 0. Outside W / W_hat: mean share of steps whose model "
+              "residual on the true state / on the MPC's estimate left the design's set "
+              "(disturbance_check.py; Theorem V.1 is claimed only when both are <= 1 %)."]
     return "\n".join(lines)
 
 
