@@ -23,7 +23,7 @@ from services.experiment.flight import quiet_nodes, stack_profile
 from services.experiment.metrics import FlightScore
 from services.experiment.parallel import Job, run_jobs
 from services.experiment.report import aggregate, markdown_table, plot_performance
-from services.experiment.sensitivity import SensitivityRun, run_study, study_settings
+from services.experiment.sensitivity import ALPHAS, SensitivityRun, run_study, study_settings
 
 
 def grid_jobs(settings: list[Setting], trajectories: list[str], seeds: list[int], out: Path,
@@ -96,14 +96,20 @@ DEFAULT_TRAJECTORIES = ["deploy/trajectories/hourglass.toml", "deploy/trajectori
 
 def sensitivity_main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="contractflight experiment sensitivity",
-                                description="sensitivity of the verdict to reference speed and flight volume",
+                                description="sensitivity of the verdict to reference speed, flight volume, "
+                                "attitude lag and alpha (paired by seed, 95 % intervals, heat maps)",
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--trajectory", action="append", help="trajectory files (default: hourglass and spiral)")
     p.add_argument("--time-scales", type=float, nargs="+", default=[0.8, 1.0, 1.25, 1.5],
                    help="reference flown S times faster (waypoint times / S)")
-    p.add_argument("--volume-scales", type=float, nargs="+", default=[1.0, 0.6],
+    p.add_argument("--volume-scales", type=float, nargs="+", default=[1.0, 0.7],
                    help="X shrunk toward its centre by V, speed limit times V")
-    p.add_argument("--seeds", type=int, default=1, help="flights per setting and cell")
+    p.add_argument("--lag-scales", type=float, nargs="+", default=[1.0, 1.5],
+                   help="the sim's attitude loop L times slower (the lag the MPC's model lacks)")
+    p.add_argument("--alphas", type=float, nargs="+", default=list(ALPHAS), help="RAMPC's alphas [1/W]")
+    p.add_argument("--terminal", choices=["invariant", "tracking", "none"], default="",
+                   help="the robust designs' terminal set (default: the stack's MPC config's)")
+    p.add_argument("--seeds", type=int, default=5, help="paired flights per setting and cell")
     p.add_argument("--out", default="out/experiment/sensitivity", help="report directory")
     add_runner_options(p)
     p.add_argument("--from-json", type=Path, help="do not fly: rewrite the table and plot from a "
@@ -114,12 +120,13 @@ def sensitivity_main(argv: list[str]) -> int:
     if args.from_json:
         runs = msgspec.json.decode(args.from_json.read_bytes(), type=list[SensitivityRun])
     else:
-        base = FlightConfig()
+        base = FlightConfig(mpc_terminal=args.terminal)
         modes = [m.id for m in stack_profile(base.stack).usable_modes()]
         runs = run_study(args.trajectory or DEFAULT_TRAJECTORIES, args.time_scales, args.volume_scales,
-                         study_settings(modes), list(range(args.seeds)), base, args.workers, args.cluster, args.quiet)
+                         study_settings(modes, tuple(args.alphas)), list(range(args.seeds)), base, args.workers,
+                         args.cluster, args.quiet, tuple(args.lag_scales))
         (out / "scores-sensitivity.json").write_bytes(msgspec.json.format(msgspec.json.encode(runs)))
-    sensitivity_report.plot_relative(runs, out / "sensitivity-rampc.png")
+    sensitivity_report.plot_heatmaps(runs, out / "sensitivity-heatmaps.png")
     path = out / "SENSITIVITY.md"
     path.write_text(sensitivity_report.markdown_table(runs) + "\n")
     print(f"report: {path}")

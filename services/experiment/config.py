@@ -54,6 +54,9 @@ class FlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     mpc_terminal: override the MPC config's ``terminal`` ("" = the stack's; "none" = no
     terminal set, for the study with and without the robust Z_f; "tracking" = the invariant
     set with an artificial steady state, services/mpc/tracking_set.py).
+    attitude_lag_scale: the sim's attitude loop made this many times slower (its
+    attitude_p_per_s divided by it: the lag the MPC's hover model does not have; 1 = the
+    vehicle file's, ~0.15 s).
     """
 
     stack: str = STACK_FOR_ESTIMATOR["injected"]
@@ -65,6 +68,7 @@ class FlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     time_scale: Pos = 1.0
     volume_scale: Annotated[float, Meta(gt=0.0, le=1.0)] = 1.0
     mpc_terminal: Literal["", "invariant", "tracking", "none"] = ""
+    attitude_lag_scale: Pos = 1.0
 
 
 #: the controllers that choose the mode (the rest fly one fixed mode)

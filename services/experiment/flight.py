@@ -87,6 +87,9 @@ class Flight:
             terminal=cfg.mpc_terminal or base.terminal)
         self.profile = load_profile(self.mpc_cfg.profile_path)
         self.configs = {**_seeded(cfg.stack, cfg.seed), "mpc": self.mpc_cfg}
+        if cfg.attitude_lag_scale != 1.0:
+            self.configs["sim"] = _slower_attitude(self.configs.get("sim") or service_setup(cfg.stack, "sim")[0],
+                                                   cfg.attitude_lag_scale, Path(self._dir.name))
         self.recorder = FlightRecorder()
         self.log = FlightLog()
         self.t0_ns: int | None = None
@@ -184,6 +187,20 @@ def _seeded(stack_path: str, seed: int) -> dict[str, Any]:
             if "seed" in getattr(config, "__struct_fields__", ()):
                 out[spec.name] = msgspec.structs.replace(config, seed=seed)
     return out
+
+
+def _slower_attitude(sim_cfg: Any, scale: float, directory: Path) -> Any:
+    """The sim's config flying a copy of its vehicle file whose attitude loop is `scale` times
+    slower (attitude_p_per_s / scale: the first-order attitude lag's time constant x scale)."""
+    import tomllib
+
+    from services.sim.vehicle import DEFAULT_VEHICLE_FILE
+    src = Path(sim_cfg.vehicle_file or DEFAULT_VEHICLE_FILE)
+    vehicle = tomllib.loads(src.read_text())
+    vehicle["attitude"]["attitude_p_per_s"] = [p / scale for p in vehicle["attitude"]["attitude_p_per_s"]]
+    path = directory / f"vehicle-lag-{scale:g}.toml"
+    path.write_text(tomli_w.dumps(vehicle))
+    return msgspec.structs.replace(sim_cfg, vehicle_file=str(path))
 
 
 def quiet_nodes() -> None:

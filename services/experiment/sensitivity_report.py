@@ -1,23 +1,31 @@
-"""The sensitivity study's report (sensitivity.py): one table row per (trajectory, S, V)
-cell against the best fixed-mode RMPC of that cell, and the plot of RAMPC's relative
-J_true against the time scale."""
+"""The sensitivity study's report (sensitivity.py): per (trajectory, S, V, attitude lag) cell,
+the best fixed-mode RMPC of that cell (by mean J_true) and each co-designed setting's J_true
+against it, seed by seed, as a paired 95 % t-interval (paired.py); a table, and heat maps of
+the mean difference over (S, V) per trajectory, lag and setting, * where significant."""
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
 
-from services.experiment.sensitivity import CODESIGN, SensitivityRun
+from services.experiment.paired import Interval, paired_interval
+from services.experiment.sensitivity import SensitivityRun
 
-Cell = tuple[str, float, float]
+Cell = tuple[str, float, float, float]     # trajectory, S, V, attitude lag scale
 
 
 def cells(runs: list[SensitivityRun]) -> dict[Cell, dict[str, list[SensitivityRun]]]:
-    """(trajectory, S, V) -> setting label -> its flights (one per seed)."""
+    """(trajectory, S, V, lag) -> setting label -> its flights (one per seed)."""
     out: dict[Cell, dict[str, list[SensitivityRun]]] = {}
     for r in runs:
-        out.setdefault((r.trajectory, r.time_scale, r.volume_scale), {}).setdefault(r.score.label, []).append(r)
+        key = (r.trajectory, r.time_scale, r.volume_scale, r.attitude_lag_scale)
+        out.setdefault(key, {}).setdefault(r.score.label, []).append(r)
     return out
+
+
+def codesigned(runs: list[SensitivityRun]) -> list[str]:
+    """The labels of the co-designed settings flown (every non-fixed one), in order of appearance."""
+    return list(dict.fromkeys(r.score.label for r in runs if not r.score.label.startswith("fixed_rmpc")))
 
 
 def _mean(rs: list[SensitivityRun], field: str) -> float:
@@ -31,9 +39,12 @@ def best_baseline(settings: dict[str, list[SensitivityRun]]) -> tuple[str, float
     return label, _mean(base[label], "j_true"), _mean(base[label], "energy_j")
 
 
-def relative(settings: dict[str, list[SensitivityRun]], label: str, ref: float, field: str) -> float:
-    """Mean `field` of setting `label` relative to ref: value / ref - 1."""
-    return _mean(settings[label], field) / ref - 1.0
+def versus(settings: dict[str, list[SensitivityRun]], label: str, base_label: str,
+           field: str = "j_true") -> Interval:
+    """`field` of setting `label` against `base_label`, paired by seed: value / ref - 1."""
+    def by_seed(lbl: str) -> dict[int, float]:
+        return {r.score.seed: float(getattr(r.score, field)) for r in settings[lbl]}
+    return paired_interval(by_seed(label), by_seed(base_label))
 
 
 def trouble(settings: dict[str, list[SensitivityRun]]) -> str:
@@ -47,13 +58,6 @@ def trouble(settings: dict[str, list[SensitivityRun]]) -> str:
     return "; ".join(parts) or "none"
 
 
-def per_seed(settings: dict[str, list[SensitivityRun]], label: str, base_label: str) -> str:
-    """J_true of `label` relative to `base_label`, seed by seed: '+1.2 / +0.8 %'."""
-    base = {r.score.seed: r.score.j_true for r in settings[base_label]}
-    rel = [100 * (r.score.j_true / base[r.score.seed] - 1) for r in sorted(settings[label], key=lambda r: r.score.seed)]
-    return " / ".join(f"{x:+.1f}" for x in rel) + " %"
-
-
 def main_mode(rs: list[SensitivityRun]) -> str:
     """The mode a setting spent most time in, with that fraction (mean over seeds): 'm3 1.00'."""
     frac = {m: float(np.mean([r.score.mode_fraction[m] for r in rs])) for m in rs[0].score.mode_fraction}
@@ -62,46 +66,63 @@ def main_mode(rs: list[SensitivityRun]) -> str:
 
 
 def markdown_table(runs: list[SensitivityRun]) -> str:
-    heads = [f"{s.label} ΔJ / ΔE" for s in CODESIGN]
-    lines = ["| trajectory | S | V | ref max speed (m/s) | best baseline | J_true | "
-             + " | ".join(heads) + f" | {CODESIGN[0].label} ΔJ per seed | {CODESIGN[0].label} mode "
-             "| X/U violations, fallbacks |",
-             "|---|---|---|---|---|---|" + "---|" * len(heads) + "---|---|---|"]
-    for (traj, s, v), settings in sorted(cells(runs).items(), key=lambda c: (c[0][0], c[0][1], -c[0][2])):
-        label, j, e = best_baseline(settings)
-        speed = settings[label][0].ref_max_speed_mps
-        rel = [f"{100 * relative(settings, c.label, j, 'j_true'):+.1f} % / "
-               f"{100 * relative(settings, c.label, e, 'energy_j'):+.1f} %" for c in CODESIGN]
-        lines.append(f"| {traj} | {s:g} | {v:g} | {speed:.2f} | mode {label.split()[-1]} | {j:.3f} | "
-                     + " | ".join(rel) + f" | {per_seed(settings, CODESIGN[0].label, label)} | "
-                     f"{main_mode(settings[CODESIGN[0].label])} | {trouble(settings)} |")
+    labels = codesigned(runs)
+    heads = [f"{lbl} ΔJ (95 % CI) / ΔE" for lbl in labels]
+    lines = ["| trajectory | S | V | attitude lag | ref max speed (m/s) | best fixed | J_true | "
+             + " | ".join(heads) + " | modes | outside W (%) | X/U violations, fallbacks |",
+             "|---|---|---|---|---|---|---|" + "---|" * len(heads) + "---|---|---|"]
+    order = sorted(cells(runs).items(), key=lambda c: (c[0][0], c[0][3], c[0][1], -c[0][2]))
+    for (traj, s, v, lag), settings in order:
+        base, j, e = best_baseline(settings)
+        rel = [f"{versus(settings, lbl, base).text()} / {100 * (_mean(settings[lbl], 'energy_j') / e - 1):+.1f} %"
+               for lbl in labels]
+        out_w = 100 * float(np.mean([r.score.residual_outside for rs in settings.values() for r in rs]))
+        lines.append(f"| {traj} | {s:g} | {v:g} | x{lag:g} | {settings[base][0].ref_max_speed_mps:.2f} | "
+                     f"mode {base.split()[-1]} | {j:.3f} | " + " | ".join(rel) + " | "
+                     + ", ".join(main_mode(settings[lbl]) for lbl in labels)
+                     + f" | {out_w:.0f} | {trouble(settings)} |")
     return "\n".join(lines)
 
 
-def plot_relative(runs: list[SensitivityRun], path: Path) -> None:
-    """RAMPC(alpha = 0) J_true relative to the best baseline vs S, one line per (trajectory, V)."""
+def plot_heatmaps(runs: list[SensitivityRun], path: Path) -> None:
+    """One panel per (trajectory, lag) row and co-designed setting column: the mean paired
+    J_true difference to the cell's best fixed mode [%] over S (x) and V (y); blue = co-design
+    better; '*' = the 95 % interval excludes 0."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    lines: dict[tuple[str, float], list[tuple[float, float]]] = {}
-    label = CODESIGN[0].label
-    for (traj, s, v), settings in cells(runs).items():
-        _, j, _ = best_baseline(settings)
-        lines.setdefault((traj, v), []).append((s, 100 * relative(settings, label, j, "j_true")))
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    for (traj, v), pts in sorted(lines.items()):
-        pts.sort()
-        ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-" if v == 1.0 else "s--",
-                color="tab:blue" if traj == "hourglass" else "tab:red", alpha=1.0 if v == 1.0 else 0.7,
-                label=f"{traj}, V = {v:g}")
-    ax.axhline(0.0, color="black", lw=0.8)
-    ax.set_xlabel("time scale S (reference flown S times faster)")
-    ax.set_ylabel(f"{label}: J_true vs best fixed mode [%]")
-    ax.set_title("When does co-design pay? (below 0: RAMPC beats every fixed mode)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    by_cell = cells(runs)
+    labels = codesigned(runs)
+    rows = sorted({(c[0], c[3]) for c in by_cell})
+    ss = sorted({c[1] for c in by_cell})
+    vs = sorted({c[2] for c in by_cell}, reverse=True)
+    fig, axes = plt.subplots(len(rows), len(labels), figsize=(max(3.4 * len(labels), 7.0), 2.6 * len(rows) + 0.6),
+                             squeeze=False)
+    lim = 10.0
+    for r, (traj, lag) in enumerate(rows):
+        for c, lbl in enumerate(labels):
+            ax = axes[r][c]
+            grid = np.full((len(vs), len(ss)), np.nan)
+            for (t, s, v, g), settings in by_cell.items():
+                if (t, g) != (traj, lag) or lbl not in settings:
+                    continue
+                iv = versus(settings, lbl, best_baseline(settings)[0])
+                y, x = vs.index(v), ss.index(s)
+                grid[y, x] = iv.mean_pct
+                ax.text(x, y, f"{iv.mean_pct:+.1f}{'*' if iv.significant else ''}", ha="center", va="center",
+                        fontsize=8, color="white" if abs(iv.mean_pct) > 0.6 * lim else "black")
+            ax.imshow(grid, cmap="RdBu_r", vmin=-lim, vmax=lim, aspect="auto")
+            ax.set_xticks(range(len(ss)), [f"{s:g}" for s in ss])
+            ax.set_yticks(range(len(vs)), [f"{v:g}" for v in vs])
+            ax.set_title(f"{traj}, lag x{lag:g}: {lbl}", fontsize=8)
+            if r == len(rows) - 1:
+                ax.set_xlabel("time scale S")
+            if c == 0:
+                ax.set_ylabel("volume scale V")
+    fig.suptitle("J_true vs the best fixed mode of each cell [%]\n(blue: co-design better; "
+                 "* the paired 95 % interval excludes 0)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
