@@ -162,6 +162,9 @@ def main(argv: list[str]) -> int:
                    help="the robust designs' terminal set (default: the stack's MPC config's): invariant "
                    "= Z_f around the hover point, tracking = with an artificial steady state, none = "
                    "only Z_N (no guarantee); docs/mpc.md")
+    p.add_argument("--process-accel", type=float, default=0.0, metavar="MPS2",
+                   help="the MPC's W: the bound on the model's acceleration residual [m/s^2]; 0 = the stack's "
+                   "MPC config's (deploy/mpc.toml: 0.2). Every flight reports how often the residual left it")
     p.add_argument("--out", default="out/experiment", help="report directory")
     p.add_argument("--from-json", type=Path, help="do not fly: rewrite REPORT.md and the plots from the "
                    "scores.json of an earlier run")
@@ -174,7 +177,8 @@ def main(argv: list[str]) -> int:
         return 0
     trajs = args.trajectory or DEFAULT_TRAJECTORIES
     base = FlightConfig(stack=args.stack or STACK_FOR_ESTIMATOR[args.estimator], time_scale=args.time_scale,
-                        volume_scale=args.volume_scale, mpc_terminal=args.terminal)
+                        volume_scale=args.volume_scale, mpc_terminal=args.terminal,
+                        mpc_process_accel_mps2=args.process_accel)
     profile = stack_profile(base.stack)
     modes = args.modes or [m.id for m in profile.usable_modes()]
     grid = default_grid(tuple(args.alphas), tuple(modes))

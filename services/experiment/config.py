@@ -57,6 +57,8 @@ class FlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     attitude_lag_scale: the sim's attitude loop made this many times slower (its
     attitude_p_per_s divided by it: the lag the MPC's hover model does not have; 1 = the
     vehicle file's, ~0.15 s).
+    mpc_process_accel_mps2: override the MPC config's W (errors.process_accel_mps2 [m/s^2], the
+    bound on the model's acceleration residual; 0 = the stack's): W sized from measured residuals.
     """
 
     stack: str = STACK_FOR_ESTIMATOR["injected"]
@@ -69,6 +71,7 @@ class FlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     volume_scale: Annotated[float, Meta(gt=0.0, le=1.0)] = 1.0
     mpc_terminal: Literal["", "invariant", "tracking", "none"] = ""
     attitude_lag_scale: Pos = 1.0
+    mpc_process_accel_mps2: NonNeg = 0.0
 
 
 #: the controllers that choose the mode (the rest fly one fixed mode)

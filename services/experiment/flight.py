@@ -84,7 +84,9 @@ class Flight:
             cost=msgspec.structs.replace(base.cost, alpha=setting.alpha), trajectory=traj,
             volume=scaled_volume(base.volume, cfg.volume_scale),
             profile_path=getattr(mpc_args, "profile", None) or base.profile_path,
-            terminal=cfg.mpc_terminal or base.terminal)
+            terminal=cfg.mpc_terminal or base.terminal,
+            errors=msgspec.structs.replace(base.errors, process_accel_mps2=cfg.mpc_process_accel_mps2
+                                           or base.errors.process_accel_mps2))
         self.profile = load_profile(self.mpc_cfg.profile_path)
         self.configs = {**_seeded(cfg.stack, cfg.seed), "mpc": self.mpc_cfg}
         if cfg.attitude_lag_scale != 1.0:
