@@ -19,6 +19,11 @@ As a solver sees it: simple bounds on w (w_N unbounded), then rows C w within
 With the tracking terminal set (terminal = "tracking", tracking_set.py) the artificial steady
 state p_s is one more variable, last in w: (12g) reads H_f [s_{N+1}; w_N; p_s] <= h_f, and the
 cost gains q_s (p_s - r_N,p)^2 (its linear and constant parts are added per step, by the caller).
+
+With a terminal cost (the classical baseline's DARE solution P per axis, over z = (p, v, u)),
+the cost gains (z_{N+1} - z_r)' P (z_{N+1} - z_r), z_{N+1} = M w + [T_{N+1} s1; 0] with
+M = [G_{N+1}; e_N'] and z_r = (r_N,p, r_N,v, 0) (the horizon's last reference stands for
+r_{N+1}): H gains 2 M' P M here; the caller adds 2 M' P c and c' P c, c = [T_{N+1} s1; 0] - z_r.
 """
 from __future__ import annotations
 
@@ -75,6 +80,8 @@ class AxisQpData:
     g: np.ndarray         # G (2(N+1), n)
     q_tiled: np.ndarray   # Qb's diagonal (2N,)
     offset_weight: float = 0.0
+    term_m: np.ndarray | None = None      # M (3, n) of the terminal cost (None: no terminal cost)
+    term_p: np.ndarray | None = None      # P (3, 3)
 
 
 def prediction(first: AxisModel2, rest: AxisModel2, horizon: int
@@ -114,6 +121,11 @@ def build_axis_qp(design: Design, i: int, j: int, axis: int, q_diag: np.ndarray,
         r_diag_w[-1] = offset_weight
     h = 2.0 * (g_c.T @ (qa[:, None] * g_c) + np.diag(r_diag_w))
     eye = np.eye(n)
+    costs = design.modes[j].terminal_cost
+    term_m = term_p = None
+    if costs:
+        term_m, term_p = np.vstack([g[2 * n_h:], eye[n_h]]), costs[axis]
+        h = h + 2.0 * term_m.T @ term_p @ term_m
     term = zf.H[:, :2] @ g[2 * n_h:] + np.outer(zf.H[:, 2], eye[n_h])
     if tracking:
         term += np.outer(zf.H[:, 3], eye[n_h + 1])
@@ -124,4 +136,4 @@ def build_axis_qp(design: Design, i: int, j: int, axis: int, q_diag: np.ndarray,
     lo = np.concatenate([box_lo[:, 2], free, box_lo[:, :2].ravel(), np.full(zf.h.size, -QP_INF)])
     hi = np.concatenate([box_hi[:, 2], [-f for f in free], box_hi[:, :2].ravel(), zf.h])
     return AxisQpData(0.5 * (h + h.T), 2.0 * g_c.T * qa[None, :], c, c_s, lo, hi, t, g, qa,
-                      offset_weight if tracking else 0.0)
+                      offset_weight if tracking else 0.0, term_m, term_p)

@@ -14,7 +14,7 @@ from services.mpc.config import MpcConfig
 from services.mpc.modesets import Design, Kind, build_design
 
 log = logging.getLogger(__name__)
-FORMAT_VERSION = 4
+FORMAT_VERSION = 5
 
 
 def design_key(profile: ContractProfile, config: MpcConfig, kind: str) -> str:

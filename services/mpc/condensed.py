@@ -63,6 +63,9 @@ class ModeStack:
         # the tracking set's p_s (last variable of each QP): its cost q_s (p_s - r_N,p)^2
         self.offset_w = np.array([d.offset_weight for d in flat])
         self.tracking = bool(self.offset_w.any())
+        # a terminal cost: (QP index, 2 M'P (n, 3), P, axis) (the classical baseline's DARE P)
+        self.terminal = [(q, 2.0 * d.term_m.T @ d.term_p, d.term_p, q // self.n_j) for q, d in enumerate(flat)
+                         if d.term_m is not None and d.term_p is not None]
         self.solvers: list[SmallQP] = [small_qp(config.solver.backend, d.h, d.c, d.lo, d.hi,
                                                 config.solver) for d in flat]
 
@@ -97,6 +100,11 @@ class CondensedModes:
             r_n = np.repeat(ref[-1, :3], n_j)
             fs[st.n - 1::st.n] -= 2.0 * st.offset_w * r_n
             const += float(st.offset_w[::n_j] @ ref[-1, :3] ** 2)
+        const_q = np.zeros(3 * n_j)
+        for q, mp2, p, axis in st.terminal:   # (z_{N+1} - z_r)' P (z_{N+1} - z_r) of QP q
+            c = np.r_[ts.reshape(3, n, 2)[axis, -1] - ref[-1, [axis, 3 + axis]], 0.0]
+            fs[st.costs[q]] += mp2 @ c
+            const_q[q] = float(c @ p @ c)
         shift = st.c_s @ s1
         lo, hi = st.lo - shift, st.hi - shift
         w = np.zeros((3 * n_j, st.n))
@@ -113,7 +121,7 @@ class CondensedModes:
         s += ts.reshape(3, 1, n, 2)
         u = w[:, :n].reshape(3, n_j, n).transpose(1, 2, 0)[:, :, INPUT_AXIS]
         x = s.transpose(1, 2, 3, 0).reshape(n_j, n, 6)
-        cost = fval.reshape(3, n_j).sum(axis=0) + const
+        cost = (fval + const_q).reshape(3, n_j).sum(axis=0) + const
         ok_j = np.all(ok.reshape(3, n_j), axis=0).tolist()
         t_j = time_s.reshape(3, n_j).sum(axis=0)
         return [QpResult(True, float(cost[jj]), u[jj], x[jj], float(t_j[jj]), "solved")

@@ -12,7 +12,7 @@ budget, services/mpc/latency.py).
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -45,6 +45,9 @@ class ModeDesign:
     axes: list[AxisModel]
     gains: np.ndarray
     invariant: list[HPolytope]
+    #: per axis, P (3x3 over z = (p, v, u_prev)) of the terminal cost z_{N+1}' P z_{N+1} (the
+    #: classical baseline's DARE solution; empty for the robust and stochastic designs)
+    terminal_cost: list[np.ndarray] = field(default_factory=list)
 
 
 @dataclass
@@ -97,7 +100,7 @@ def _mode_design(config: MpcConfig, kind: Kind, mode: Mode, period_s: float,
         raise ValueError(f"mode {mode.id}: delta + downstream_latency_s = {mode.delta_s} + "
                          f"{config.downstream_latency_s} s is not below the frame period {period_s} s")
     model = discretise(a_c, b_c, period_s, delta)
-    axes, gains = [], []
+    axes, gains, costs = [], [], []
     for axis in range(3):
         am = axis_model(model, axis)
         lo, hi = z_box(config, axis)
@@ -108,13 +111,14 @@ def _mode_design(config: MpcConfig, kind: Kind, mode: Mode, period_s: float,
         weights = stage_weights((config.cost.q_pos[axis], config.cost.q_vel[axis]),
                                 config.cost.r_input[AXIS_INPUT[axis]])
         if kind == "classical":
-            k, _ = lqr_gain(am, *weights)
+            k, p_dare = lqr_gain(am, *weights)
+            costs.append(p_dare)
         else:
             k, _ = choose_gain(am, w, (hi - lo) / 2.0, e_r, config.gains.pole_grid, switches=sw,
                                weights=weights)
         axes.append(am)
         gains.append(k)
-    return ModeDesign(mode.id, delta, mode.power_w, model, axes, np.array(gains), [])
+    return ModeDesign(mode.id, delta, mode.power_w, model, axes, np.array(gains), [], costs)
 
 
 def hover_point(config: MpcConfig, axis: int) -> np.ndarray:

@@ -19,7 +19,7 @@ current mode i changes, from the previous step's (i_prev, j) solution).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -67,6 +67,8 @@ class QpData:
     b1_first: np.ndarray
     q_mat: np.ndarray
     offset_weight: float = 0.0   # q_s of the tracking set's p_s (0: no p_s)
+    #: the terminal cost per axis: (y columns of x_{N+1} p, v and u_N; P (3, 3); axis)
+    terminal_cost: list[tuple[list[int], np.ndarray, int]] = field(default_factory=list)
 
 
 def build_qp_data(design: Design, i: int, j: int, config: MpcConfig) -> QpData:
@@ -97,9 +99,11 @@ def build_qp_data(design: Design, i: int, j: int, config: MpcConfig) -> QpData:
                 box_hi.append(sets.hi[k, axis, comp])
     box = sp.csr_matrix((np.ones(len(box_rows)), (np.arange(len(box_rows)), box_rows)),
                         shape=(len(box_rows), nu + nx))
-    term_blocks, term_hi = [], []
+    term_blocks, term_hi, term_cost = [], [], []
     for axis, zf in enumerate(sets.terminal):
         cols = [nu + 6 * n + axis, nu + 6 * n + 3 + axis, 3 * n + AXIS_INPUT[axis]]
+        if design.modes[j].terminal_cost:
+            term_cost.append((list(cols), design.modes[j].terminal_cost[axis], axis))
         if n_s:
             cols.append(nu + 6 * (n + 1) + axis)
         blk = sp.lil_matrix((zf.h.size, nu + nx))
@@ -111,20 +115,26 @@ def build_qp_data(design: Design, i: int, j: int, config: MpcConfig) -> QpData:
     p_diag = [2.0 * r_mat] * (n + 1) + [2.0 * q_mat] * n + [np.zeros((6, 6))]
     if n_s:
         p_diag.append(2.0 * config.tracking.offset_weight_per_m2 * np.eye(3))
-    p_mat = sp.triu(sp.block_diag(p_diag, format="csc"), format="csc")
+    p_full = sp.block_diag(p_diag, format="csc")
+    for cols, p3, _axis in term_cost:   # (z_{N+1} - z_r)' P (z_{N+1} - z_r) over (x_{N+1} p, v; u_N)
+        rr, cc = np.meshgrid(cols, cols, indexing="ij")
+        p_full = p_full + sp.csc_matrix((2.0 * p3.ravel(), (rr.ravel(), cc.ravel())), shape=p_full.shape)
+    p_mat = sp.triu(p_full, format="csc")
     t_hi = np.concatenate(term_hi)
     lo = np.concatenate([np.zeros(6 * (n + 1)), box_lo, -INF * np.ones(t_hi.size)])
     hi = np.concatenate([np.zeros(6 * (n + 1)), box_hi, t_hi])
     return QpData(p_mat, a_mat, lo, hi, 6 * (n + 1), n, mi.a, mi.b1, q_mat,
-                  config.tracking.offset_weight_per_m2 if n_s else 0.0)
+                  config.tracking.offset_weight_per_m2 if n_s else 0.0, term_cost)
 
 
-def tracking_terms(ref: np.ndarray, q_diag: np.ndarray, n_u: int, n_y: int,
-                   offset_weight: float = 0.0) -> tuple[np.ndarray, float]:
+def tracking_terms(ref: np.ndarray, q_diag: np.ndarray, n_u: int, n_y: int, offset_weight: float = 0.0,
+                   terminal_cost: list[tuple[list[int], np.ndarray, int]] | None = None
+                   ) -> tuple[np.ndarray, float]:
     """The reference's part of eq. (12a) for y = [u; x_1..x_{N+1}]: q (n_y,) with
     q[x_j] = -2 Q r_j, j = 1..N, and the constant sum_{j=1}^{N} r_j' Q r_j (Q diagonal).
     ref: (N+1, 6) r_0..r_N. Shared by every QP of a step (Q does not depend on the mode).
-    offset_weight q_s > 0: y ends with p_s (3), costed q_s |p_s - r_N,p|^2."""
+    offset_weight q_s > 0: y ends with p_s (3), costed q_s |p_s - r_N,p|^2. terminal_cost
+    (QpData.terminal_cost): -2 P z_r on its columns and z_r' P z_r, z_r = (r_N,p, r_N,v, 0)."""
     q = np.zeros(n_y)
     rq = ref[1:] * q_diag
     q[n_u:n_u + rq.size] = -2.0 * rq.ravel()
@@ -132,6 +142,10 @@ def tracking_terms(ref: np.ndarray, q_diag: np.ndarray, n_u: int, n_y: int,
     if offset_weight > 0.0:
         q[-3:] = -2.0 * offset_weight * ref[-1, :3]
         const += offset_weight * float(ref[-1, :3] @ ref[-1, :3])
+    for cols, p3, axis in terminal_cost or []:
+        z_r = np.array([ref[-1, axis], ref[-1, 3 + axis], 0.0])
+        q[cols] += -2.0 * p3 @ z_r
+        const += float(z_r @ p3 @ z_r)
     return q, const
 
 
@@ -171,7 +185,8 @@ class ModeQP:
 
     def solve(self, x_hat: np.ndarray, u_prev: np.ndarray, ref: np.ndarray) -> QpResult:
         """ref: (N+1, 6) reference states r_0..r_N."""
-        q, const = tracking_terms(ref, self.q_diag, self.n_u, self.n_y, self.data.offset_weight)
+        q, const = tracking_terms(ref, self.q_diag, self.n_u, self.n_y, self.data.offset_weight,
+                                  self.data.terminal_cost)
         e0 = x_hat - ref[0]
         return self.solve_prepared(self.first_state(x_hat, u_prev), q,
                                    const + float(e0 * self.q_diag @ e0))

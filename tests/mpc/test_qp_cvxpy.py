@@ -34,6 +34,10 @@ def cvxpy_qp(design, i, j, config, x_hat, u_prev, ref):
     cost += sum(cp.quad_form(u[k], r_mat) for k in range(n + 1))
     if tracking:
         cost += config.tracking.offset_weight_per_m2 * cp.sum_squares(p_s - ref[n, :3])
+    for axis, p3 in enumerate(design.modes[j].terminal_cost):   # the classical baseline's DARE P
+        z = cp.hstack([x[n + 1, axis] - ref[n, axis], x[n + 1, 3 + axis] - ref[n, 3 + axis],
+                       u[n, AXIS_INPUT[axis]]])
+        cost += cp.quad_form(z, 0.5 * (p3 + p3.T))
     prob = cp.Problem(cp.Minimize(cost), cons)
     prob.solve(solver=cp.CLARABEL)
     return prob.value, u.value
@@ -79,3 +83,28 @@ def test_direct_extension_calls_give_the_public_api_result(robust, config):
         assert a.ok and b.ok
         assert a.cost == pytest.approx(b.cost, rel=1e-12)
         np.testing.assert_allclose(a.u, b.u, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def classical(profile, config):
+    from services.mpc.controller import load_design
+    return load_design(profile, config, "classical")
+
+
+@pytest.mark.parametrize("backend", ["osqp", "daqp"])
+def test_classical_qp_with_its_dare_terminal_cost_equals_cvxpy(classical, config, backend):
+    """The classical baseline's horizon ends on (z_{N+1} - z_r)' P z_{N+1} - z_r), P the DARE solution
+    of its own (Q, R): the full OSQP QP and the condensed DAQP QP against cvxpy."""
+    from services.mpc.condensed import CondensedModes
+    assert all(len(md.terminal_cost) == 3 for md in classical.modes)
+    tight = msgspec.structs.replace(config, solver=msgspec.structs.replace(
+        config.solver, backend=backend, eps_abs=1e-8, eps_rel=1e-8, polish=True, max_iter=20000))
+    ref = spiral().horizon(2.0, classical.horizon, classical.period_s)
+    x_hat = np.array([1.0, 0.5, -1.2, -0.4, 0.6, 0.1])
+    u_prev = np.array([0.05, -0.1, 0.3])
+    res = (ModeQP(classical, 3, 3, tight).solve(x_hat, u_prev, ref) if backend == "osqp"
+           else CondensedModes(classical, tight, [3]).solve(3, x_hat, u_prev, ref)[0])
+    value, u = cvxpy_qp(classical, 3, 3, tight, x_hat, u_prev, ref)
+    assert res.ok
+    assert res.cost == pytest.approx(value, rel=1e-5, abs=1e-6)
+    np.testing.assert_allclose(res.u, u, atol=1e-4)
