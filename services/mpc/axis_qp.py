@@ -22,8 +22,8 @@ cost gains q_s (p_s - r_N,p)^2 (its linear and constant parts are added per step
 
 With a terminal cost (the classical baseline's DARE solution P per axis, over z = (p, v, u)),
 the cost gains (z_{N+1} - z_r)' P (z_{N+1} - z_r), z_{N+1} = M w + [T_{N+1} s1; 0] with
-M = [G_{N+1}; e_N'] and z_r = (r_N,p, r_N,v, 0) (the horizon's last reference stands for
-r_{N+1}): H gains 2 M' P M here; the caller adds 2 M' P c and c' P c, c = [T_{N+1} s1; 0] - z_r.
+M = [G_{N+1}; e_N'] and z_r = (r_{N+1}, 0) (qp.terminal_reference: one step past r_N at its
+velocity): H gains 2 M' P M here; the caller adds 2 M' P c and c' P c, c = [T_{N+1} s1; 0] - z_r.
 """
 from __future__ import annotations
 

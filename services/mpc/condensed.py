@@ -16,7 +16,7 @@ from services.mpc.axis_solvers import SmallQP, small_qp
 from services.mpc.config import MpcConfig
 from services.mpc.model import AXIS_INPUT
 from services.mpc.modesets import Design
-from services.mpc.qp import QpResult, cost_matrices
+from services.mpc.qp import QpResult, cost_matrices, terminal_reference
 
 #: u's column c is driven by axis INPUT_AXIS[c]
 INPUT_AXIS = np.argsort(AXIS_INPUT)
@@ -83,6 +83,7 @@ class CondensedModes:
         self.stacks = [ModeStack([[build_axis_qp(design, i, j, a, self.q_diag, r_diag, q_s)
                                    for j in allowed] for a in range(3)], config)
                        for i in range(len(design.modes))]
+        self.period_s = design.period_s
         self.a = [m.model.a for m in design.modes]
         self.b1 = [m.model.b1 for m in design.modes]
 
@@ -101,10 +102,12 @@ class CondensedModes:
             fs[st.n - 1::st.n] -= 2.0 * st.offset_w * r_n
             const += float(st.offset_w[::n_j] @ ref[-1, :3] ** 2)
         const_q = np.zeros(3 * n_j)
-        for q, mp2, p, axis in st.terminal:   # (z_{N+1} - z_r)' P (z_{N+1} - z_r) of QP q
-            c = np.r_[ts.reshape(3, n, 2)[axis, -1] - ref[-1, [axis, 3 + axis]], 0.0]
-            fs[st.costs[q]] += mp2 @ c
-            const_q[q] = float(c @ p @ c)
+        if st.terminal:   # (z_{N+1} - z_r)' P (z_{N+1} - z_r) of each QP q, z_r = (r_{N+1}, 0)
+            r_next = terminal_reference(ref, self.period_s)
+            for q, mp2, p, axis in st.terminal:
+                c = np.r_[ts.reshape(3, n, 2)[axis, -1] - r_next[axis], 0.0]
+                fs[st.costs[q]] += mp2 @ c
+                const_q[q] = float(c @ p @ c)
         shift = st.c_s @ s1
         lo, hi = st.lo - shift, st.hi - shift
         w = np.zeros((3 * n_j, st.n))

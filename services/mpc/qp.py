@@ -67,6 +67,7 @@ class QpData:
     b1_first: np.ndarray
     q_mat: np.ndarray
     offset_weight: float = 0.0   # q_s of the tracking set's p_s (0: no p_s)
+    period_s: float = 0.0        # T [s] (the terminal cost's reference one step past r_N)
     #: the terminal cost per axis: (y columns of x_{N+1} p, v and u_N; P (3, 3); axis)
     terminal_cost: list[tuple[list[int], np.ndarray, int]] = field(default_factory=list)
 
@@ -124,17 +125,24 @@ def build_qp_data(design: Design, i: int, j: int, config: MpcConfig) -> QpData:
     lo = np.concatenate([np.zeros(6 * (n + 1)), box_lo, -INF * np.ones(t_hi.size)])
     hi = np.concatenate([np.zeros(6 * (n + 1)), box_hi, t_hi])
     return QpData(p_mat, a_mat, lo, hi, 6 * (n + 1), n, mi.a, mi.b1, q_mat,
-                  config.tracking.offset_weight_per_m2 if n_s else 0.0, term_cost)
+                  config.tracking.offset_weight_per_m2 if n_s else 0.0, design.period_s, term_cost)
+
+
+def terminal_reference(ref: np.ndarray, period_s: float) -> np.ndarray:
+    """(3, 2): per axis (p, v) of r_{N+1}, the reference one step past the horizon's last point
+    r_N at its velocity (exact for a reference moving at constant velocity over that step)."""
+    return np.stack([ref[-1, :3] + period_s * ref[-1, 3:], ref[-1, 3:]], axis=1)
 
 
 def tracking_terms(ref: np.ndarray, q_diag: np.ndarray, n_u: int, n_y: int, offset_weight: float = 0.0,
-                   terminal_cost: list[tuple[list[int], np.ndarray, int]] | None = None
-                   ) -> tuple[np.ndarray, float]:
+                   terminal_cost: list[tuple[list[int], np.ndarray, int]] | None = None,
+                   period_s: float = 0.0) -> tuple[np.ndarray, float]:
     """The reference's part of eq. (12a) for y = [u; x_1..x_{N+1}]: q (n_y,) with
     q[x_j] = -2 Q r_j, j = 1..N, and the constant sum_{j=1}^{N} r_j' Q r_j (Q diagonal).
     ref: (N+1, 6) r_0..r_N. Shared by every QP of a step (Q does not depend on the mode).
     offset_weight q_s > 0: y ends with p_s (3), costed q_s |p_s - r_N,p|^2. terminal_cost
-    (QpData.terminal_cost): -2 P z_r on its columns and z_r' P z_r, z_r = (r_N,p, r_N,v, 0)."""
+    (QpData.terminal_cost): -2 P z_r on its columns and z_r' P z_r, z_r = (r_{N+1}, 0) of
+    terminal_reference with the frame period period_s [s]."""
     q = np.zeros(n_y)
     rq = ref[1:] * q_diag
     q[n_u:n_u + rq.size] = -2.0 * rq.ravel()
@@ -142,8 +150,10 @@ def tracking_terms(ref: np.ndarray, q_diag: np.ndarray, n_u: int, n_y: int, offs
     if offset_weight > 0.0:
         q[-3:] = -2.0 * offset_weight * ref[-1, :3]
         const += offset_weight * float(ref[-1, :3] @ ref[-1, :3])
+    r_next = terminal_reference(ref, period_s) if terminal_cost else None
     for cols, p3, axis in terminal_cost or []:
-        z_r = np.array([ref[-1, axis], ref[-1, 3 + axis], 0.0])
+        assert r_next is not None
+        z_r = np.r_[r_next[axis], 0.0]
         q[cols] += -2.0 * p3 @ z_r
         const += float(z_r @ p3 @ z_r)
     return q, const
@@ -186,7 +196,7 @@ class ModeQP:
     def solve(self, x_hat: np.ndarray, u_prev: np.ndarray, ref: np.ndarray) -> QpResult:
         """ref: (N+1, 6) reference states r_0..r_N."""
         q, const = tracking_terms(ref, self.q_diag, self.n_u, self.n_y, self.data.offset_weight,
-                                  self.data.terminal_cost)
+                                  self.data.terminal_cost, self.data.period_s)
         e0 = x_hat - ref[0]
         return self.solve_prepared(self.first_state(x_hat, u_prev), q,
                                    const + float(e0 * self.q_diag @ e0))

@@ -82,7 +82,8 @@ class ModeSelector:
         """The reference path: one full sparse OSQP problem per horizon mode."""
         first_qp = self.qps[(i, self.allowed[0])]
         q, const = tracking_terms(ref, first_qp.q_diag, first_qp.n_u, first_qp.n_y,
-                                  first_qp.data.offset_weight, first_qp.data.terminal_cost)
+                                  first_qp.data.offset_weight, first_qp.data.terminal_cost,
+                                  first_qp.data.period_s)
         e0 = x_hat - ref[0]
         const += float(e0 * first_qp.q_diag @ e0)
         first = first_qp.first_state(x_hat, u_prev)

@@ -35,8 +35,8 @@ def cvxpy_qp(design, i, j, config, x_hat, u_prev, ref):
     if tracking:
         cost += config.tracking.offset_weight_per_m2 * cp.sum_squares(p_s - ref[n, :3])
     for axis, p3 in enumerate(design.modes[j].terminal_cost):   # the classical baseline's DARE P
-        z = cp.hstack([x[n + 1, axis] - ref[n, axis], x[n + 1, 3 + axis] - ref[n, 3 + axis],
-                       u[n, AXIS_INPUT[axis]]])
+        r_next = (ref[n, axis] + design.period_s * ref[n, 3 + axis], ref[n, 3 + axis])   # r_{N+1}
+        z = cp.hstack([x[n + 1, axis] - r_next[0], x[n + 1, 3 + axis] - r_next[1], u[n, AXIS_INPUT[axis]]])
         cost += cp.quad_form(z, 0.5 * (p3 + p3.T))
     prob = cp.Problem(cp.Minimize(cost), cons)
     prob.solve(solver=cp.CLARABEL)
