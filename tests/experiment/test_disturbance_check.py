@@ -27,10 +27,9 @@ def test_zonotope_excess_of_a_parallelogram():
 
 
 @pytest.fixture(scope="module")
-def model(tmp_path_factory):
-    import msgspec
+def model():
+    """deploy/mpc.toml's design, from its own set cache (as the lockstep flights use it)."""
     cfg = load_mpc_config("deploy/mpc.toml")
-    cfg = msgspec.structs.replace(cfg, cache_dir=str(tmp_path_factory.mktemp("mpc-cache")))
     profile = load_profile(cfg.profile_path)
     return cfg, profile, load_design(profile, cfg, "robust")
 

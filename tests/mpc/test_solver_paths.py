@@ -26,6 +26,13 @@ def backend(config, name: str):
                                                                           backend=name))
 
 
+def test_the_reference_flights_below_fly_deploy_mpc_tomls_tracking_terminal_set(robust, stochastic):
+    """So the equivalence below covers the default terminal set (services/mpc/tracking_set.py):
+    (x_{N+1}, u_N, p_s) per axis, one more variable per QP."""
+    for design in (robust, stochastic):
+        assert all(t.H.shape[1] == 4 for ps in design.pairs.values() for t in ps.terminal)
+
+
 @pytest.mark.parametrize(("kind", "alpha"), [("rampc", 0.0), ("rampc", 0.01), ("sampc", 0.01)])
 @pytest.mark.parametrize("make_traj", [spiral, hourglass], ids=["spiral", "hourglass"])
 def test_daqp_path_equals_exact_osqp_on_every_step(profile, config, robust, stochastic,

@@ -1,13 +1,11 @@
 """The tracking terminal set (services/mpc/tracking_set.py): robust positive invariance of
 C_t under the terminal law with the artificial steady state held, every mode admitting a
-hover anywhere on both references (where the hover-point Z_f of mode 0 does not), the
-condensed DAQP path equal to exact OSQP on every step of both reference flights, and
-recursive feasibility on the nominal closed loop (no step without a feasible QP)."""
+hover anywhere on both references (where the hover-point Z_f of mode 0 does not), and
+recursive feasibility on the nominal closed loop (no step without a feasible QP). The condensed
+DAQP path equals exact OSQP with this set on every step of both reference flights in
+tests/mpc/test_solver_paths.py (deploy/mpc.toml's terminal set is the tracking one)."""
 from __future__ import annotations
 
-from itertools import pairwise
-
-import msgspec
 import numpy as np
 import pytest
 
@@ -17,9 +15,9 @@ from services.mpc.gains import closed_loop
 from services.mpc.modesets import _w_pair
 from services.mpc.reference import hourglass, load_trajectory, reference_positions, spiral
 from services.mpc.tracking_set import lift, tracking_dynamics
-from tests.mpc.flights import exact_reference, fly_closed_loop, replay
+from tests.mpc.flights import fly_closed_loop
 from tests.mpc.test_baselines import TRAJECTORIES
-from tests.mpc.test_solver_paths import STEPS, backend
+from tests.mpc.test_solver_paths import STEPS
 
 
 def inside_points(c_t, rng: np.random.Generator, n: int) -> np.ndarray:
@@ -64,18 +62,6 @@ def test_every_mode_admits_a_hover_anywhere_on_the_references(tracking, invarian
         refuse_uncovered_reference(tracking, md.mode_id, pos)
     with pytest.raises(ValueError, match="does not contain the reference"):
         refuse_uncovered_reference(invariant, invariant.modes[0].mode_id, pos)
-
-
-@pytest.mark.parametrize("make_traj", [spiral, hourglass], ids=["spiral", "hourglass"])
-def test_daqp_path_equals_exact_osqp_with_the_tracking_set(profile, tracking_config, tracking, make_traj):
-    cfg = msgspec.structs.replace(tracking_config, cost=msgspec.structs.replace(tracking_config.cost, alpha=0.01))
-    traj = make_traj()
-    flight = exact_reference(cfg, profile, tracking, traj, STEPS)
-    daqp = ContractController(backend(cfg, "daqp"), profile, trajectory=traj, design=tracking)
-    du, same, n = replay(daqp, flight)
-    assert du <= 1e-4
-    assert same == n == STEPS
-    assert sum(a.next_mode != b.next_mode for a, b in pairwise(flight)) > 0
 
 
 @pytest.mark.parametrize("make_traj", [spiral, hourglass], ids=["spiral", "hourglass"])
