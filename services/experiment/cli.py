@@ -92,6 +92,8 @@ def add_runner_options(p: argparse.ArgumentParser) -> None:
 
 
 DEFAULT_TRAJECTORIES = ["deploy/trajectories/hourglass.toml", "deploy/trajectories/spiral.toml"]
+#: --terminal: MpcConfig.terminal's values ("" = the stack's MPC config's)
+TERMINALS = ["invariant", "tracking", "none"]
 
 
 def sensitivity_main(argv: list[str]) -> int:
@@ -107,7 +109,7 @@ def sensitivity_main(argv: list[str]) -> int:
     p.add_argument("--lag-scales", type=float, nargs="+", default=[1.0, 1.5],
                    help="the sim's attitude loop L times slower (the lag the MPC's model lacks)")
     p.add_argument("--alphas", type=float, nargs="+", default=list(ALPHAS), help="RAMPC's alphas [1/W]")
-    p.add_argument("--terminal", choices=["invariant", "tracking", "none"], default="",
+    p.add_argument("--terminal", choices=TERMINALS, default="",
                    help="the robust designs' terminal set (default: the stack's MPC config's)")
     p.add_argument("--seeds", type=int, default=5, help="paired flights per setting and cell")
     p.add_argument("--out", default="out/experiment/sensitivity", help="report directory")
@@ -158,7 +160,7 @@ def main(argv: list[str]) -> int:
                    help="fly the reference S times faster (waypoint times / S)")
     p.add_argument("--volume-scale", type=float, default=1.0,
                    help="shrink X toward its centre by V (0 < V <= 1), and the speed limit")
-    p.add_argument("--terminal", choices=["invariant", "tracking", "none"], default="",
+    p.add_argument("--terminal", choices=TERMINALS, default="",
                    help="the robust designs' terminal set (default: the stack's MPC config's): invariant "
                    "= Z_f around the hover point, tracking = with an artificial steady state, none = "
                    "only Z_N (no guarantee); docs/mpc.md")

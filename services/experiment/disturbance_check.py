@@ -69,13 +69,16 @@ def fractions(x_true: np.ndarray, x_hat: np.ndarray, u: np.ndarray, modes: np.nd
     ratio = np.abs(np.stack([res[:, [a, 3 + a]] for a in range(3)], axis=1)) / w_box   # (K-1, 3, 2)
     res_worst = ratio.max(axis=(1, 2))
     res_hat = residuals(x_hat, u, modes, design)
+    sets: dict[tuple[int, int], list[GeneratorSet]] = {}    # W_hat per (mode_k, mode_k+1), per axis
     hat_worst = []
     for k, w in enumerate(res_hat):
         if not np.isfinite(w).all():
             continue
-        mk, mn = by_id[int(modes[k])], by_id[int(modes[k + 1])]
-        hat_worst.append(max(zonotope_excess(w_hat(config, axes[mk.id][a], mk, mn, a, design.period_s),
-                                             w[[a, 3 + a]]) for a in range(3)))
+        pair = (int(modes[k]), int(modes[k + 1]))
+        if pair not in sets:
+            mk, mn = by_id[pair[0]], by_id[pair[1]]
+            sets[pair] = [w_hat(config, axes[mk.id][a], mk, mn, a, design.period_s) for a in range(3)]
+        hat_worst.append(max(zonotope_excess(sets[pair][a], w[[a, 3 + a]]) for a in range(3)))
     hw = np.asarray(hat_worst)
     lim = 1.0 + MEMBERSHIP_TOL
     return DisturbanceFractions(

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import tempfile
+import tomllib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -194,8 +195,6 @@ def _seeded(stack_path: str, seed: int) -> dict[str, Any]:
 def _slower_attitude(sim_cfg: Any, scale: float, directory: Path) -> Any:
     """The sim's config flying a copy of its vehicle file whose attitude loop is `scale` times
     slower (attitude_p_per_s / scale: the first-order attitude lag's time constant x scale)."""
-    import tomllib
-
     from services.sim.vehicle import DEFAULT_VEHICLE_FILE
     src = Path(sim_cfg.vehicle_file or DEFAULT_VEHICLE_FILE)
     vehicle = tomllib.loads(src.read_text())

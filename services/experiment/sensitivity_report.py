@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from services.experiment.paired import Interval, paired_interval
+from services.experiment.paired import Interval, by_seed, paired_interval
 from services.experiment.sensitivity import SensitivityRun
 
 Cell = tuple[str, float, float, float]     # trajectory, S, V, attitude lag scale
@@ -42,9 +42,8 @@ def best_baseline(settings: dict[str, list[SensitivityRun]]) -> tuple[str, float
 def versus(settings: dict[str, list[SensitivityRun]], label: str, base_label: str,
            field: str = "j_true") -> Interval:
     """`field` of setting `label` against `base_label`, paired by seed: value / ref - 1."""
-    def by_seed(lbl: str) -> dict[int, float]:
-        return {r.score.seed: float(getattr(r.score, field)) for r in settings[lbl]}
-    return paired_interval(by_seed(label), by_seed(base_label))
+    values = by_seed([r.score for lbl in (label, base_label) for r in settings[lbl]], field)
+    return paired_interval(values[label], values[base_label])
 
 
 def trouble(settings: dict[str, list[SensitivityRun]]) -> str:

@@ -150,12 +150,12 @@ def tracking_terms(ref: np.ndarray, q_diag: np.ndarray, n_u: int, n_y: int, offs
     if offset_weight > 0.0:
         q[-3:] = -2.0 * offset_weight * ref[-1, :3]
         const += offset_weight * float(ref[-1, :3] @ ref[-1, :3])
-    r_next = terminal_reference(ref, period_s) if terminal_cost else None
-    for cols, p3, axis in terminal_cost or []:
-        assert r_next is not None
-        z_r = np.r_[r_next[axis], 0.0]
-        q[cols] += -2.0 * p3 @ z_r
-        const += float(z_r @ p3 @ z_r)
+    if terminal_cost:
+        r_next = terminal_reference(ref, period_s)
+        for cols, p3, axis in terminal_cost:
+            z_r = np.r_[r_next[axis], 0.0]
+            q[cols] += -2.0 * p3 @ z_r
+            const += float(z_r @ p3 @ z_r)
     return q, const
 
 

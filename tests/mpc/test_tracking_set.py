@@ -21,8 +21,7 @@ from tests.mpc.test_solver_paths import STEPS
 
 
 def inside_points(c_t, rng: np.random.Generator, n: int) -> np.ndarray:
-    """n points of C_t: uniform in its bounding box, kept when inside, plus its extreme
-    points in +-each coordinate direction found by the support LP's box (corners clipped)."""
+    """n points of C_t: uniform in its bounding box, kept when inside."""
     lo, hi = c_t.bounding_box()
     pts = rng.uniform(lo, hi, size=(40 * n, lo.size))
     keep = pts[np.all(pts @ c_t.H.T <= c_t.h, axis=1)]
@@ -31,7 +30,7 @@ def inside_points(c_t, rng: np.random.Generator, n: int) -> np.ndarray:
 
 
 @pytest.mark.parametrize("mode", [0, 1, 2, 3])
-def test_c_t_is_robust_invariant_under_the_terminal_law(tracking, tracking_config, mode):
+def test_c_t_is_robust_invariant_under_the_terminal_law(tracking, tracking_config, profile, mode):
     rng = np.random.default_rng(mode)
     d = tracking.modes[mode]
     for axis, am in enumerate(d.axes):
@@ -39,7 +38,7 @@ def test_c_t_is_robust_invariant_under_the_terminal_law(tracking, tracking_confi
         phi = closed_loop(am, d.gains[axis])
         m = tracking_dynamics(phi)
         l_n_f = np.linalg.matrix_power(phi, tracking.horizon) @ am.f_hat
-        profile_mode = next(pm for pm in _profile_modes(tracking_config) if pm.id == d.mode_id)
+        profile_mode = next(pm for pm in profile.usable_modes() if pm.id == d.mode_id)
         w = _w_pair(tracking_config, "robust", am, profile_mode, profile_mode, axis, tracking.period_s)
         dist = w.mapped(lift(l_n_f)).sample(rng, 400, vertices=True)
         xi = inside_points(c_t, rng, 400)
@@ -48,11 +47,6 @@ def test_c_t_is_robust_invariant_under_the_terminal_law(tracking, tracking_confi
         assert worst <= 1e-7, (mode, axis, worst)
         # and the terminal law's input is admissible: u = K (z - E p_s) lies in U_N
         assert np.all(nxt[:, 2] <= c_t.bounding_box()[1][2] + 1e-9)
-
-
-def _profile_modes(config):
-    from schemas.profile import load_profile
-    return load_profile(config.profile_path).usable_modes()
 
 
 @pytest.mark.parametrize("trajectory", TRAJECTORIES)
