@@ -43,6 +43,28 @@ class Knobs(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     refine_iterations: Annotated[int, Meta(ge=0, le=100)] = 5
 
 
+class FusedContract(msgspec.Struct, forbid_unknown_fields=True, kw_only=True, frozen=True):
+    """The error of the FUSED state the MPC sees while the estimator flies this mode: the
+    estimator's contract after fusion (services/fusion), measured in closed-loop lockstep
+    flights of the mode (``contractflight profile fused``). Per axis (n, e, d), e = x_hat - x:
+
+    epsilon_m / epsilon_vel_mps: bounds on |e_p| [m] and |e_v| [m/s] (the largest over the
+    profiling flights: a hard bound, as the robust MPC uses it).
+    sigma_m / sigma_vel_mps: rms of e_p [m] and e_v [m/s] (the stochastic parts' std).
+    increment_m / increment_vel_mps: bounds on the per-frame increment |e_{k+1} - e_k| of
+    the position [m] and velocity [m/s] error (the "increment" error model, services/mpc/sets.py).
+    steps: MPC steps measured.
+    """
+
+    epsilon_m: Sigma3
+    epsilon_vel_mps: Sigma3
+    sigma_m: Sigma3
+    sigma_vel_mps: Sigma3
+    increment_m: Sigma3
+    increment_vel_mps: Sigma3
+    steps: Annotated[int, Meta(ge=1)]
+
+
 class Mode(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """One contract (delta, epsilon) of the error-delay curve.
 
@@ -54,6 +76,8 @@ class Mode(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     breach_fraction: share of frames that broke the contract (compute time > delta_s,
     position error > epsilon_m, or LOST) when the mode ran at its own delta [1]
     (profile.assumptions says on which frames; 0 in profiles that did not measure it).
+    fused: the fused state's error while this mode flies (FusedContract; None = not
+    profiled; the MPC's errors.source = "fused" needs it).
     """
 
     id: Annotated[int, Meta(ge=0)]
@@ -67,6 +91,7 @@ class Mode(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     energy_per_frame_j: NonNegFloat = 0.0
     dominated: bool = False
     breach_fraction: Annotated[float, Meta(ge=0.0, le=1.0)] = 0.0
+    fused: FusedContract | None = None
 
 
 class Measurement(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
@@ -85,7 +110,8 @@ class Measurement(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 
 
 class ContractProfile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
-    """A whole profile. frame_period_s: camera period T the modes were profiled for [s]."""
+    """A whole profile. frame_period_s: camera period T the modes were profiled for [s].
+    fused_measurement: how the modes' ``fused`` contracts were measured (stack, flights, date)."""
 
     name: str
     frame_period_s: PosFloat
@@ -93,6 +119,7 @@ class ContractProfile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     modes: list[Mode]
     estimator: str = "vo"
     assumptions: str = ""
+    fused_measurement: str = ""
     format_version: Literal[1] = 1
 
     def mode(self, mode_id: int) -> Mode:
@@ -151,7 +178,11 @@ def dump_profile(profile: ContractProfile) -> str:
     import tomli_w
 
     validate_profile(profile)
-    return tomli_w.dumps(msgspec.to_builtins(profile))
+    data = msgspec.to_builtins(profile)
+    for mode in data["modes"]:  # TOML has no null: an unmeasured fused contract is left out
+        if mode.get("fused") is None:
+            mode.pop("fused", None)
+    return tomli_w.dumps(data)
 
 
 def save_profile(profile: ContractProfile, path: str | Path) -> None:

@@ -94,6 +94,8 @@ def add_runner_options(p: argparse.ArgumentParser) -> None:
 DEFAULT_TRAJECTORIES = ["deploy/trajectories/hourglass.toml", "deploy/trajectories/spiral.toml"]
 #: --terminal: MpcConfig.terminal's values ("" = the stack's MPC config's)
 TERMINALS = ["invariant", "tracking", "none"]
+#: --error-source: MpcConfig.errors.source's values ("" = the stack's MPC config's)
+ERROR_SOURCES = ["estimator", "fused"]
 
 
 def sensitivity_main(argv: list[str]) -> int:
@@ -167,6 +169,9 @@ def main(argv: list[str]) -> int:
     p.add_argument("--process-accel", type=float, default=0.0, metavar="MPS2",
                    help="the MPC's W: the bound on the model's acceleration residual [m/s^2]; 0 = the stack's "
                    "MPC config's (deploy/mpc.toml: 0.2). Every flight reports how often the residual left it")
+    p.add_argument("--error-source", choices=ERROR_SOURCES, default="",
+                   help="what the MPC's error sets bound (default: the stack's MPC config's): estimator = each "
+                   "mode's own contract, fused = the fused state's profiled contract (docs/mpc.md)")
     p.add_argument("--out", default="out/experiment", help="report directory")
     p.add_argument("--from-json", type=Path, help="do not fly: rewrite REPORT.md and the plots from the "
                    "scores.json of an earlier run")
@@ -180,7 +185,7 @@ def main(argv: list[str]) -> int:
     trajs = args.trajectory or DEFAULT_TRAJECTORIES
     base = FlightConfig(stack=args.stack or STACK_FOR_ESTIMATOR[args.estimator], time_scale=args.time_scale,
                         volume_scale=args.volume_scale, mpc_terminal=args.terminal,
-                        mpc_process_accel_mps2=args.process_accel)
+                        mpc_process_accel_mps2=args.process_accel, mpc_error_source=args.error_source)
     profile = stack_profile(base.stack)
     modes = args.modes or [m.id for m in profile.usable_modes()]
     grid = default_grid(tuple(args.alphas), tuple(modes))

@@ -59,6 +59,8 @@ class FlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     vehicle file's, ~0.15 s).
     mpc_process_accel_mps2: override the MPC config's W (errors.process_accel_mps2 [m/s^2], the
     bound on the model's acceleration residual; 0 = the stack's): W sized from measured residuals.
+    mpc_error_source: override the MPC config's errors.source ("" = the stack's; "estimator" =
+    the estimator's contract; "fused" = the fused state's profiled contract).
     """
 
     stack: str = STACK_FOR_ESTIMATOR["injected"]
@@ -72,6 +74,7 @@ class FlightConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     mpc_terminal: Literal["", "invariant", "tracking", "none"] = ""
     attitude_lag_scale: Pos = 1.0
     mpc_process_accel_mps2: NonNeg = 0.0
+    mpc_error_source: Literal["", "estimator", "fused"] = ""
 
 
 #: the controllers that choose the mode (the rest fly one fixed mode)

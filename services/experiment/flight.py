@@ -31,10 +31,11 @@ from schemas.profile import ContractProfile, load_profile
 from schemas.stack import load_stack
 from services.experiment.config import FlightConfig, Setting
 from services.experiment.disturbance_check import DisturbanceFractions, fractions
+from services.experiment.fused_error import fused_error_figures
 from services.experiment.metrics import FlightScore, estimator_energy, j_true, mode_fractions, violations, vo_figures
 from services.experiment.recorder import FlightLog, FlightRecorder
 from services.experiment.scaling import scaled_volume, time_scaled
-from services.mpc.config import MpcConfig
+from services.mpc.config import ErrorModel, MpcConfig, with_error_source
 from services.mpc.controller import load_design
 from services.mpc.reference import MinJerkTrajectory, load_trajectory
 from services.runtime.lockstep import LockstepStack
@@ -86,8 +87,8 @@ class Flight:
             volume=scaled_volume(base.volume, cfg.volume_scale),
             profile_path=getattr(mpc_args, "profile", None) or base.profile_path,
             terminal=cfg.mpc_terminal or base.terminal,
-            errors=msgspec.structs.replace(base.errors, process_accel_mps2=cfg.mpc_process_accel_mps2
-                                           or base.errors.process_accel_mps2))
+            errors=msgspec.structs.replace(_error_model(base.errors, mpc_args, cfg), process_accel_mps2=
+                                           cfg.mpc_process_accel_mps2 or base.errors.process_accel_mps2))
         self.profile = load_profile(self.mpc_cfg.profile_path)
         self.configs = {**_seeded(cfg.stack, cfg.seed), "mpc": self.mpc_cfg}
         if cfg.attitude_lag_scale != 1.0:
@@ -170,7 +171,8 @@ class Flight:
             late=late, mean_solve_ms=float(np.mean(a["solve_ms"])),
             estimator=vo[0].source if vo else "", late_scored=late_scored, failsafe=rec.failsafe(),
             residual_outside=dist.residual_outside, w_hat_outside=dist.w_hat_outside,
-            residual_worst=dist.residual_worst, w_hat_worst=dist.w_hat_worst, **vo_figures(vo))
+            residual_worst=dist.residual_worst, w_hat_worst=dist.w_hat_worst,
+            fused=fused_error_figures(a["x_true"], a["x_hat"]), **vo_figures(vo))
 
     def _disturbances(self, a: dict[str, np.ndarray]) -> DisturbanceFractions:
         """The shares of steps outside W and W_hat (disturbance_check.py), on the robust design's
@@ -178,6 +180,17 @@ class Flight:
         design = load_design(self.profile, self.mpc_cfg, "robust")
         return fractions(a["x_true"], a["x_hat"], a["u"], a["mode"], design, self.mpc_cfg,
                          self.profile.usable_modes())
+
+
+def _error_model(errors: ErrorModel, mpc_args: Any, cfg: FlightConfig) -> ErrorModel:
+    """The error model the stack's MPC node flies (its --error-source over its config's), and
+    the flight's mpc_error_source unless the stack fixes another one (a clear error then:
+    the node would fly the stack's)."""
+    fixed = getattr(mpc_args, "error_source", None)
+    if fixed and cfg.mpc_error_source and cfg.mpc_error_source != fixed:
+        raise ValueError(f"{cfg.stack}: its mpc service fixes --error-source {fixed}; "
+                         f"mpc_error_source {cfg.mpc_error_source!r} cannot fly it")
+    return with_error_source(errors, fixed or cfg.mpc_error_source)
 
 
 def _seeded(stack_path: str, seed: int) -> dict[str, Any]:

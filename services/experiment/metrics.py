@@ -5,6 +5,7 @@ import msgspec
 import numpy as np
 
 from schemas.messages import QUALITY_DEGRADED, QUALITY_LOST, VoEstimate
+from services.experiment.fused_error import FusedErrorFigures
 from services.mpc.config import FlightVolume, InputLimits
 
 
@@ -25,7 +26,8 @@ class FlightScore(msgspec.Struct, kw_only=True):
     residual_outside / w_hat_outside: the shares of steps whose model residual on the true
     state left W, and whose residual on the MPC's estimate left W_hat (disturbance_check.py:
     Theorem V.1's assumptions; the guarantee is claimed only when both are <= 1 %);
-    residual_worst / w_hat_worst: the largest ratio to the set (1 = on its boundary)."""
+    residual_worst / w_hat_worst: the largest ratio to the set (1 = on its boundary).
+    fused: the error of the fused state the MPC saw (fused_error.py; None in older scores)."""
 
     label: str
     trajectory: str
@@ -54,6 +56,7 @@ class FlightScore(msgspec.Struct, kw_only=True):
     w_hat_outside: float = 0.0
     residual_worst: float = 0.0
     w_hat_worst: float = 0.0
+    fused: FusedErrorFigures | None = None
 
 
 #: FlightScore fields measured on the wall clock (MPC solve time, VO compute time): they

@@ -20,6 +20,7 @@ from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from services.experiment.config import FlightConfig, Setting
 from services.experiment.metrics import FlightScore
@@ -84,17 +85,19 @@ def progress_bar(total: int, quiet: bool):
 
 
 def run_jobs(jobs: list[Job], workers: int = 0, cluster: str = "", quiet: bool = False,
-             on_done: Callable[[Job, FlightScore], None] | None = None) -> list[FlightScore]:
-    """Scores of ``jobs`` in their order. workers: local processes (0 = every core,
-    1 = serial in this process); cluster: a Dask scheduler address (overrides workers)."""
+             on_done: Callable[[Job, Any], None] | None = None,
+             worker: Callable[[Job], Any] = fly_job) -> list[Any]:
+    """Results of ``worker`` (default: fly_job's scores) on ``jobs``, in their order. workers:
+    local processes (0 = every core, 1 = serial in this process); cluster: a Dask scheduler
+    address (overrides workers). worker must be a module-level function (it is pickled)."""
     if cluster:
-        done = _dask(jobs, cluster)
+        done = _dask(jobs, cluster, worker)
     elif (workers or default_workers()) == 1:
-        done = ((i, fly_job(j)) for i, j in enumerate(jobs))
+        done = ((i, worker(j)) for i, j in enumerate(jobs))
     else:
         warm_designs(jobs)
-        done = _pool(jobs, workers or default_workers())
-    scores: list[FlightScore | None] = [None] * len(jobs)
+        done = _pool(jobs, workers or default_workers(), worker)
+    scores: list[Any] = [None] * len(jobs)
     with progress_bar(len(jobs), quiet) as bar:
         for i, score in done:
             scores[i] = score
@@ -115,18 +118,18 @@ def seed_major(jobs: list[Job]) -> list[int]:
     return sorted(range(len(jobs)), key=lambda i: (jobs[i].config.seed, i))
 
 
-def _pool(jobs: list[Job], workers: int) -> Iterable[tuple[int, FlightScore]]:
+def _pool(jobs: list[Job], workers: int, worker: Callable[[Job], Any]) -> Iterable[tuple[int, Any]]:
     """A forkserver pool (the flight modules preloaded once), a fresh process per flight."""
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(PRELOAD)
     with ProcessPoolExecutor(max_workers=min(workers, len(jobs)) or 1, mp_context=ctx,
                              max_tasks_per_child=1) as pool:
-        futures = {pool.submit(fly_job, jobs[i]): i for i in seed_major(jobs)}
+        futures = {pool.submit(worker, jobs[i]): i for i in seed_major(jobs)}
         for f in as_completed(futures):
             yield futures[f], f.result()
 
 
-def _dask(jobs: list[Job], address: str) -> Iterable[tuple[int, FlightScore]]:
+def _dask(jobs: list[Job], address: str, worker: Callable[[Job], Any]) -> Iterable[tuple[int, Any]]:
     """Every job a task on the Dask cluster at ``address`` (pure=False: never deduplicated)."""
     try:
         from distributed import Client
@@ -135,7 +138,7 @@ def _dask(jobs: list[Job], address: str) -> Iterable[tuple[int, FlightScore]]:
         raise SystemExit("--cluster needs Dask distributed: pip install 'contractflight[cluster]'") from e
     with Client(address) as client:
         order = seed_major(jobs)
-        futures = client.map(fly_job, [jobs[i] for i in order], pure=False)
+        futures = client.map(worker, [jobs[i] for i in order], pure=False)
         index = {f.key: i for i, f in zip(order, futures, strict=True)}
         for f in dask_completed(futures):
             yield index[f.key], f.result()

@@ -17,10 +17,11 @@ import numpy as np
 
 from schemas.profile import ProfileError, load_profile
 from schemas.stack import StackError
-from services.mpc.config import MpcConfig, load_mpc_config
+from services.mpc.config import MpcConfig, load_mpc_config, with_error_source
 from services.mpc.controller import load_design
 from services.mpc.invariant import EmptySetError
 from services.mpc.modesets import Design
+from services.mpc.sets import MissingFusedContract
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -34,6 +35,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="robust: RAMPC eq. (13); stochastic: SAMPC eq. (32-33)")
     s.add_argument("--error-model", choices=["independent", "increment"],
                    help="override [errors].kind of the config")
+    s.add_argument("--error-source", choices=["estimator", "fused"],
+                   help="override [errors].source of the config (fused: the profile's [modes.fused])")
     s.add_argument("--no-cache", action="store_true", help="recompute, do not use the cache")
     sub.add_parser("run", help="run the MPC node (see `contractflight mpc run --help`)",
                    add_help=False)
@@ -72,17 +75,21 @@ def cmd_sets(args: argparse.Namespace) -> int:
     if args.error_model:
         config = msgspec.structs.replace(
             config, errors=msgspec.structs.replace(config.errors, kind=args.error_model))
+    config = msgspec.structs.replace(config, errors=with_error_source(config.errors, args.error_source))
     if args.no_cache:
         config = msgspec.structs.replace(config, cache_dir="")
     try:
         design = load_design(profile, config, args.kind)
+    except MissingFusedContract as e:
+        print(f"error: {args.profile}: {e}", file=sys.stderr)
+        return 2
     except EmptySetError as e:
         print(f"refused: the {args.kind} sets of profile {profile.name!r} with error model "
               f"{config.errors.kind!r} are empty: {e}. No controller can guarantee the "
               f"constraints for this mode; enlarge X/U, lower the error bounds or change "
               f"[errors] in {args.config}.", file=sys.stderr)
         return 2
-    print(f"profile {profile.name}, error model {config.errors.kind}")
+    print(f"profile {profile.name}, error model {config.errors.kind}, error source {config.errors.source}")
     print(format_design(design))
     return 0
 

@@ -43,12 +43,26 @@ class ErrorModel(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     at most a bounded increment per frame, |e_{k+1} - e_k|_i <= f_i * max(eps_k, eps)_i
     + (eps_k - eps)_i^+, so W_hat = W + (A - I) E(eps_k) + (-D); f = pos/vel fractions.
     process_accel_mps2: bound on the continuous acceleration disturbance w_c per axis.
+    source: whose error E(eps) bounds. "estimator": the mode's own contract (epsilon_m,
+    epsilon_vel_mps, sigma_*; the report's choice); "fused": the error of the fused state the
+    MPC actually sees while that mode flies (the mode's profiled FusedContract: per-axis
+    bounds and stds, and the measured per-frame increments instead of the fractions above).
     """
 
     kind: Literal["independent", "increment"] = "increment"
+    source: Literal["estimator", "fused"] = "estimator"
     pos_increment_fraction: NonNeg = 0.1
     vel_increment_fraction: NonNeg = 0.05
     process_accel_mps2: NonNeg = 0.2
+
+
+def with_error_source(errors: ErrorModel, source: str | None) -> ErrorModel:
+    """The error model with its source replaced (a node's --error-source), unchanged for None / ""."""
+    if not source:
+        return errors
+    if source not in ("estimator", "fused"):
+        raise ValueError(f"errors.source: {source!r} is neither 'estimator' nor 'fused'")
+    return msgspec.structs.replace(errors, source=source)
 
 
 class CostWeights(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
@@ -124,6 +138,10 @@ class MpcConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     cache_dir: where the offline sets are cached ("" disables the cache).
     hover_thrust_frac: not used by the MPC; the bridge maps thrust_accel with it.
     error_aware_weight: scale of the expected error cost added per mode (error_aware).
+    latency_noise_rms_mps2: rms of the acceleration disturbance per axis (n, e, d) [m/s^2]
+    whose covariance Sigma_w the latency-aware rule prices (services/mpc/selection.py);
+    (0, 0, 0) = W's uniform std (errors.process_accel_mps2 / sqrt 3). Sized from the model
+    residuals measured in flight (docs/mpc.md).
     downstream_latency_s: the latency budget L [s] from the estimate's release (t_s + delta)
     to the setpoint in force at the autopilot: fusion, MPC, two bus hops, the bridge's LET
     scheduler (measured by tests/bench/bench_e2e.py). Every mode's plant delay is delta_i + L:
@@ -146,6 +164,7 @@ class MpcConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     gravity_mps2: Pos = 9.81
     cache_dir: str = "~/.cache/contractflight/mpc"
     error_aware_weight: NonNeg = 1.0
+    latency_noise_rms_mps2: tuple[NonNeg, NonNeg, NonNeg] = (0.0, 0.0, 0.0)
     terminal: Literal["invariant", "tracking", "none"] = "invariant"
     tracking: TrackingConfig = msgspec.field(default_factory=TrackingConfig)
     downstream_latency_s: Annotated[float, Meta(ge=0.0, lt=0.05)] = 0.005

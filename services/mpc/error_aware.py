@@ -34,7 +34,7 @@ def mode_error_cost(design: Design, j: int, mode: Mode, config: MpcConfig) -> fl
     for axis, am in enumerate(md.axes):
         k = md.gains[axis]
         phi = closed_loop(am, k)
-        sig = np.diag(error_box(mode, axis)[1] ** 2)
+        sig = np.diag(error_box(config.errors, mode, axis)[1] ** 2)
         fsf = am.f_hat @ sig @ am.f_hat.T
         bk = np.outer(am.b_hat, k)
         drive = bk @ fsf @ bk.T

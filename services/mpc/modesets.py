@@ -87,8 +87,8 @@ def robust_margins(config: MpcConfig, kind: Kind, period_s: float, horizon: int)
             return np.zeros((horizon + 1, 3))
         w_same = _w_pair(config, kind, am, m, m, axis, period_s)
         w_switch = _w_pair(config, kind, am, mk, m, axis, period_s)
-        return margins(am, k, w_same, w_switch, error_box(mk, axis)[0],
-                       error_box(m, axis)[0], horizon)
+        return margins(am, k, w_same, w_switch, error_box(config.errors, mk, axis)[0],
+                       error_box(config.errors, m, axis)[0], horizon)
     return fn
 
 
@@ -105,7 +105,7 @@ def _mode_design(config: MpcConfig, kind: Kind, mode: Mode, period_s: float,
         am = axis_model(model, axis)
         lo, hi = z_box(config, axis)
         w = _w_pair(config, kind, am, mode, mode, axis, period_s)
-        e_r = np.zeros(2) if kind == "classical" else error_box(mode, axis)[0]
+        e_r = np.zeros(2) if kind == "classical" else error_box(config.errors, mode, axis)[0]
         sw = tuple(_w_pair(config, kind, am, mk, mode, axis, period_s) for mk in others
                    if mk.id != mode.id)
         weights = stage_weights((config.cost.q_pos[axis], config.cost.q_vel[axis]),

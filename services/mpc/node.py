@@ -13,7 +13,7 @@ import numpy as np
 
 from schemas.messages import AttitudeSetpoint, Command, Contract, ContractViolation, ControllerStatus, StateEstimate
 from schemas.profile import load_profile
-from services.mpc.config import MpcConfig
+from services.mpc.config import MpcConfig, with_error_source
 from services.mpc.controller import ContractController
 from services.mpc.mode_gate import ModeGate
 from services.mpc.phases import IDLE, TAKEOFF, TAKEOFF_FLAG, FlightPhases, no_estimate_setpoint
@@ -36,10 +36,14 @@ class MpcNode(Node):
     def add_arguments(cls, parser) -> None:
         parser.add_argument("--profile", metavar="FILE",
                             help="contract profile (overrides the config's `profile_path`)")
+        parser.add_argument("--error-source", choices=["estimator", "fused"],
+                            help="what the error sets bound (overrides the config's errors.source)")
 
     def setup(self) -> None:
         profile_path = getattr(self.args, "profile", None) or self.config.profile_path
-        self.config = msgspec.structs.replace(self.config, profile_path=profile_path)
+        source = getattr(self.args, "error_source", None)
+        self.config = msgspec.structs.replace(self.config, profile_path=profile_path,
+                                              errors=with_error_source(self.config.errors, source))
         self.profile = load_profile(profile_path)
         self.core = ContractController(self.config, self.profile)
         self.phases = FlightPhases(self.core.trajectory.sample(0.0))

@@ -119,9 +119,10 @@ def gamma_sequence(am: AxisModel, k: np.ndarray, w_same: GeneratorSet,
 def axis_primitives(config: MpcConfig, am: AxisModel, mk: Mode, m: Mode, axis: int, period_s: float
                     ) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[Combo], list[Combo]]:
     """primitives() of one axis and mode pair, from the config's error model."""
-    return primitives(config.errors.kind, am, process_noise(config, period_s), error_set(mk, axis),
-                      error_set(m, axis), increment_set(config, mk, m, axis), increment_set(config, m, m, axis),
-                      config.horizon_steps)
+    errors = config.errors
+    return primitives(errors.kind, am, process_noise(config, period_s), error_set(errors, mk, axis),
+                      error_set(errors, m, axis), increment_set(config, mk, m, axis),
+                      increment_set(config, m, m, axis), config.horizon_steps)
 
 
 def sampc_margins(config: MpcConfig, period_s: float) -> MarginFn:

@@ -13,8 +13,9 @@ z = (p, v, u_prev), z+ = A_hat z + B_hat u + F w, u = K z_hat, z_hat = z + F e):
 
 (the certainty-equivalence decomposition of the LQG cost: the first term is the LQR's
 cost of the process noise under the delay of mode j, the second the cost the estimate's
-error eps_j adds through the feedback). Sigma_w is the process noise W of eq. (2) at
-config.errors.process_accel_mps2 (uniform, std r / sqrt 3), Sigma_e,j = diag(sigma_p^2,
+error eps_j adds through the feedback). Sigma_w is the measured acceleration residual's
+(config.latency_noise_rms_mps2 per axis: what the hover model misses, e.g. the attitude lag),
+or else the process noise W of eq. (2) (uniform, std r / sqrt 3), Sigma_e,j = diag(sigma_p^2,
 sigma_v^2) of mode j from the profile. Summed over the N + 1 stages of the horizon like
 the power term, the per-mode constant
 
@@ -34,8 +35,13 @@ from services.mpc.modesets import Design
 from services.mpc.sets import AxisModel, error_box, process_noise
 
 
-def noise_covariance(config: MpcConfig, period_s: float) -> np.ndarray:
-    """Sigma_w (2x2) of W (eq. 2) in x = (p, v): sum over generators of M diag(s^2) M'."""
+def noise_covariance(config: MpcConfig, period_s: float, axis: int) -> np.ndarray:
+    """Sigma_w (2x2) in x = (p, v) of one axis: an acceleration residual of rms a over a frame
+    moves (p, v) by (a T^2/2, a T), a = config.latency_noise_rms_mps2[axis]; when that is 0,
+    W's (eq. 2): sum over generators of M diag(s^2) M'."""
+    a = config.latency_noise_rms_mps2[axis]
+    if a > 0.0:
+        return np.diag(np.square([a * period_s ** 2 / 2.0, a * period_s]))
     return sum(((g.m * g.s ** 2) @ g.m.T for g in process_noise(config, period_s).gens), np.zeros((2, 2)))
 
 
@@ -51,12 +57,12 @@ def stage_noise_cost(am: AxisModel, weights: tuple[np.ndarray, float], sigma_w: 
 
 def mode_noise_cost(design: Design, j: int, mode: Mode, config: MpcConfig) -> float:
     """c_j of the module doc (without the N + 1 factor)."""
-    sigma_w = noise_covariance(config, design.period_s)
     total = 0.0
     for axis, am in enumerate(design.modes[j].axes):
+        sigma_w = noise_covariance(config, design.period_s, axis)
         weights = stage_weights((config.cost.q_pos[axis], config.cost.q_vel[axis]),
                                 config.cost.r_input[AXIS_INPUT[axis]])
-        sigma_e = np.diag(error_box(mode, axis)[1] ** 2)
+        sigma_e = np.diag(error_box(config.errors, mode, axis)[1] ** 2)
         total += sum(stage_noise_cost(am, weights, sigma_w, sigma_e))
     return total
 

@@ -7,7 +7,8 @@ decouples per axis, so each axis is handled alone: augmented state z = [p, v, u_
 - Z = X x U (eq. 10): a box per axis (flight volume, speed, tilt or thrust).
 - W: the process noise of eq. (2) for an acceleration disturbance |w_c| <= a, contained
   in the box [a T^2 / 2, a T] (an outer bound of the exact integral).
-- E(eps): |e_p| <= eps_m, |e_v| <= eps_vel (the profile's bounds, inf-norm per axis).
+- E(eps): |e_p| <= eps_m, |e_v| <= eps_vel (the profile's bounds, inf-norm per axis; with
+  errors.source = "fused" the fused state's per-axis bounds, FusedContract).
 - W_hat(eps_k, eps) (eq. 9): "independent" = W + A E(eps_k) + (-E(eps)) as in the report;
   "increment" = W + (A - I) E(eps_k) + (-D(eps_k, eps)) (see config.ErrorModel).
 """
@@ -17,8 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from schemas.profile import Mode
-from services.mpc.config import MpcConfig
+from schemas.profile import FusedContract, Mode
+from services.mpc.config import ErrorModel, MpcConfig
 from services.mpc.discretisation import DelayModel
 from services.mpc.model import AXIS_INPUT
 from services.mpc.polytope import Generator, GeneratorSet
@@ -68,10 +69,27 @@ def z_box(config: MpcConfig, axis: int) -> tuple[np.ndarray, np.ndarray]:
     return np.array([p_lo, -s, u_lo]), np.array([p_hi, s, u_hi])
 
 
-def error_box(mode: Mode, axis: int) -> tuple[np.ndarray, np.ndarray]:
-    """E(eps) half-widths (eps_p, eps_v) and stds (sigma_p, sigma_v) for one axis."""
+def error_box(errors: ErrorModel, mode: Mode, axis: int) -> tuple[np.ndarray, np.ndarray]:
+    """E(eps) half-widths (eps_p, eps_v) and stds (sigma_p, sigma_v) for one axis: the
+    estimator's contract, or (errors.source = "fused") the fused state's (FusedContract)."""
+    if errors.source == "fused":
+        f = fused_contract(mode)
+        return (np.array([f.epsilon_m[axis], f.epsilon_vel_mps[axis]]),
+                np.array([f.sigma_m[axis], f.sigma_vel_mps[axis]]))
     return (np.array([mode.epsilon_m, mode.epsilon_vel_mps]),
             np.array([mode.sigma_m[axis], mode.sigma_vel_mps[axis]]))
+
+
+class MissingFusedContract(ValueError):
+    """errors.source = "fused" with a profile mode that has no [modes.fused]."""
+
+
+def fused_contract(mode: Mode) -> FusedContract:
+    """The mode's profiled fused contract; MissingFusedContract naming the mode when it has none."""
+    if mode.fused is None:
+        raise MissingFusedContract(f"mode {mode.id} has no fused contract ([modes.fused]) but errors.source = "
+                         f"'fused': profile it (contractflight profile fused) or set errors.source = 'estimator'")
+    return mode.fused
 
 
 def process_noise(config: MpcConfig, period_s: float) -> GeneratorSet:
@@ -81,18 +99,32 @@ def process_noise(config: MpcConfig, period_s: float) -> GeneratorSet:
     return GeneratorSet((Generator(np.eye(2), r, r / np.sqrt(3.0)),))
 
 
-def error_set(mode: Mode, axis: int) -> GeneratorSet:
-    r, s = error_box(mode, axis)
+def error_set(errors: ErrorModel, mode: Mode, axis: int) -> GeneratorSet:
+    r, s = error_box(errors, mode, axis)
     return GeneratorSet((Generator(np.eye(2), r, s),))
 
 
+def increment_bound(errors: ErrorModel, mode: Mode, axis: int) -> tuple[np.ndarray, np.ndarray]:
+    """(bound, std) of one mode's per-frame error increment |e_{k+1} - e_k| over (p, v): the
+    fractions f_i of its eps (and sigma), or the fused contract's measured increments
+    (std: the bound / sqrt 3, a uniform increment)."""
+    if errors.source == "fused":
+        f = fused_contract(mode)
+        d = np.array([f.increment_m[axis], f.increment_vel_mps[axis]])
+        return d, d / np.sqrt(3.0)
+    r, s = error_box(errors, mode, axis)
+    frac = np.array([errors.pos_increment_fraction, errors.vel_increment_fraction])
+    return frac * r, frac * s
+
+
 def increment_set(config: MpcConfig, mode_k: Mode, mode: Mode, axis: int) -> GeneratorSet:
-    """D(eps_k, eps): |e_{k+1} - e_k|_i <= f_i max(eps_k, eps)_i + (eps_k - eps)_i^+."""
-    r_k, s_k = error_box(mode_k, axis)
-    r, s = error_box(mode, axis)
-    f = np.array([config.errors.pos_increment_fraction, config.errors.vel_increment_fraction])
-    d = f * np.maximum(r_k, r) + np.maximum(r_k - r, 0.0)
-    return GeneratorSet((Generator(np.eye(2), d, f * np.maximum(s_k, s)),))
+    """D(eps_k, eps): |e_{k+1} - e_k|_i <= max(d_k, d)_i + (eps_k - eps)_i^+, d a mode's
+    increment bound (increment_bound)."""
+    errors = config.errors
+    r_k, r = error_box(errors, mode_k, axis)[0], error_box(errors, mode, axis)[0]
+    (d_k, s_k), (d_m, s_m) = increment_bound(errors, mode_k, axis), increment_bound(errors, mode, axis)
+    d = np.maximum(d_k, d_m) + np.maximum(r_k - r, 0.0)
+    return GeneratorSet((Generator(np.eye(2), d, np.maximum(s_k, s_m)),))
 
 
 def w_hat(config: MpcConfig, am: AxisModel, mode_k: Mode | None, mode: Mode | None,
@@ -102,6 +134,7 @@ def w_hat(config: MpcConfig, am: AxisModel, mode_k: Mode | None, mode: Mode | No
     if mode_k is None or mode is None:
         return w
     if config.errors.kind == "independent":
-        return w + error_set(mode_k, axis).mapped(am.a) + error_set(mode, axis).mapped(-np.eye(2))
-    return (w + error_set(mode_k, axis).mapped(am.a - np.eye(2))
+        return (w + error_set(config.errors, mode_k, axis).mapped(am.a)
+                + error_set(config.errors, mode, axis).mapped(-np.eye(2)))
+    return (w + error_set(config.errors, mode_k, axis).mapped(am.a - np.eye(2))
             + increment_set(config, mode_k, mode, axis).mapped(-np.eye(2)))

@@ -21,7 +21,9 @@ from services.profiler.trajectory import TrajectoryConfig
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="contractflight profile", description=__doc__,
                                 epilog="`contractflight profile import --help`: make a data set from a video + an "
-                                       "autopilot log, or a recording + motion capture (docs/VO.md walkthrough)")
+                                       "autopilot log, or a recording + motion capture (docs/VO.md walkthrough). "
+                                       "`contractflight profile fused --help`: measure the fused state's error "
+                                       "per mode (the contract the MPC's sets use, docs/mpc.md)")
     p.add_argument("datasets", nargs="*", help="data set files (.mcap recordings, e.g. from `contractflight record`)")
     p.add_argument("--synthetic", type=int, default=0, metavar="N",
                    help="generate N random synthetic sim flights (renderer + smooth trajectories) first")
@@ -88,6 +90,10 @@ def main(argv: list[str]) -> int:
         from services.profiler.import_cli import main as import_main
 
         return import_main(argv[1:])
+    if argv and argv[0] == "fused":
+        from services.profiler.fused_cli import main as fused_main
+
+        return fused_main(argv[1:])
     args = _parser().parse_args(argv)
     config = load_toml_struct(args.config, ProfilerConfig) if args.config else ProfilerConfig()
     if args.watts_per_core is not None:

@@ -9,7 +9,7 @@ import numpy as np
 from services.mpc.config import MpcConfig
 from services.mpc.controller import ContractController
 from services.mpc.fallback import input_bounds
-from services.mpc.sets import z_box
+from services.mpc.sets import error_box, increment_bound, z_box
 
 
 @dataclass
@@ -34,18 +34,24 @@ def in_u(config: MpcConfig, u: np.ndarray, tol: float = 1e-6) -> bool:
     return bool(np.all(u >= lo - tol) and np.all(u <= hi + tol))
 
 
+def _per_axis(fn, ctl: ContractController, mode_id: int) -> tuple[np.ndarray, np.ndarray]:
+    """(bound, std) over x = [p_ned, v_ned] from a sets.py function of (errors, mode, axis)."""
+    parts = [fn(ctl.config.errors, ctl.profile.mode(mode_id), axis) for axis in range(3)]
+    return (np.r_[[p[0][0] for p in parts], [p[0][1] for p in parts]],
+            np.r_[[p[1][0] for p in parts], [p[1][1] for p in parts]])
+
+
 def error_bound(ctl: ContractController, mode_id: int) -> np.ndarray:
-    m = ctl.profile.mode(mode_id)
-    return np.r_[[m.epsilon_m] * 3, [m.epsilon_vel_mps] * 3]
+    """E(eps) of the mode as the MPC's sets bound it (the config's errors.source)."""
+    return _per_axis(error_box, ctl, mode_id)[0]
 
 
 def simulate(ctl: ContractController, steps: int, rng: np.random.Generator, x0: np.ndarray,
              vertices: bool, refs=None, stochastic: bool = False) -> Run:
-    """Closed loop on the true model. Errors: |e_{k+1} - e_k| within the increment bound
-    (vertices or uniform), clipped to E(eps_{k+1}); stochastic: clipped normal with the
-    profile's sigma (independent per frame). w: vertices or uniform in W."""
+    """Closed loop on the true model. Errors (as the config's errors.source bounds them, sets.py):
+    |e_{k+1} - e_k| within the increment bound (vertices or uniform), clipped to E(eps_{k+1});
+    stochastic: clipped normal with the sets' sigma (independent per frame). w: vertices or uniform in W."""
     cfg = ctl.config
-    f = np.r_[[cfg.errors.pos_increment_fraction] * 3, [cfg.errors.vel_increment_fraction] * 3]
     a = cfg.errors.process_accel_mps2
     t = ctl.period_s
     w_r = np.r_[[a * t * t / 2] * 3, [a * t] * 3]
@@ -74,11 +80,10 @@ def simulate(ctl: ContractController, steps: int, rng: np.random.Generator, x0: 
         new_mode = out.contract.mode_id
         bound = error_bound(ctl, new_mode)
         if stochastic:
-            m = ctl.profile.mode(new_mode)
-            sig = np.r_[m.sigma_m, m.sigma_vel_mps]
+            sig = _per_axis(error_box, ctl, new_mode)[1]
             e = np.clip(rng.normal(0.0, sig), -bound, bound)
-        else:
-            step = f * np.maximum(error_bound(ctl, mode), bound)
+        else:   # |e_{k+1} - e_k| <= max(d_k, d) (sets.increment_set without the eps drop: clipped below)
+            step = np.maximum(_per_axis(increment_bound, ctl, mode)[0], _per_axis(increment_bound, ctl, new_mode)[0])
             r = (rng.choice([-1.0, 1.0], 6) if vertices else rng.uniform(-1, 1, 6)) * step
             e = np.clip(e + r, -bound, bound)
         u_prev, mode = u, new_mode

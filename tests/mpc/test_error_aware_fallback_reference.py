@@ -12,7 +12,9 @@ from services.mpc.reference import MinJerkTrajectory, hourglass, load_trajectory
 
 
 def zero_error_profile(profile):
-    modes = [msgspec.structs.replace(m, sigma_m=(0.0, 0.0, 0.0), sigma_vel_mps=(0.0, 0.0, 0.0))
+    """Every error std zero: the estimator's and (errors.source = "fused") the fused state's."""
+    zero = {"sigma_m": (0.0, 0.0, 0.0), "sigma_vel_mps": (0.0, 0.0, 0.0)}
+    modes = [msgspec.structs.replace(m, **zero, fused=m.fused and msgspec.structs.replace(m.fused, **zero))
              for m in profile.modes]
     return msgspec.structs.replace(profile, modes=modes)
 

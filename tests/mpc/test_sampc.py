@@ -34,9 +34,10 @@ def simulate(kind, config, am, k, mk, m, axis, period, horizon, rng):
     box = lambda g: (g.gens[0].r, g.gens[0].s)            # noqa: E731
     w = [uniform(rng, *box(process_noise(config, period)), SAMPLES) for _ in range(horizon)]
     if kind == "independent":
-        e = [uniform(rng, *box(error_set(mk if j == 0 else m, axis)), SAMPLES) for j in range(horizon + 1)]
+        e = [uniform(rng, *box(error_set(config.errors, mk if j == 0 else m, axis)), SAMPLES)
+             for j in range(horizon + 1)]
     else:
-        e = [uniform(rng, *box(error_set(mk, axis)), SAMPLES)]
+        e = [uniform(rng, *box(error_set(config.errors, mk, axis)), SAMPLES)]
         for j in range(horizon):
             d = increment_set(config, mk, m, axis) if j == 0 else increment_set(config, m, m, axis)
             e.append(e[-1] + uniform(rng, *box(d), SAMPLES))
@@ -80,7 +81,8 @@ def test_the_backoffs_variance_is_the_closed_loops_and_the_risk_holds(robust, pr
             old = [c @ powers[i] @ g.m for i in range(j)
                    for g in (w_hat(cfg, am, mk if i == j - 1 else m, m, axis, period)).gens]
             old_s = [g.s for i in range(j) for g in w_hat(cfg, am, mk if i == j - 1 else m, m, axis, period).gens]
+            e_m = error_set(cfg.errors, m, axis).gens[0]
             old_var = sum(float(((o * sd) ** 2).sum()) for o, sd in zip(old, old_s, strict=True)) \
-                + float((((c @ powers[0] @ error_set(m, axis).gens[0].m) * error_set(m, axis).gens[0].s) ** 2).sum())
+                + float((((c @ powers[0] @ e_m.m) * e_m.s) ** 2).sum())
             old_off += not np.isclose(old_var, lam.var(), rtol=0.2)
     assert old_off > 0      # the independence assumption of the old terms is visibly wrong

@@ -29,7 +29,17 @@ def design(config, period_s, deltas):
 
 
 def with_noise(config, accel):
-    return msgspec.structs.replace(config, errors=msgspec.structs.replace(config.errors, process_accel_mps2=accel))
+    """W at accel [m/s^2], and the rule pricing W's noise (no measured residual rms)."""
+    return msgspec.structs.replace(config, errors=msgspec.structs.replace(config.errors, process_accel_mps2=accel),
+                                   latency_noise_rms_mps2=(0.0, 0.0, 0.0))
+
+
+def test_a_measured_residual_rms_replaces_ws_noise_per_axis(config, profile):
+    period = profile.frame_period_s
+    cfg = msgspec.structs.replace(with_noise(config, 0.2), latency_noise_rms_mps2=(0.3, 0.0, 0.05))
+    assert np.allclose(noise_covariance(cfg, period, 0), np.diag([(0.3 * period**2 / 2) ** 2, (0.3 * period) ** 2]))
+    assert np.allclose(noise_covariance(cfg, period, 1), noise_covariance(with_noise(config, 0.2), period, 1))
+    assert np.allclose(noise_covariance(cfg, period, 2), np.diag([(0.05 * period**2 / 2) ** 2, (0.05 * period) ** 2]))
 
 
 def test_a_shorter_delay_costs_less_when_the_errors_are_equal(config, profile):
@@ -58,7 +68,7 @@ def test_the_noise_cost_is_the_lqr_loops_mean_stage_cost(config, profile):
     cfg = with_noise(config, 2.0)
     am = design(cfg, period, [0.03]).modes[0].axes[0]
     w = stage_weights((cfg.cost.q_pos[0], cfg.cost.q_vel[0]), cfg.cost.r_input[AXIS_INPUT[0]])
-    sigma_w = noise_covariance(cfg, period)
+    sigma_w = noise_covariance(cfg, period, 0)
     cost_w, cost_e = stage_noise_cost(am, w, sigma_w, np.zeros((2, 2)))
     assert cost_e == 0.0
     k, _ = lqr_gain(am, *w)

@@ -36,7 +36,7 @@ def test_tightening_matches_brute_force_sampled_disturbances(robust, profile, co
         for step in range(n):
             samples = w.sample(rng, 4000, vertices=True)
             total += samples @ (np.linalg.matrix_power(phi, step) @ am.f_hat).T
-        e = error_box(mode, axis)[0]
+        e = error_box(config.errors, mode, axis)[0]
         total[:, :2] += rng.choice([-1, 1], size=(4000, 2)) * e
         m_n = (robust.pairs[(j, j)].hi[0, axis] + np.r_[e, 0]) - robust.pairs[(j, j)].hi[n, axis]
         assert np.all(np.abs(total).max(axis=0) <= m_n + 1e-9)
@@ -89,3 +89,32 @@ def test_cli_sets_prints_volumes_and_refuses_empty_sets(capsys, config, tmp_path
     assert mpc_main(["sets", "--profile", "deploy/profiles/paper-odroid-svo.toml",
                      "--config", str(cfg_path), "--error-model", "independent"]) == 2
     assert "refused" in capsys.readouterr().err
+
+
+def test_the_fused_source_bounds_the_fused_error_and_its_measured_increments(profile, config):
+    """errors.source = "fused": E and D are the mode's FusedContract per axis (deploy/mpc.toml's
+    choice); "estimator": the mode's own eps and the configured fractions of it."""
+    from services.mpc.sets import increment_set
+
+    assert config.errors.source == "fused"
+    mk, m = profile.usable_modes()[0], profile.usable_modes()[3]
+    for axis in range(3):
+        r, s = error_box(config.errors, m, axis)
+        assert r == pytest.approx([m.fused.epsilon_m[axis], m.fused.epsilon_vel_mps[axis]])
+        assert s == pytest.approx([m.fused.sigma_m[axis], m.fused.sigma_vel_mps[axis]])
+        d = increment_set(config, mk, m, axis).gens[0].r
+        incs = [[x.fused.increment_m[axis], x.fused.increment_vel_mps[axis]] for x in (mk, m)]
+        drop = np.maximum(error_box(config.errors, mk, axis)[0] - r, 0.0)   # eps_k - eps, where positive
+        assert d == pytest.approx(np.max(incs, axis=0) + drop)
+    est = msgspec.structs.replace(config, errors=msgspec.structs.replace(config.errors, source="estimator"))
+    r, _ = error_box(est.errors, m, 0)
+    assert r == pytest.approx([m.epsilon_m, m.epsilon_vel_mps])
+    f = np.array([est.errors.pos_increment_fraction, est.errors.vel_increment_fraction])
+    assert increment_set(est, m, m, 0).gens[0].r == pytest.approx(f * r)
+
+
+def test_the_fused_source_refuses_a_profile_without_fused_contracts(profile, config, tmp_path):
+    bare = msgspec.structs.replace(profile, modes=[msgspec.structs.replace(x, fused=None) for x in profile.modes])
+    cfg = msgspec.structs.replace(config, cache_dir=str(tmp_path))
+    with pytest.raises(ValueError, match=r"mode 0 has no fused contract.*profile fused"):
+        build_design(bare, cfg, "robust")
