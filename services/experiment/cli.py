@@ -8,6 +8,9 @@ tracking, mode and cost over time).
 
 `contractflight experiment sensitivity`: the sensitivity study (sensitivity.py): the
 verdict over reference speed (--time-scales) x flight volume (--volume-scales).
+
+`contractflight experiment compare BASE OTHER`: two grids' scores setting by setting,
+paired by seed (compare.py).
 """
 from __future__ import annotations
 
@@ -141,6 +144,10 @@ def main(argv: list[str]) -> int:
     quiet_nodes()
     if argv[:1] == ["sensitivity"]:
         return sensitivity_main(argv[1:])
+    if argv[:1] == ["compare"]:
+        from services.experiment.compare import main as compare_main
+
+        return compare_main(argv[1:])
     p = argparse.ArgumentParser(prog="contractflight experiment", description=__doc__.splitlines()[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--trajectory", action="append", help="trajectory files (default: hourglass and spiral)")
