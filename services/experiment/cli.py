@@ -175,7 +175,7 @@ def main(argv: list[str]) -> int:
                    "only Z_N (no guarantee); docs/mpc.md")
     p.add_argument("--process-accel", type=float, default=0.0, metavar="MPS2",
                    help="the MPC's W: the bound on the model's acceleration residual [m/s^2]; 0 = the stack's "
-                   "MPC config's (deploy/mpc.toml: 0.2). Every flight reports how often the residual left it")
+                   "MPC config's (deploy/mpc.toml: 1.0). Every flight reports how often the residual left it")
     p.add_argument("--error-source", choices=ERROR_SOURCES, default="",
                    help="what the MPC's error sets bound (default: the stack's MPC config's): estimator = each "
                    "mode's own contract, fused = the fused state's profiled contract (docs/mpc.md)")
