@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Iterator
 from typing import Literal
 
 import msgspec
@@ -95,11 +96,19 @@ class FusionCore:
         return self._frames(self.filter.add_imu(int(msg.stamp_ns), rot @ np.array(a, dtype=float), rot))
 
     def on_vo(self, msg: VoEstimate) -> list[StateEstimate]:
+        return [est for frames in self.on_vo_steps(msg) for est in frames]
+
+    def on_vo_steps(self, msg: VoEstimate) -> Iterator[list[StateEstimate]]:
+        """on_vo in steps (DelayedFilter.add_measurement_steps): the frame estimate of this
+        estimate as soon as it is fused, the re-fusion of the later measurements when
+        resumed. Exhaust it before the next input."""
         m = vo_measurement(msg, self.profile, self.cfg, self.trust_vo_covariance,
                            self._gates[6 if msg.has_velocity and self.cfg.vo.fuse_velocity else 3])
         if isinstance(m, str):
-            return self._drop("vo_" + m if not m.startswith("vo_") else m)
-        return self._frames(self.filter.add_measurement(m))
+            self._drop("vo_" + m if not m.startswith("vo_") else m)
+            return
+        for fresh in self.filter.add_measurement_steps(m):
+            yield self._frames(fresh)
 
     def on_range(self, msg: RangeSample) -> list[StateEstimate]:
         if not self.cfg.range.enabled:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections import Counter
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -69,23 +70,31 @@ class DelayedFilter:
     def add_measurement(self, m: Measurement) -> list[Measurement]:
         """Insert a measurement at its stamp (rolling back when it is older than fused
         ones); returns the measurements fused for the first time ([] when it waits)."""
+        return [f for fresh in self.add_measurement_steps(m) for f in fresh]
+
+    def add_measurement_steps(self, m: Measurement) -> Iterator[list[Measurement]]:
+        """add_measurement in two steps: yields the first-time fusions as soon as they are
+        made, then re-fuses the later measurements of a roll-back when resumed (the same
+        arithmetic in the same order; a frame estimate can go out before the re-fusion).
+        Exhaust it before the next input (an input left half-done is finished by the next
+        one's fusion, not necessarily in the same order)."""
         horizon = self.imu.last_ns
         if (horizon is not None and m.t_ns < horizon - self._history_ns) or (
                 self.base is not None and m.t_ns <= self.base[0]):
             self.counts["too_old"] += 1
-            return []
+            return
         j = bisect.bisect_left(self.meas, m.key, key=_key)
         if j < len(self.meas) and self.meas[j].key == m.key:
             self.counts["duplicate"] += 1
-            return []
+            return
         if len(self.meas) - self.n_done >= MAX_PENDING and (horizon is None or m.t_ns > horizon):
             self.counts["pending_overflow"] += 1
-            return []
+            return
         self.meas.insert(j, m)
         if j < self.n_done:
             self.counts["rolled_back"] += 1
             self.n_done, self.n_held = j, min(self.n_held, j)
-        return self._advance()
+        yield from self._advance_steps()
 
     def reset(self, from_ns: int | None = None) -> None:
         """Forget the state: the next usable VO estimate at or after from_ns initialises
@@ -132,6 +141,11 @@ class DelayedFilter:
 
     def _advance(self) -> list[Measurement]:
         """Fuse meas[n_done:] (on the held last IMU sample beyond the IMU); first-time fusions returned."""
+        return [f for fresh in self._advance_steps() for f in fresh]
+
+    def _advance_steps(self) -> Iterator[list[Measurement]]:
+        """_advance, yielding the first-time fusions so far after each one whose posterior is
+        final (one that re-initialises the filter is yielded once re-fused as the initialiser)."""
         horizon = self.imu.last_ns
         fresh: list[Measurement] = []
         while self.n_done < len(self.meas) and horizon is not None:
@@ -151,8 +165,12 @@ class DelayedFilter:
             if first:
                 fresh.append(m)
                 if self._count_first(m):
-                    self.reset(from_ns=m.t_ns)
-        return fresh
+                    self.reset(from_ns=m.t_ns)  # m is fused again below, as the initialiser
+                else:
+                    yield fresh
+                    fresh = []
+        if fresh:
+            yield fresh
 
     def _count_first(self, m: Measurement) -> bool:
         """Count a first-time outcome; True when consecutive VO rejections call for re-init."""

@@ -53,7 +53,9 @@ class FusionNode(Node):
         self._publish(self.core.on_range(msg))
 
     def on_vo(self, msg: VoEstimate) -> None:
-        self._publish(self.core.on_vo(msg))
+        """The frame estimate goes out before the later measurements are re-fused."""
+        for frames in self.core.on_vo_steps(msg):
+            self._publish(frames)
 
     def _publish(self, frames: list[StateEstimate]) -> None:
         for est in frames:

@@ -94,3 +94,37 @@ def test_estimate_ahead_of_the_imu_is_published_at_once_then_fused_again_exactly
     np.testing.assert_allclose(a.covariance, b.covariance, atol=1e-12)
     # the held sample stands in for at most one IMU period: the published frame is within 1 mm
     np.testing.assert_allclose(frames[0].position_ned_m, exact[vo[9].frame_seq].position_ned_m, atol=1e-3)
+
+
+class _Stepwise:
+    """A FusionCore whose on_vo goes through on_vo_steps (as the node does), noting at each
+    frame estimate how many later measurements were still to be re-fused."""
+
+    def __init__(self, core: FusionCore) -> None:
+        self.core = core
+        self.unfused_at_frame: list[int] = []
+
+    def __getattr__(self, name):
+        return getattr(self.core, name)
+
+    def on_vo(self, msg):
+        out = []
+        for frames in self.core.on_vo_steps(msg):
+            self.unfused_at_frame += [len(self.core.filter.meas) - self.core.filter.n_done] * len(frames)
+            out += frames
+        return out
+
+
+def test_frame_estimate_comes_before_the_refusion_and_equals_on_vo(stream):
+    """on_vo_steps yields the frame estimate before the later measurements (range readings,
+    newer estimates) are re-fused, and does exactly on_vo's arithmetic: same frames, same state."""
+    imu, vo = stream
+    arrivals = delayed(vo, 40_000_000, jitter_ns=60_000_000, rng=np.random.default_rng(3))
+    ref = FusionCore(FusionConfig(), PROFILE)
+    steps = _Stepwise(FusionCore(FusionConfig(), PROFILE))
+    a, b = replay(ref, imu, arrivals), replay(steps, imu, arrivals)
+    assert [(f.frame_seq, f.position_ned_m, f.covariance) for f in a] == \
+        [(f.frame_seq, f.position_ned_m, f.covariance) for f in b]
+    assert any(n > 0 for n in steps.unfused_at_frame)
+    t_end = imu[-1][0]
+    assert ref.current(t_end) == steps.core.current(t_end)
