@@ -5,10 +5,19 @@ Inputs (subscriptions, ``input_queue`` pushes from other threads) go through the
 timers are checked between inputs and the worker sleeps until the next one is due, at
 most 0.1 s at a time, so a stop request is seen within that. Health is published from
 its own thread so that a stalled worker still shows (``worker_stalled``).
+
+The worker's timed waits are the stack's precise instants (a setpoint's apply_at in the
+bridge, an estimate's release in the estimator), so on Linux it runs with a timer slack of
+WORKER_TIMER_SLACK_NS instead of the default 50 us, by which the kernel may defer a timed
+wake-up to coalesce it with others (tests/bench/bench_timer_slack.py measures a timed wait's
+lateness with either; BENCHMARKS.md "End to end"). The cost is a timer interrupt of its own
+per wait, at the node's few hundred waits a second.
 """
 from __future__ import annotations
 
+import ctypes
 import functools
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -21,6 +30,19 @@ from services.runtime.inbox import Inbox
 
 #: the longest the worker waits for an input before looking at its timers and stop flag [s]
 MAX_WAIT_S = 0.1
+#: the worker thread's timer slack (Linux prctl PR_SET_TIMERSLACK; the default is 50 us) [ns]
+WORKER_TIMER_SLACK_NS = 1_000
+_PR_SET_TIMERSLACK = 29
+
+
+def set_timer_slack(slack_ns: int) -> bool:
+    """The calling thread's timer slack (Linux); False where it cannot be set."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        return ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_TIMERSLACK, slack_ns, 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
 
 
 class _Timer:
@@ -72,6 +94,8 @@ class ThreadDriver:
     def serve(self) -> None:
         """Serve inputs and timers until the stop event is set."""
         stepped = isinstance(self.clock, SteppedClock)
+        if not stepped:   # wall-clock instants: wake on time (module doc)
+            set_timer_slack(WORKER_TIMER_SLACK_NS)
         while not self.stop_event.is_set():
             next_due = self._run_due_timers(self.clock.now_ns())
             wait_s = MAX_WAIT_S if (stepped or next_due is None) else (next_due - self.clock.now_ns()) / 1e9

@@ -4,15 +4,20 @@ other threads are served in arrival order, every wait is bounded by MAX_WAIT_S (
 is seen within it), and a failing callback does not end the loop."""
 from __future__ import annotations
 
+import ctypes
 import queue
+import sys
 import threading
+
+import pytest
 
 from services.runtime.clock import SteppedClock, WallClock
 from services.runtime.health import HealthState
 from services.runtime.stats import Stats
-from services.runtime.thread_driver import MAX_WAIT_S, ThreadDriver
+from services.runtime.thread_driver import MAX_WAIT_S, WORKER_TIMER_SLACK_NS, ThreadDriver
 
 MS = 1_000_000
+PR_GET_TIMERSLACK = 30
 WAIT_S = 30.0   # how long the test waits for the worker at most (a bound, not a speed claim)
 
 
@@ -105,3 +110,20 @@ def test_drain_serves_what_was_queued_before_the_stop():
     assert got == []
     r.driver.drain(WAIT_S)
     assert got == [0, 1, 2]
+
+
+def test_the_worker_of_a_wall_clock_node_has_a_tight_timer_slack():
+    """A worker on the wall clock sets its own thread's timer slack (Linux), so its timed
+    waits (apply_at, a release instant) are not deferred by the kernel's default 50 us."""
+    if not sys.platform.startswith("linux"):
+        pytest.skip("timer slack is a Linux setting")
+    libc = ctypes.CDLL(None, use_errno=True)
+    seen: queue.Queue = queue.Queue()
+    run = Running(WallClock())
+    run.driver.every(MS, lambda now: seen.put(libc.prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0)))
+    run.start()
+    try:
+        assert seen.get(timeout=WAIT_S) == WORKER_TIMER_SLACK_NS
+    finally:
+        run.close()
+    assert libc.prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0) != WORKER_TIMER_SLACK_NS   # this thread's own is untouched
