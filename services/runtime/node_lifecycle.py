@@ -5,6 +5,7 @@ ticks in a process), call ``setup``, declare the liveliness token, publish Healt
 the end tear down and release everything in reverse."""
 from __future__ import annotations
 
+import gc
 import logging
 import weakref
 from typing import TYPE_CHECKING, Any
@@ -47,11 +48,23 @@ def run_process(node: Node) -> int:
                 node.log.error("%s cannot start: %s", node.service, describe_error(e),
                                exc_info=node.log.isEnabledFor(logging.DEBUG))
                 return BAD_INPUT if isinstance(e, ValueError) else SETUP_FAILED
+            settle_heap()
             driver.serve()
             driver.drain(DRAIN_ON_STOP_S)
         finally:
             finish(node)
     return 0
+
+
+def settle_heap() -> None:
+    """Before a process serves: collect once, then freeze what setup left (gc.freeze) so the
+    cyclic collector never scans it again. A full collection of a node's start-up heap
+    (numpy, zenoh, pymavlink, the cores' designs) holds the GIL for several ms (bench_chain's
+    tracer saw 12 ms of CPU in the bridge, 8-10 ms in other processes of the stack): one in
+    flight would stall the worker past a setpoint's budget L. Only for a process: a lockstep
+    stack's nodes share their process with other flights, whose heaps would never be freed."""
+    gc.collect()
+    gc.freeze()
 
 
 def describe_error(e: BaseException) -> str:

@@ -2,12 +2,15 @@
 bench puts this directory on PYTHONPATH for (Python imports ``sitecustomize`` at start-up).
 Inert unless CF_CHAIN_TRACE_DIR is set. It wraps, in the runtime of that process, the typed
 publisher's put and subscription's sample callback (on the chain's topics) and the worker's
-callback call, records monotonic ns before and after each, and writes them at exit to
-CF_CHAIN_TRACE_DIR/<command>-<pid>.tsv (a row: what, name, stamp_ns, t0_ns, t1_ns, extra_ns).
+callback call, and every garbage collection, records monotonic ns before and after each,
+and writes them at exit to
+CF_CHAIN_TRACE_DIR/<command>-<pid>.tsv (a row: what, name, stamp_ns, t0_ns, t1_ns, extra; for a collection: gc, its
+generation, its CPU ns, t0_ns, t1_ns, objects collected).
 A diagnostic for the bench only: nothing of it is part of the runtime."""
 from __future__ import annotations
 
 import atexit
+import gc
 import os
 import sys
 import time
@@ -47,6 +50,15 @@ def _install(rows: list[tuple]) -> None:
         call(self, fn, arg)
         rows.append(("call", getattr(fn, "__name__", "?"), getattr(arg, "stamp_ns", 0), t0, clock(), 0))
 
+    def on_gc(phase: str, info: dict) -> None:   # a collection: its generation and how long
+        if phase == "start":
+            gc_start[:] = [clock(), time.thread_time_ns()]
+        else:   # the stamp column holds the collection's CPU time
+            cpu = time.thread_time_ns() - gc_start[1]
+            rows.append(("gc", f"gen{info['generation']}", cpu, gc_start[0], clock(), info["collected"]))
+
+    gc_start = [0, 0]
+    gc.callbacks.append(on_gc)
     bus.Publisher.put = traced_put  # type: ignore[method-assign]
     bus.Subscription._on_sample = traced_sample  # type: ignore[method-assign]
     thread_driver.ThreadDriver._call = traced_call  # type: ignore[method-assign]
