@@ -60,7 +60,7 @@ def settle_heap() -> None:
     """Before a process serves: collect once, then freeze what setup left (gc.freeze) so the
     cyclic collector never scans it again. A full collection of a node's start-up heap
     (numpy, zenoh, pymavlink, the cores' designs) holds the GIL for several ms (bench_chain's
-    tracer saw 12 ms of CPU in the bridge, 8-10 ms in other processes of the stack): one in
+    tracer saw 12 ms of CPU in the bridge, 8-12 ms in other processes of the stack): one in
     flight would stall the worker past a setpoint's budget L. Only for a process: a lockstep
     stack's nodes share their process with other flights, whose heaps would never be freed."""
     gc.collect()

@@ -7,7 +7,7 @@ on_setpoint: each hop (put began -> the receiver's Zenoh callback began; the put
 is in it, and shown alone), each node's queue and wake-up (callback began -> the worker
 began serving it) and compute (served -> its own put began). Hops are split by whether the
 receiving worker was inside a callback in between (it then holds the GIL the Zenoh thread
-needs).
+needs). Then the garbage collections of the chain's processes in the flown window.
 
 Run: .venv/bin/python -m tests.bench.bench_chain
 """
@@ -138,6 +138,19 @@ def stages(tr: dict[str, list[list[str]]], window: tuple[float, float]) -> dict[
     return out
 
 
+def gc_rows(tr: dict[str, list[list[str]]], window: tuple[float, float]) -> list[str]:
+    """Per service of the chain: the collections in the window by generation (count, CPU max)."""
+    out = []
+    for service in ("vo", "fusion", "mpc", "bridge"):
+        cells = []
+        for gen in ("gen0", "gen1", "gen2"):
+            cpu = [int(r[2]) / 1e6 for r in tr.get(service, [])
+                   if r[0] == "gc" and r[1] == gen and window[0] <= int(r[3]) * 1e-9 <= window[1]]
+            cells.append(f"{len(cpu)} / {max(cpu):.2f}" if cpu else "0 /")
+        out.append(f"| {service} | " + " | ".join(cells) + " |")
+    return out
+
+
 def stage_order(name: str) -> tuple[int, int, str]:
     """The chain's order: the estimator, then each node (hop, wake-up, compute, put), totals last."""
     if name.startswith("release ->"):
@@ -155,7 +168,8 @@ def main() -> None:
     head = describe()
     with tempfile.TemporaryDirectory(prefix="cf-chain-trace-") as d:
         t_start, t_end, load = fly_traced(Path(d))
-        table = stages(read(Path(d)), (t_start, t_end))
+        traces = read(Path(d))
+        table, collections = stages(traces, (t_start, t_end)), gc_rows(traces, (t_start, t_end))
     lines = ["## End to end: where the time goes", "", f"Machine: {head}", "",
              f"One traced flight of the End to end stack ({FLY_S:.0f} s of the hourglass; load average "
              f"{'/'.join(f'{v:.2f}' for v in load)} at its start). Per frame, from the estimator's "
@@ -167,6 +181,8 @@ def main() -> None:
         v = table[name]
         p50, p90, p99 = np.percentile(v, [50, 90, 99])
         lines.append(f"| {name} | {len(v)} | {p50:.3f} | {p90:.3f} | {p99:.3f} | {max(v):.3f} |")
+    lines += ["", "Garbage collections of the chain's processes in the flown window (count / the longest's "
+              "CPU time, ms):", "", "| service | gen 0 | gen 1 | gen 2 |", "|---|---|---|---|", *collections]
     print("\n".join(lines))
 
 
