@@ -42,8 +42,7 @@ class BridgeNode(Node):
         kinds = (msgs.ImuSample, msgs.AttitudeSample, msgs.RangeSample, msgs.VehicleStatus)
         self.pubs: dict[type, Any] = {t: self.publisher(t) for t in kinds}
         self.subscribe(msgs.AttitudeSetpoint, self.on_setpoint, maxlen=cfg.queue_len)   # FIFO
-        self.subscribe(msgs.StateEstimate, self.brake.on_estimate)
-        self.subscribe(msgs.StateEstimate, self.learner.on_estimate)
+        self.subscribe(msgs.StateEstimate, self.on_estimate)
         self.link = MavLink(cfg.link, self.on_mavlink, self.clock, WANTED)
         self.fcu = AutopilotSession(cfg, self.link, self.reply)
         if cfg.fcu_estimate.enabled:                        # the autopilot's EKF as a position source
@@ -60,6 +59,12 @@ class BridgeNode(Node):
 
     def teardown(self) -> None:
         self.link.close()
+
+    def on_estimate(self, est: msgs.StateEstimate) -> None:
+        """One subscription for both readers (one decode and one callback per estimate: it
+        reaches the bridge just before the setpoint computed from it)."""
+        self.brake.on_estimate(est)
+        self.learner.on_estimate(est)
 
     def on_setpoint(self, sp: msgs.AttitudeSetpoint) -> None:
         now = self.clock.now_ns()
