@@ -125,7 +125,7 @@ class MpcConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     hover_thrust_frac: not used by the MPC; the bridge maps thrust_accel with it.
     error_aware_weight: scale of the expected error cost added per mode (error_aware).
     downstream_latency_s: the latency budget L [s] from the estimate's release (t_s + delta)
-    to the setpoint in force at the autopilot: fusion, MPC, two bus hops, the bridge's LET
+    to the setpoint in force at the autopilot: fusion, MPC, three bus hops, the bridge's LET
     scheduler (measured by tests/bench/bench_e2e.py). Every mode's plant delay is delta_i + L:
     apply_at = t_s + delta_i + L and the prediction model is discretised at delta_i + L
     (services/mpc/latency.py, DESIGN.md §1); delta_i + L must stay below the frame period.
