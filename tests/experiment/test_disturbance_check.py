@@ -58,12 +58,13 @@ def test_residuals_are_zero_on_the_model_and_find_an_added_disturbance(model):
     assert np.abs(residuals(x, u, modes, design)).max() < 1e-12
     f = fractions(x, x, u, modes, design, cfg, profile.usable_modes())
     assert (f.residual_outside, f.w_hat_outside) == (0.0, 0.0) and f.steps == k_steps - 1
-    x2 = simulate(design, modes, u, x0, kick=(19, 4, 0.05))   # 0.05 m/s on v_e > a T = 0.01 m/s
+    kick = 2.5 * cfg.errors.process_accel_mps2 * design.period_s   # on v_e: 2.5 x W's a T
+    x2 = simulate(design, modes, u, x0, kick=(19, 4, kick))
     r = residuals(x2, u, modes, design)
     assert np.argwhere(np.abs(r) > 1e-9).tolist() == [[19, 4]]
     f2 = fractions(x2, x, u, modes, design, cfg, profile.usable_modes())
     assert f2.residual_outside == pytest.approx(1 / (k_steps - 1)) and f2.w_hat_outside == 0.0
-    assert f2.residual_worst == pytest.approx(0.05 / (cfg.errors.process_accel_mps2 * design.period_s))
+    assert f2.residual_worst == pytest.approx(2.5)
 
 
 @pytest.mark.slow

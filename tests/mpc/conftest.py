@@ -52,3 +52,17 @@ def tracking_config(config):
 def invariant(profile, config):
     """The robust design with the report's Z_f around the hover point (eq. 16-17)."""
     return load_design(profile, _with_terminal(config, "invariant"), "robust")
+
+
+@pytest.fixture(scope="session")
+def estimator_config(config):
+    """deploy/mpc.toml on the estimator's own contracts (errors.source = "estimator") and the
+    old W of 0.2 m/s^2: the paper profile's modes then differ in accuracy (mode 3 the most
+    accurate, with the largest sets), which the mode-choice tests are about."""
+    return msgspec.structs.replace(config, errors=msgspec.structs.replace(
+        config.errors, source="estimator", process_accel_mps2=0.2))
+
+
+@pytest.fixture(scope="session")
+def estimator_robust(profile, estimator_config):
+    return load_design(profile, estimator_config, "robust")

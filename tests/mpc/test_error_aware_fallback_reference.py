@@ -39,8 +39,10 @@ def mode_choice(selector, x, ref, i=3):
 
 
 def test_error_aware_choice_moves_with_reference_aggressiveness_and_constraint_closeness(
-        robust, profile, config):
-    """What we found (docs/mpc.md): the error-aware extra cost is a per-mode constant that
+        estimator_robust, profile, estimator_config):
+    """On the estimator's own contracts (where mode 3 is the most accurate mode and has the
+    largest sets; with the fused ones the modes barely differ). What we found (docs/mpc.md):
+    the error-aware extra cost is a per-mode constant that
     favours the most accurate mode (3) by a margin; RAMPC's nominal cost differences
     come only from B1/B2 (delay) and the tightening. So
 
@@ -53,6 +55,7 @@ def test_error_aware_choice_moves_with_reference_aggressiveness_and_constraint_c
     The test asserts the direction observed: the error-aware variant never picks a
     faster (less accurate) mode more often than RAMPC, and near the constraint both
     pick the mode with the largest tightened tilt range (mode 3)."""
+    robust, config = estimator_robust, estimator_config
     ea = ModeSelector(robust, config, extra_cost=error_costs(robust, profile.usable_modes(), config))
     ra = ModeSelector(robust, config)
     n = robust.horizon
