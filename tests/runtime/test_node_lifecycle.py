@@ -14,12 +14,12 @@ class _Cycle:
 
 
 def test_settle_heap_collects_the_start_up_garbage_then_freezes_the_rest():
-    assert gc.get_freeze_count() == 0
+    before = gc.get_freeze_count()      # a node served in this test process may have frozen already
     kept = [_Cycle() for _ in range(100)]
     dropped = [weakref.ref(_Cycle()) for _ in range(100)]   # a setup's garbage: cycles nobody holds
     try:
         settle_heap()
         assert all(r() is None for r in dropped)
-        assert gc.get_freeze_count() >= len(kept)
+        assert gc.get_freeze_count() >= before + len(kept)
     finally:
         gc.unfreeze()
