@@ -70,18 +70,20 @@ def test_invariant_set_is_robustly_invariant_under_sampled_disturbances(invarian
 
 
 @pytest.mark.slow  # the robust sets of a second error model
-def test_report_error_model_with_paper_velocity_bounds_is_refused(profile, config):
-    cfg = msgspec.structs.replace(config, cache_dir="",
-                                  errors=msgspec.structs.replace(config.errors, kind="independent"))
+def test_report_error_model_with_paper_velocity_bounds_is_refused(profile, estimator_config):
+    """The report's independent model on the estimator's own contracts (velocity bound 8 eps)."""
+    cfg = msgspec.structs.replace(estimator_config, cache_dir="",
+                                  errors=msgspec.structs.replace(estimator_config.errors, kind="independent"))
     with pytest.raises(EmptySetError, match="mode 0 .*input range.*empty"):
         build_design(profile, cfg, "robust")
 
 
 @pytest.mark.slow  # `contractflight mpc sets` computes the sets in a fresh process
-def test_cli_sets_prints_volumes_and_refuses_empty_sets(capsys, config, tmp_path):
+def test_cli_sets_prints_volumes_and_refuses_empty_sets(capsys, estimator_config, tmp_path):
+    """On the estimator's own contracts, whose independent-model sets are empty."""
     import tomli_w
     cfg_path = tmp_path / "mpc.toml"
-    cfg_path.write_text(tomli_w.dumps(msgspec.to_builtins(config)))
+    cfg_path.write_text(tomli_w.dumps(msgspec.to_builtins(estimator_config)))
     assert mpc_main(["sets", "--profile", "deploy/profiles/paper-odroid-svo.toml",
                      "--config", str(cfg_path)]) == 0
     out = capsys.readouterr().out
