@@ -27,7 +27,8 @@ class FusedErrorFigures(msgspec.Struct, frozen=True, kw_only=True):
     vel_increment_max_mps: Vec3
 
 
-def _vec(a: np.ndarray) -> Vec3:
+def vec3(a: np.ndarray) -> Vec3:
+    """The first three entries of an array as a tuple of floats."""
     return (float(a[0]), float(a[1]), float(a[2]))
 
 
@@ -41,6 +42,6 @@ def fused_error_figures(x_true: np.ndarray, x_hat: np.ndarray) -> FusedErrorFigu
     inc_peak = inc.max(axis=0) if len(inc) else np.zeros(6)
     sq = (good ** 2).sum(axis=0)
     return FusedErrorFigures(
-        steps=int(ok.sum()), pos_max_m=_vec(peak[:3]), vel_max_mps=_vec(peak[3:]),
-        pos_sq_sum_m2=_vec(sq[:3]), vel_sq_sum_m2ps2=_vec(sq[3:]),
-        pos_increment_max_m=_vec(inc_peak[:3]), vel_increment_max_mps=_vec(inc_peak[3:]))
+        steps=int(ok.sum()), pos_max_m=vec3(peak[:3]), vel_max_mps=vec3(peak[3:]),
+        pos_sq_sum_m2=vec3(sq[:3]), vel_sq_sum_m2ps2=vec3(sq[3:]),
+        pos_increment_max_m=vec3(inc_peak[:3]), vel_increment_max_mps=vec3(inc_peak[3:]))

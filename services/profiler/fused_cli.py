@@ -11,16 +11,13 @@ import datetime
 import sys
 from pathlib import Path
 
-import numpy as np
-import tomli_w
-
 from schemas.profile import ContractProfile, FusedContract, save_profile
 from services.experiment.config import STACK_FOR_ESTIMATOR, FlightConfig, Setting
 from services.experiment.fused_error import FusedErrorFigures
 from services.experiment.metrics import FlightScore
 from services.experiment.parallel import Job, fly_job, run_jobs
 from services.profiler.fused_profile import DEFAULT_MARGIN, fused_contract, with_fused
-from services.profiler.sitl_flight import SitlFlightConfig, random_reference
+from services.profiler.sitl_flight import SitlFlightConfig, write_reference
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -52,8 +49,7 @@ def profiling_jobs(profile: ContractProfile, args: argparse.Namespace) -> list[J
     jobs = []
     for k in range(args.flights):
         seed = args.seed + k
-        ref = work / f"fused-{seed}.toml"
-        ref.write_text(tomli_w.dumps(random_reference(ref_cfg, np.random.default_rng(seed), ref.stem)))
+        ref = write_reference(work / f"fused-{seed}.toml", ref_cfg, seed)
         cfg = FlightConfig(stack=args.stack, trajectory=str(ref), seed=seed, mpc_error_source="estimator")
         jobs += [Job(Setting(controller="fixed_rmpc", fixed_mode=m.id), cfg) for m in profile.usable_modes()]
     return jobs

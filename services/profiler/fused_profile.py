@@ -10,14 +10,10 @@ import msgspec
 import numpy as np
 
 from schemas.profile import ContractProfile, FusedContract
-from services.experiment.fused_error import FusedErrorFigures
+from services.experiment.fused_error import FusedErrorFigures, vec3
 
 #: default factor on the largest observed error and increment [1]
 DEFAULT_MARGIN = 1.2
-
-
-def _vec(a: np.ndarray) -> tuple[float, float, float]:
-    return (float(a[0]), float(a[1]), float(a[2]))
 
 
 def fused_contract(figures: Sequence[FusedErrorFigures], margin: float = DEFAULT_MARGIN) -> FusedContract:
@@ -28,9 +24,9 @@ def fused_contract(figures: Sequence[FusedErrorFigures], margin: float = DEFAULT
     peak = lambda name: margin * np.max([getattr(f, name) for f in figures], axis=0)  # noqa: E731
     rms = lambda name: np.sqrt(np.sum([getattr(f, name) for f in figures], axis=0) / steps)  # noqa: E731
     return FusedContract(
-        epsilon_m=_vec(peak("pos_max_m")), epsilon_vel_mps=_vec(peak("vel_max_mps")),
-        sigma_m=_vec(rms("pos_sq_sum_m2")), sigma_vel_mps=_vec(rms("vel_sq_sum_m2ps2")),
-        increment_m=_vec(peak("pos_increment_max_m")), increment_vel_mps=_vec(peak("vel_increment_max_mps")),
+        epsilon_m=vec3(peak("pos_max_m")), epsilon_vel_mps=vec3(peak("vel_max_mps")),
+        sigma_m=vec3(rms("pos_sq_sum_m2")), sigma_vel_mps=vec3(rms("vel_sq_sum_m2ps2")),
+        increment_m=vec3(peak("pos_increment_max_m")), increment_vel_mps=vec3(peak("vel_increment_max_mps")),
         steps=steps)
 
 

@@ -119,12 +119,17 @@ class DatasetRecorder:
             self.writer.write("fcu/imu", imu)
 
 
+def write_reference(path: Path, config: SitlFlightConfig, seed: int) -> Path:
+    """random_reference of ``seed`` written as a trajectory file at ``path`` (named by its stem)."""
+    path.write_text(tomli_w.dumps(random_reference(config, np.random.default_rng(seed), path.stem)))
+    return path
+
+
 def record_sitl_flight(path: str | Path, config: SitlFlightConfig, seed: int) -> int:
     """Fly one closed-loop flight along a random reference (seeded) and write it to
     ``path`` (the reference beside it, ``<stem>-reference.toml``); returns the frames."""
     path = Path(path)
-    ref_path = path.with_name(f"{path.stem}-reference.toml")
-    ref_path.write_text(tomli_w.dumps(random_reference(config, np.random.default_rng(seed), path.stem)))
+    ref_path = write_reference(path.with_name(f"{path.stem}-reference.toml"), config, seed)
     cfg = FlightConfig(stack=config.stack, trajectory=str(ref_path), seed=seed)
     with DatasetWriter(path) as writer:
         recorder = DatasetRecorder(writer, config.min_altitude_m)
