@@ -48,7 +48,7 @@ from schemas.frames import quat_to_matrix, vec3
 from schemas.messages import QUALITY_DEGRADED, QUALITY_LOST, QUALITY_OK, CameraInfo, VoEstimate
 from services.vo.contract_switch import ContractSwitch
 from services.vo.corner_detect import detect_corners
-from services.vo.deadline import ComputeClock, CostModel, FrameBudget, StageCost, WallComputeClock
+from services.vo.deadline import ComputeClock, FrameBudget, OverrunMargin, StageCost, WallComputeClock
 from services.vo.frame_quality import FrameCheck, FrameVerdict, check_frame
 from services.vo.ground_geometry import GroundCameraModel
 from services.vo.pose_solve import PosePrior, linear_position, refine_pose
@@ -101,13 +101,17 @@ class _Track:
 
 
 class _ModeCosts:
-    """The learnt stage costs of one mode (its knobs set the per-point KLT cost)."""
+    """The learnt stage costs of one mode (its knobs set the per-point KLT cost) and the
+    margin it keeps before its deadline."""
 
-    def __init__(self, prior: CostModel) -> None:
+    def __init__(self, config: VoConfig, deadline_s: float) -> None:
+        prior = config.cost_model
         self.klt = StageCost.from_model(prior.klt)
         self.detect = StageCost.from_model(prior.detect)
         self.ransac = StageCost.from_model(prior.ransac)
         self.refine = StageCost.from_model(prior.refine)
+        self.margin = OverrunMargin(config.deadline_margin_s, config.max_margin_fraction * deadline_s,
+                                    config.margin_step_fraction * deadline_s, config.late_share)
 
 
 class ContractVo:
@@ -144,7 +148,7 @@ class ContractVo:
         """The current mode's learnt stage costs."""
         mode_id = self.mode.mode_id
         if mode_id not in self._mode_costs:
-            self._mode_costs[mode_id] = _ModeCosts(self.config.cost_model)
+            self._mode_costs[mode_id] = _ModeCosts(self.config, self.mode.deadline_s)
         return self._mode_costs[mode_id]
 
     # -- contract -----------------------------------------------------------------------
@@ -160,7 +164,7 @@ class ContractVo:
     def process(self, frame: VoFrame) -> VoEstimate:
         """Estimate position/velocity at frame.stamp_ns within the mode's deadline."""
         self._apply_pending(frame.frame_seq)
-        budget = FrameBudget(self.mode.deadline_s, frame.arrival_s, self.config.deadline_margin_s, self.clock)
+        budget = FrameBudget(self.mode.deadline_s, frame.arrival_s, self.costs.margin.margin_s, self.clock)
         self.clock.charge("frame", 1)
         self.stats.frames += 1
         self._check = check_frame(frame.image, self._prev_image, self.config.frame_check)
@@ -173,7 +177,8 @@ class ContractVo:
         R_wb = quat_to_matrix(frame.q_wxyz)
         altitude_m, range_ok = self._altitude(frame.range_m, R_wb)
         levels, win_px = self.mode.knobs.pyramid_levels, self.mode.knobs.klt_window_px
-        if self._acquiring:
+        tracking = not self._acquiring  # a frame of the mode's own schedule (not a new map's)
+        if not tracking:
             levels, win_px = max(levels, self.config.acquire_pyramid_levels), max(win_px, self.config.acquire_window_px)
         win = (win_px, win_px)
         pyramid = frame.image  # OpenCV 5's Python binding takes images, not built pyramids
@@ -193,8 +198,11 @@ class ContractVo:
         degraded = (truncated or not range_ok or verdict is FrameVerdict.LOW_TEXTURE
                     or n_inliers < self.config.good_inlier_fraction * self.mode.knobs.n_corners
                     or (iterations == 0 and self.mode.knobs.refine_iterations > 0))
-        return self._estimate_msg(frame, budget, QUALITY_DEGRADED if degraded else QUALITY_OK,
-                                  n_inliers, rms, altitude_m)
+        est = self._estimate_msg(frame, budget, QUALITY_DEGRADED if degraded else QUALITY_OK,
+                                 n_inliers, rms, altitude_m)
+        if tracking:  # a new map's detection overruns by design: the margin cannot help it
+            self.costs.margin.update(late=not est.deadline_met)
+        return est
 
     def _altitude(self, range_m: float, R_wb: np.ndarray) -> tuple[float, bool]:
         """Height above the flat ground [m] from the range along body z; last one if invalid."""

@@ -140,6 +140,26 @@ class FrameBudget:
         return cost_s <= self.remaining_s()
 
 
+class OverrunMargin:
+    """The margin a mode keeps before its deadline, learnt online so that a share
+    ``late_share`` of its frames finish after the deadline (the work after the last budget
+    check, and the clock's own jitter, are not in any stage's cost). Robbins-Monro quantile
+    tracking: m <- m + step_s (1[late] - late_share), kept in [floor_s, ceiling_s]; at the
+    fixed point P(late) = late_share."""
+
+    __slots__ = ("margin_s", "floor_s", "ceiling_s", "step_s", "late_share")
+
+    def __init__(self, floor_s: float, ceiling_s: float, step_s: float, late_share: float) -> None:
+        self.margin_s = floor_s
+        self.floor_s, self.ceiling_s = floor_s, max(ceiling_s, floor_s)
+        self.step_s, self.late_share = step_s, late_share
+
+    def update(self, late: bool) -> None:
+        """One frame's outcome: did it finish after its deadline?"""
+        m = self.margin_s + self.step_s * ((1.0 if late else 0.0) - self.late_share)
+        self.margin_s = min(max(m, self.floor_s), self.ceiling_s)
+
+
 class StageCost:
     """Online fit of a stage's cost y = fixed_s + per_unit_s * units [s] (exponentially
     weighted least squares, forgetting factor 1 - alpha): both parts are re-fitted, so a

@@ -37,7 +37,10 @@ class VoConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     max_jump_m: a position change beyond this from the prediction is rejected [m].
     min_range_m/max_range_m: valid range finder readings [m].
     velocity_window: positions in the velocity line fit.
-    deadline_margin_s: safety margin kept before the deadline [s].
+    deadline_margin_s: least safety margin kept before the deadline [s]; above it the
+    margin is learnt per mode (deadline.OverrunMargin) so that a share late_share [0..1]
+    of the frames finish late, in steps of margin_step_fraction of the deadline, and at
+    most max_margin_fraction of it [1].
     sigma_floor_m / sigma_vel_floor_mps: lower bounds of the reported std [m], [m/s].
     lost_sigma_m: std reported with a LOST estimate [m].
     cost_model: stage costs [s] (services/vo/deadline.py): the prior of the learnt stage
@@ -70,6 +73,9 @@ class VoConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     max_range_m: float = 20.0
     velocity_window: int = 7
     deadline_margin_s: float = 0.0003
+    late_share: float = 0.01
+    margin_step_fraction: float = 0.05
+    max_margin_fraction: float = 0.3
     sigma_floor_m: float = 0.003
     sigma_vel_floor_mps: float = 0.02
     lost_sigma_m: float = 10.0

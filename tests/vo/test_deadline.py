@@ -1,6 +1,7 @@
 """The anytime contract's clock (services/vo/deadline.py) with a cost model: exact figures."""
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from services.vo.deadline import (
@@ -8,6 +9,7 @@ from services.vo.deadline import (
     CostModel,
     FrameBudget,
     ModelComputeClock,
+    OverrunMargin,
     StageCost,
     StageCostModel,
     WallComputeClock,
@@ -66,3 +68,26 @@ def test_the_wall_clock_ignores_charges_and_moves_by_itself():
     t0 = clock.now_s()
     clock.charge("detect", 1e9)  # a charge is not time: the work itself is
     assert clock.now_s() >= t0 and not vars(clock)
+
+
+def test_the_overrun_margin_settles_where_the_share_of_late_frames_is_its_target():
+    """Work past the last budget check (exponential, mean 0.2 ms): the learnt margin ends
+    near that tail's 99th percentile (0.2 ms x ln 100 = 0.92 ms), and 1 % of frames are late."""
+    margin = OverrunMargin(floor_s=1e-4, ceiling_s=3e-3, step_s=5e-5, late_share=0.01)
+    overrun = np.random.default_rng(0).exponential(2e-4, 40000)
+    late = []
+    for o in overrun:
+        late.append(bool(o > margin.margin_s))
+        margin.update(late[-1])
+    assert np.mean(late[10000:]) == pytest.approx(0.01, abs=0.003)
+    assert margin.margin_s == pytest.approx(2e-4 * np.log(100), rel=0.35)
+
+
+def test_the_overrun_margin_stays_between_its_floor_and_its_ceiling():
+    margin = OverrunMargin(floor_s=3e-4, ceiling_s=1e-3, step_s=2e-4, late_share=0.01)
+    for _ in range(20):
+        margin.update(True)
+    assert margin.margin_s == 1e-3
+    for _ in range(20000):
+        margin.update(False)
+    assert margin.margin_s == 3e-4
