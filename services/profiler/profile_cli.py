@@ -4,6 +4,7 @@ profile + the two PNG figures."""
 from __future__ import annotations
 
 import argparse
+import datetime
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -41,7 +42,8 @@ def _parser() -> argparse.ArgumentParser:
                         "(overrides config)")
     p.add_argument("--sitl-duration", type=float, default=16.0, help="SITL reference length [s]")
     p.add_argument("--seed", type=int, default=100, help="first seed of the synthetic and SITL flights")
-    p.add_argument("--workdir", default="build/vo-datasets", help="where generated flights are written")
+    p.add_argument("--workdir", default="build/vo-datasets",
+                   help="generated flights go to <workdir>/<name>-<UTC time>/, one directory per run")
     p.add_argument("--config", help="ProfilerConfig TOML (knob grid, watts per core)")
     p.add_argument("--watts-per-core", type=float, help="CPU power while computing [W] (overrides config)")
     p.add_argument("--name", default="sim-vo", help="profile name")
@@ -73,8 +75,10 @@ def _synth(args: argparse.Namespace, seed: int) -> SynthFlightConfig:
 
 
 def _record(args: argparse.Namespace, n: int, kind: str, record: Callable[[Path, int], int]) -> list[Path]:
-    """Generate n flights ``<kind>-<seed>.mcap`` in the workdir with record(path, seed)."""
-    work = Path(args.workdir)
+    """Generate n flights ``<kind>-<seed>.mcap`` with record(path, seed), in this run's own
+    directory under the workdir (args.run_dir: a recording never overwrites a file, and a
+    rerun of the same command must not fail on the last run's flights)."""
+    work = Path(args.run_dir)
     work.mkdir(parents=True, exist_ok=True)
     paths = []
     for k in range(n):
@@ -95,6 +99,7 @@ def main(argv: list[str]) -> int:
 
         return fused_main(argv[1:])
     args = _parser().parse_args(argv)
+    args.run_dir = str(Path(args.workdir) / f"{args.name}-{datetime.datetime.now(datetime.UTC):%Y%m%dT%H%M%S}")
     config = load_toml_struct(args.config, ProfilerConfig) if args.config else ProfilerConfig()
     if args.watts_per_core is not None:
         config.watts_per_core_w = args.watts_per_core

@@ -6,8 +6,11 @@ used: each mode running at its own deadline.
    delta = the delta_quantile (p90) of its per-frame compute time.
 2. At delta: every setting again, its deadline delta (the VO schedules its work within
    it, services/vo/contract_vo.py). From these frames:
-   - epsilon = the epsilon_quantile (p95) of the per-frame |error|_inf (the quantity the
-     MPC bounds: a quantile, stated in the profile's assumptions), Fig. 9;
+   - epsilon = the largest per-flight epsilon_quantile (p95) of the per-frame |error|_inf
+     (epsilon_over "flights": in every profiled flight at least 95 % of the frames are
+     within epsilon; the error of odometry is per flight, an offset after a loss or the
+     drift of the flight's length, so a quantile pooled over all frames, epsilon_over
+     "frames", is not a 95 % bound on another flight), Fig. 9;
    - sigma = per-axis error std; the same for the velocity error (its quantile per axis);
    - breach_fraction = share of frames with compute > delta, |error|_inf > epsilon or
      LOST, counted on held-out flights (2-fold: epsilon from the even flights judged on
@@ -52,7 +55,9 @@ class ProfilerConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     profile on an idle machine); "cpu" the thread's CPU time (a shared machine: what an
     idle core would take); "model" takes it from vo.cost_model (deterministic: tests).
     method: "at_delta" (module doc) or "free" (the old one). delta_quantile,
-    epsilon_quantile: the quantiles that make delta and epsilon [0..1]."""
+    epsilon_quantile: the quantiles that make delta and epsilon [0..1]. epsilon_over:
+    "flights" (the largest per-flight quantile) or "frames" (the quantile of all frames
+    pooled, the method before)."""
 
     knobs: list[Knobs] = msgspec.field(default_factory=default_knob_grid)
     watts_per_core_w: float = 2.5
@@ -62,6 +67,7 @@ class ProfilerConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     method: Literal["at_delta", "free"] = "at_delta"
     delta_quantile: float = 0.9
     epsilon_quantile: float = 0.95
+    epsilon_over: Literal["flights", "frames"] = "flights"
     vo: VoConfig = msgspec.field(default_factory=VoConfig)
 
 
@@ -101,33 +107,44 @@ def summarise(run: ModeRun, mode_id: int, watts_per_core_w: float) -> Mode:
         power_w=energy / delta, energy_per_frame_j=energy)
 
 
-def breach_fraction(run: ModeRun, delta_s: float, quantile: float) -> float:
+EpsilonOver = Literal["flights", "frames"]
+
+
+def error_quantile(err: np.ndarray, flight: np.ndarray, quantile: float, over: EpsilonOver) -> np.ndarray:
+    """The quantile of err along axis 0: of all frames pooled ("frames"), or the largest
+    of each flight's own ("flights"); NaN frames (no estimate) left out."""
+    if over == "frames":
+        return np.asarray(np.nanquantile(err, quantile, axis=0))
+    return np.max([np.nanquantile(err[flight == f], quantile, axis=0) for f in np.unique(flight)], axis=0)
+
+
+def breach_fraction(run: ModeRun, delta_s: float, quantile: float, over: EpsilonOver = "flights") -> float:
     """Share of held-out frames breaking (delta_s, epsilon) (module doc, 2-fold)."""
     err = np.abs(run.pos_err).max(axis=1)
     broken_other = (run.compute_s > delta_s) | run.lost
     folds = [run.flight % 2 == 0, run.flight % 2 == 1]
     if not folds[1].any():
-        eps = float(np.quantile(err, quantile))
+        eps = float(error_quantile(err, run.flight, quantile, over))
         return float(np.mean(broken_other | (err > eps)))
     broken = 0
     for fit, check in (folds, folds[::-1]):
-        eps = float(np.quantile(err[fit], quantile))
+        eps = float(error_quantile(err[fit], run.flight[fit], quantile, over))
         broken += int(np.count_nonzero(broken_other[check] | (err[check] > eps)))
     return broken / len(err)
 
 
 def summarise_at_delta(run: ModeRun, mode_id: int, delta_s: float, config: ProfilerConfig) -> Mode:
     """One Mode from a knob setting's frames run at its own delta_s (module doc)."""
-    q = config.epsilon_quantile
+    q, over = config.epsilon_quantile, config.epsilon_over
     energy = float(np.mean(run.cpu_s)) * config.watts_per_core_w
     return Mode(
         id=mode_id, knobs=run.knobs, delta_s=delta_s,
-        epsilon_m=float(np.quantile(np.abs(run.pos_err).max(axis=1), q)),
+        epsilon_m=float(error_quantile(np.abs(run.pos_err).max(axis=1), run.flight, q, over)),
         sigma_m=vec3(np.nanstd(run.pos_err, axis=0)),
-        epsilon_vel_mps=float(np.max(np.nanquantile(np.abs(run.vel_err), q, axis=0))),
+        epsilon_vel_mps=float(np.max(error_quantile(np.abs(run.vel_err), run.flight, q, over))),
         sigma_vel_mps=vec3(np.nanstd(run.vel_err, axis=0)),
         power_w=energy / delta_s, energy_per_frame_j=energy,
-        breach_fraction=breach_fraction(run, delta_s, q))
+        breach_fraction=breach_fraction(run, delta_s, q, over))
 
 
 def mark_dominated(modes: list[Mode]) -> list[Mode]:
@@ -143,16 +160,25 @@ _CLOCK_NOTE = {
 }
 
 
+_EPS_NOTE = {
+    "flights": "the largest per-flight p{q:g} of |error|_inf (in every profiled flight >= {q:g} % of "
+               "the frames within it: a per-flight quantile, not a hard bound)",
+    "frames": "the p{q:g} of |error|_inf over all frames pooled (a quantile, not a bound)",
+}
+
+
 def _assumptions(config: ProfilerConfig) -> str:
     if config.method == "free":
         return (_CLOCK_NOTE[config.compute_clock] + "; delta = its p90 at a deadline that never binds; "
                 "epsilon = max over x,y,z of the p90 |error| there; velocity error from the VO's "
                 "quadratic fit over its last positions; energy = thread CPU time x watts_per_core_w.")
+    late = config.vo.late_share * 100
     return (_CLOCK_NOTE[config.compute_clock] + f"; delta = its p{config.delta_quantile * 100:g} at a deadline "
-            f"that never binds; then each mode runs at its own delta: epsilon = the "
-            f"p{config.epsilon_quantile * 100:g} of |error|_inf (a quantile, not a bound), velocity the same per "
-            "axis; breach_fraction = held-out frames (2-fold over the flights) with compute > delta, "
-            "|error|_inf > epsilon or LOST; energy = CPU time at delta x watts_per_core_w.")
+            f"that never binds; then each mode runs at its own delta (the VO ends its work a margin before "
+            f"it, learnt online so that {late:g} % of the frames end late): epsilon = "
+            + _EPS_NOTE[config.epsilon_over].format(q=config.epsilon_quantile * 100)
+            + ", velocity the same per axis; breach_fraction = held-out frames (2-fold over the flights) "
+            "with compute > delta, |error|_inf > epsilon or LOST; energy = CPU time at delta x watts_per_core_w.")
 
 
 def _run_all(flights: list[Flight], config: ProfilerConfig, deadlines: list[float],

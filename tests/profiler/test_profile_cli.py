@@ -39,8 +39,10 @@ def test_profile_cli_on_a_sim_data_set_writes_a_loadable_profile_and_plots(tmp_p
     assert "cost model" in profile.assumptions
     assert "each mode runs at its own delta" in profile.assumptions
     # delta = p90 of the modelled compute times of the recorded flights at a free deadline
-    # (first frames skipped); epsilon = p95 of |error|_inf with each mode at its own delta
-    flights = [load_flight(tmp_path / "ds" / name) for name in ("synth-100.mcap", "sitl-100.mcap")]
+    # (first frames skipped); epsilon = the largest per-flight p95 of |error|_inf with each
+    # mode at its own delta. The flights are in this run's own directory under --workdir.
+    (run_dir,) = (tmp_path / "ds").glob("test-*")
+    flights = [load_flight(run_dir / name) for name in ("synth-100.mcap", "sitl-100.mcap")]
     cat = lambda rs, i, name: np.concatenate([getattr(r[i], name)[cfg.skip_frames:] for r in rs])  # noqa: E731
     free = [VoMode(mode_id=i, knobs=k, deadline_s=cfg.run_deadline_s) for i, k in enumerate(cfg.knobs)]
     runs = [run_modes_interleaved(f, free, cfg.vo, cfg.vo.cost_model) for f in flights]
@@ -50,7 +52,8 @@ def test_profile_cli_on_a_sim_data_set_writes_a_loadable_profile_and_plots(tmp_p
     for i, knobs in enumerate(cfg.knobs):
         mode = next(m for m in profile.modes if m.knobs == knobs)
         assert mode.delta_s == deltas[i]
-        assert mode.epsilon_m == float(np.quantile(np.abs(cat(runs_at, i, "pos_err")).max(axis=1), 0.95))
+        per_flight = [np.quantile(np.abs(r[i].pos_err[cfg.skip_frames:]).max(axis=1), 0.95) for r in runs_at]
+        assert mode.epsilon_m == float(max(per_flight))
         assert mode.energy_per_frame_j == float(np.mean(cat(runs_at, i, "compute_s"))) * cfg.watts_per_core_w
         assert np.all(cat(runs_at, i, "compute_s") <= mode.delta_s)  # the schedule holds delta by design
         assert 0.0 < mode.breach_fraction <= 1.0
@@ -62,8 +65,10 @@ def test_committed_sim_profile_is_measured_at_delta_with_its_breach_fractions():
     """The shipped profile is of the at-delta method (docs/VO.md: its curve is nearly flat,
     so most modes are dominated: a finding, not asserted away)."""
     profile = load_profile("deploy/profiles/sim-vo.toml")
-    assert "each mode runs at its own delta" in profile.assumptions and "CPU time" in profile.assumptions
+    assert "each mode runs at its own delta" in profile.assumptions and "compute time = wall" in profile.assumptions
+    assert "margin before it" in profile.assumptions and "largest per-flight p95" in profile.assumptions
     assert profile.usable_modes()
+    assert all(m.fused is not None for m in profile.usable_modes())  # the MPC's errors.source = "fused"
     for m in profile.modes:
         assert 0 < m.delta_s < profile.frame_period_s and 0 < m.breach_fraction < 1
         assert m.dominated == any(o.delta_s < m.delta_s and o.epsilon_m < m.epsilon_m for o in profile.modes)
@@ -82,3 +87,12 @@ def test_breach_fraction_counts_held_out_frames_over_delta_over_epsilon_or_lost(
                   vel_err=np.zeros((20, 3)), lost=lost, flight=np.r_[np.zeros(10), np.ones(10)].astype(int))
     # flight 0 judged by flight 1's 11 mm: only the deadline miss; flight 1 by 5.5 mm: 6..20 mm = 8 frames
     assert breach_fraction(run, 1.5e-3, 0.5) == (1 + 8) / 20
+
+
+def test_epsilon_over_flights_is_the_largest_per_flight_quantile_and_over_frames_the_pooled_one():
+    from services.profiler.profiler import error_quantile
+
+    err = np.r_[np.arange(1, 11), np.arange(2, 21, 2)] * 1e-3   # flight 0: 1..10 mm, flight 1: 2..20 mm
+    flight = np.r_[np.zeros(10), np.ones(10)].astype(int)
+    assert float(error_quantile(err, flight, 0.5, "flights")) == pytest.approx(11e-3)   # flight 1's median
+    assert float(error_quantile(err, flight, 0.5, "frames")) == pytest.approx(np.median(err))
