@@ -43,14 +43,18 @@ def closed_loop(am: AxisModel, k: np.ndarray) -> np.ndarray:
 
 def response_margins(phi: np.ndarray, f_hat: np.ndarray, w: GeneratorSet,
                      steps: int) -> np.ndarray:
-    """(steps, 3): h_{L_l F W_hat}(e_i) for l = 0..steps-1, with L_l = Phi^l."""
-    out = np.zeros((steps, phi.shape[0]))
-    l_mat = np.eye(phi.shape[0])
-    eye = np.eye(phi.shape[0])
-    for step in range(steps):
-        out[step] = w.mapped(l_mat @ f_hat).support(eye)
-        l_mat = phi @ l_mat
-    return out
+    """(steps, 3): h_{L_l F W_hat}(e_i) for l = 0..steps-1, with L_l = Phi^l: the support
+    of a generator set along e_i, sum_g |e_i' L_l F M_g| r_g, for all l and i at once."""
+    n = phi.shape[0]
+    if not w.gens:
+        return np.zeros((steps, n))
+    m = np.hstack([f_hat @ g.m for g in w.gens])       # F M_g side by side: (n, sum q_g)
+    r = np.concatenate([g.r for g in w.gens])
+    powers = np.empty((steps, n, n))
+    powers[0] = np.eye(n)
+    for step in range(1, steps):
+        powers[step] = phi @ powers[step - 1]
+    return np.abs(powers @ m) @ r
 
 
 def gain_score(am: AxisModel, k: np.ndarray, w: GeneratorSet, half_widths: np.ndarray,
