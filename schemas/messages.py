@@ -174,8 +174,9 @@ class ContractViolation(Message, kw_only=True):
     """The VO's contract monitor on mode ``mode_id`` (services/vo/contract_monitor.py).
 
     violated: True when the mode is breaking its contract (delivered delay over delta, or
-    innovation error over epsilon, on more than the allowed share of its recent frames);
-    False when a blocked mode is shown good again. reason: "delay", "error" or "cleared".
+    innovation error over epsilon, on more than the allowed share of its recent frames, or
+    LOST frames in a row); False when a blocked mode is shown good again. reason: "delay",
+    "error", "lost" or "cleared".
     frame_seq: the frame that decided it. delay_s / delta_s: delivered delay and the
     contract's delta [s]; error_m / epsilon_m: innovation error and the contract's epsilon
     [m]; broken_fraction: share of the window's frames that broke the contract [0..1].

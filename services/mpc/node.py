@@ -61,7 +61,8 @@ class MpcNode(Node):
         self.pub_status = self.publisher(ControllerStatus)
         self.subscribe(StateEstimate, self.on_estimate, latest=True)
         self.gate = ModeGate()  # modes the VO's contract monitor reports broken are not chosen
-        self.subscribe(ContractViolation, self.gate.on_violation)
+        self._last_status: ControllerStatus | None = None
+        self.subscribe(ContractViolation, self.on_violation)
 
     def on_command(self, cmd: Command) -> tuple[bool, str] | None:
         if cmd.verb == "takeoff":
@@ -106,6 +107,24 @@ class MpcNode(Node):
             self.health.flag("nan_estimate", "nan_estimate" in status.flags)
         self._send(out.setpoint, out.u, out.contract, status)
 
+    def on_violation(self, msg: ContractViolation) -> None:
+        """The gate learns the verdict. A violation of the mode in force is answered at once
+        with a Contract for the VO's next frame (the allowed mode of least cost at the last
+        step, ModeGate.choose), not at the next fused estimate: a lost mode gives none."""
+        self.gate.on_violation(msg)
+        st = self._last_status
+        if not msg.violated or msg.mode_id != self.mode_k or st is None:
+            return
+        mode = self.gate.choose(self.mode_k, [m.mode_id for m in self.core.design.modes], st.costs, st.feasible)
+        if mode == self.mode_k:
+            return
+        m = self.profile.mode(mode)
+        self.ratelog.warning("blocked", "mode %d breaks its contract (%s): contract for mode %d from frame %d",
+                             msg.mode_id, msg.reason, mode, msg.frame_seq + 1)
+        self._send(None, None, Contract(stamp_ns=self.clock.now_ns(), mode_id=mode,
+                                        from_frame_seq=max(msg.frame_seq, self.last_frame) + 1,
+                                        delta_s=m.delta_s, epsilon_m=m.epsilon_m))
+
     def _resync(self, frame_seq: int) -> bool:
         """Reset rule of the frame order: RESYNC_FRAMES estimates behind the last flown frame,
         each after the previous one, are a restarted estimator (or that frame was forged, e.g.
@@ -128,6 +147,7 @@ class MpcNode(Node):
             self.mode_k = contract.mode_id
             self.pub_contract.put(contract)
         if status is not None:
+            self._last_status = status
             self.pub_status.put(status)
 
     def gap_tick(self, now_ns: int) -> None:

@@ -11,7 +11,9 @@ Per frame of mode m, two checks against the mode's contract:
   A LOST estimate counts as an error break (no estimate is not an estimate within epsilon).
 
 A frame breaks the contract when either check fails. Over the mode's last ``window``
-frames, more than ``max_broken_fraction`` broken ones is a violation (epsilon is the
+frames, more than ``max_broken_fraction`` broken ones is a violation, and so are
+``lost_frames`` LOST estimates in a row (at once: a lost mode gives fusion nothing, and
+the bridge's stale-setpoint failsafe fires after a few frames without a fused state) (epsilon is the
 profile's p95 at delta, so 5 % of frames outside it is what the contract allows; the
 default allows 30 % within a short window). A violated mode is blocked until it is shown good
 again: after ``hold_s`` the monitor clears it (a probation), the MPC may choose it again,
@@ -35,18 +37,19 @@ log = logging.getLogger(__name__)
 
 
 class MonitorConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
-    """enabled: off by default: the shipped profile, regenerated at delta, is not a 95 %
-    contract on held-out flights (breach 16-23 %, docs/VO.md); in the lockstep VO flight
-    at the profiled speeds it reports modes only in the take-off transient, at twice
-    those speeds every mode in turn (tests/vo/test_monitor_flight.py). A stack turns it
-    on with ``[monitor] enabled = true`` in the VO node's config.
+    """enabled: on by default (the shipped profile's usable modes break their contract on
+    1.4-7.1 % of held-out frames, docs/VO.md; in the lockstep VO flight at the profiled
+    speeds it reports modes only in the take-off transient, at twice those speeds every
+    mode in turn, tests/vo/test_monitor_flight.py). A stack whose profile is not a
+    contract turns it off with ``[monitor] enabled = false`` in the VO node's config.
     window: frames of a mode judged together. max_broken_fraction: share of broken
     frames above which the mode is violated [0..1]. min_frames: frames before a verdict.
     k_sigma: the reference's std added to epsilon, in stds [1]. max_reference_age_s: an
     older reference is not used [s]. hold_s / max_hold_s: probation of a blocked mode and
-    its cap [s] (doubled at each repeat)."""
+    its cap [s] (doubled at each repeat). lost_frames: consecutive LOST estimates that
+    are a violation without waiting for min_frames [1]."""
 
-    enabled: bool = False
+    enabled: bool = True
     window: int = 10
     max_broken_fraction: float = 0.3
     min_frames: int = 5
@@ -54,6 +57,7 @@ class MonitorConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     max_reference_age_s: float = 0.2
     hold_s: float = 2.0
     max_hold_s: float = 16.0
+    lost_frames: int = 2
 
 
 class _ModeContract(msgspec.Struct, frozen=True):
@@ -71,6 +75,7 @@ class ContractMonitor:
         self._windows: dict[int, collections.deque] = {}
         self._blocked_until_ns: dict[int, int] = {}
         self._hold_s: dict[int, float] = {}
+        self._lost_run: dict[int, int] = {}   # consecutive LOST estimates per mode
 
     @property
     def blocked(self) -> set[int]:
@@ -102,9 +107,13 @@ class ContractMonitor:
         window = self._windows.setdefault(est.mode_id, collections.deque(maxlen=c.window))
         window.append((late, off))
         broken = sum(1 for lt, of in window if lt or of) / len(window)
-        if len(window) < c.min_frames or broken <= c.max_broken_fraction:
+        run = self._lost_run.get(est.mode_id, 0) + 1 if est.quality == QUALITY_LOST else 0
+        self._lost_run[est.mode_id] = run
+        if run < c.lost_frames and (len(window) < c.min_frames or broken <= c.max_broken_fraction):
             return None
-        reason = "delay" if sum(lt for lt, _ in window) >= sum(of for _, of in window) else "error"
+        reason = ("lost" if run >= c.lost_frames
+                  else "delay" if sum(lt for lt, _ in window) >= sum(of for _, of in window) else "error")
+        self._lost_run[est.mode_id] = 0
         hold = min(self._hold_s.get(est.mode_id, c.hold_s / 2) * 2, c.max_hold_s)
         self._hold_s[est.mode_id] = hold
         self._blocked_until_ns[est.mode_id] = est.stamp_ns + int(round(hold * 1e9))

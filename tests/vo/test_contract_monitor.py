@@ -1,7 +1,8 @@
 """The online contract monitor (services/vo/contract_monitor.py) and the MPC's mode gate
 (services/mpc/mode_gate.py): a mode degraded on purpose (its compute budget tightened
-through the cost model: a core 6x slower; the shipped deltas, CPU time measured at
-load ~15, are ~3x the cost model's figures, so 3x no longer binds) is reported, on the VO's own estimates for
+through the cost model: a core 6x slower; the shipped deltas, wall-clock time on the
+profiling machine, sit above the cost model's figures, so a mildly slower core does not bind;
+modes 4-7 have the slack to absorb even 6x, as an anytime estimator should) is reported, on the VO's own estimates for
 frames drawn by the sim's renderer; the MpcNode, in lockstep, sends the Contract for
 another mode on the first estimate after the violation, and the mode again once cleared.
 
@@ -30,7 +31,7 @@ SIM_PROFILE = ROOT / "deploy/profiles/sim-vo.toml"
 PAPER_PROFILE = ROOT / "deploy/profiles/paper-odroid-svo.toml"
 PERIOD_NS = 50_000_000
 HOVER_NED_M = (0.0, 0.0, -1.0)
-#: how much dearer every stage is on the degraded core (mode 3 then needs ~2x its delta)
+#: how much dearer every stage is on the degraded core (mode 2 then breaks its epsilon)
 SLOW = 6.0
 
 
@@ -67,12 +68,12 @@ def _monitored(flight, mode_id: int, clock_model: CostModel) -> list[tuple[int, 
 
 
 def test_a_mode_on_a_6x_slower_core_is_reported_and_a_healthy_one_is_not(flight_short):
-    assert _monitored(flight_short, 3, CostModel()) == []
-    got = _monitored(flight_short, 3, _slow(CostModel(), SLOW))
+    assert _monitored(flight_short, 2, CostModel()) == []
+    got = _monitored(flight_short, 2, _slow(CostModel(), SLOW))
     first_k, first = got[0]
     # the anytime VO cuts its work to the deadline, so a slow core breaks delta (the first
     # map) and epsilon (the truncated tracking) together
-    assert first.violated and first.reason in ("delay", "error") and first.mode_id == 3
+    assert first.violated and first.reason in ("delay", "error", "lost") and first.mode_id == 2
     assert first.broken_fraction > MonitorConfig().max_broken_fraction
     assert first_k <= MonitorConfig().min_frames  # judged on the first window's frames
     cleared = [(k, v) for k, v in got if not v.violated]
@@ -107,6 +108,8 @@ def test_the_mode_gate_of_the_mpc_node_switches_away_on_the_next_frame_and_back_
                 viol.put(ContractViolation(stamp_ns=t, mode_id=chosen, violated=True, reason="delay",
                                            frame_seq=k))
                 ls.run_for(0.001)
+                # answered at once, before the next estimate: a lost mode would give none
+                assert contracts[-1].mode_id != chosen and contracts[-1].from_frame_seq == k + 1
             if k == 20:
                 viol.put(ContractViolation(stamp_ns=t, mode_id=chosen, violated=False, reason="cleared"))
                 ls.run_for(0.001)
@@ -120,3 +123,27 @@ def test_the_mode_gate_of_the_mpc_node_switches_away_on_the_next_frame_and_back_
     assert all(by_frame[k].mode_id != chosen for k in range(10, 20))  # the first frame after the violation on
     assert all("mode_blocked" in s.flags for s in statuses if 10 <= s.frame_seq < 20)
     assert by_frame[20].mode_id == chosen  # shown good again: chosen again
+
+
+def test_two_lost_estimates_in_a_row_are_a_violation_before_the_window_fills():
+    """A lost mode gives fusion nothing, so the MPC gets no state to step on: the monitor
+    does not wait for min_frames (5) but reports the second LOST in a row (lost_frames)."""
+    from schemas.messages import QUALITY_LOST, QUALITY_OK, VoEstimate
+
+    profile = load_profile(SIM_PROFILE)
+    m = profile.modes[0]
+    monitor = ContractMonitor(profile, MonitorConfig(enabled=True))
+
+    def est(k: int, quality: int) -> VoEstimate:
+        return VoEstimate(stamp_ns=k * PERIOD_NS, position_ned_m=HOVER_NED_M, velocity_ned_mps=(0.0,) * 3,
+                          covariance=[1e-6] * 36, frame_seq=k, mode_id=m.id, quality=quality,
+                          compute_time_s=0.5 * m.delta_s, deadline_s=m.delta_s, deadline_met=True)
+
+    ref = StateEstimate(stamp_ns=0, position_ned_m=HOVER_NED_M, velocity_ned_mps=(0.0,) * 3,
+                        covariance=[0.0] * 36)
+    # one LOST between good frames is not a streak; two in a row are
+    verdicts = [monitor.on_estimate(est(k, q), 0.0, msgspec.structs.replace(ref, stamp_ns=k * PERIOD_NS))
+                for k, q in enumerate([QUALITY_OK, QUALITY_LOST, QUALITY_OK, QUALITY_LOST, QUALITY_LOST])]
+    assert verdicts[:4] == [None] * 4
+    assert verdicts[4] is not None and verdicts[4].violated and verdicts[4].reason == "lost"
+    assert verdicts[4].frame_seq == 4 and monitor.blocked == {m.id}

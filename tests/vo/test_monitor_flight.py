@@ -1,8 +1,8 @@
 """The contract monitor in a closed-loop lockstep flight with the real VO
 (deploy/stacks/lockstep-vo.toml: sim camera -> camera ingest -> VO -> fusion -> MPC ->
 bridge -> sim) on the shipped sim-vo profile, the hourglass at its own speed (up to
-1.4 m/s: the envelope the profile was measured in), the monitor turned on in the VO
-node's config (it is off by default: docs/VO.md):
+1.4 m/s: the envelope the profile was measured in), the monitor on (its default; set
+explicitly here so the test does not depend on it):
 
 - nominal: the flight with the monitor on flies every scored frame inside the volume
   (the monitor reports modes only in the take-off transient: LOST on the ground, 2-4 cm
