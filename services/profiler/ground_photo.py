@@ -38,5 +38,5 @@ def ground_camera(ground: str, config: CameraRenderConfig) -> GroundCamera:
     try:
         import skimage.data
     except ImportError:
-        raise ValueError(f"ground {ground!r} needs scikit-image (pip install scikit-image)") from None
+        raise ValueError(f"ground {ground!r} needs scikit-image (pip install 'contractflight[grounds]')") from None
     return camera_with_ground(camera, getattr(skimage.data, ground)())

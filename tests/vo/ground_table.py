@@ -1,7 +1,7 @@
 """docs/VO.md's table: every shipped mode at its own delta (the VO's cost model as its
 compute clock) over level line flights at 1 m drawn by the sim's renderer on four grounds
 (the sim mat; scikit-image's grass, gravel and brick photographs tiled at 2.5 mm/texel),
-at 0.5, 1.0 and 1.5 m/s: p90 of |error|_inf and the share of LOST frames, against the
+at 0.5, 1.0 and 1.5 m/s: p95 (the profile's quantile) of |error|_inf and the share of LOST frames, against the
 profile's epsilon. Run: .venv/bin/python -m tests.vo.ground_table (needs scikit-image)."""
 from __future__ import annotations
 
@@ -49,9 +49,9 @@ def main() -> int:
         cells = []
         for flight in flights.values():
             r = run_vo_on_flight(flight, {mode_id: mode}, mode_id, None, cost_model=CostModel())
-            p90 = float(np.percentile(np.abs(r.pos_err).max(axis=1), 90))
+            p95 = float(np.percentile(np.abs(r.pos_err).max(axis=1), 95))  # the profile's quantile
             lost = np.mean(r.quality == QUALITY_LOST)
-            cells.append(f"{p90 * 100:.2f}" + (f" ({lost:.0%} lost)" if lost else ""))
+            cells.append(f"{p95 * 100:.2f}" + (f" ({lost:.0%} lost)" if lost else ""))
         print(f"| {mode_id} ({mode.knobs.n_corners}) | {mode.deadline_s * 1e3:.2f} | {eps[mode_id] * 100:.2f} | "
               + " | ".join(cells) + " |", flush=True)
     return 0
