@@ -45,6 +45,15 @@ _ENV_DEFAULTS: dict[str, dict[str, str]] = {
     "bridge": {"MAVLINK_DIALECT": "ardupilotmega"},
 }
 
+#: optional imports a subcommand's process goes without: mavutil imports the MAVLink 1
+#: "all" dialect only for pyinstaller bundles, inside a try that tolerates its absence
+#: (~5 MB and 30 ms here); None in sys.modules makes that import fail, as documented
+#: for the import system, and nothing else imports it.
+_SKIPPED_IMPORTS: dict[str, tuple[str, ...]] = {
+    "sim": ("pymavlink.dialects.v10.all",),
+    "bridge": ("pymavlink.dialects.v10.all",),
+}
+
 
 def _usage() -> str:
     width = max(len(c) for c in COMMANDS)
@@ -87,6 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     module_name, _ = COMMANDS[name]
     for key, value in _ENV_DEFAULTS.get(name, {}).items():
         os.environ.setdefault(key, value)
+    for skipped in _SKIPPED_IMPORTS.get(name, ()):
+        sys.modules.setdefault(skipped, None)  # type: ignore[arg-type]
     try:
         module = importlib.import_module(module_name)
     except ModuleNotFoundError as e:

@@ -8,7 +8,7 @@
 """
 from __future__ import annotations
 
-from pymavlink.dialects.v20 import common as mav
+from pymavlink.dialects.v20 import ardupilotmega as mav  # common is its subset: one dialect loaded
 
 from schemas.frames import yaw_of
 from schemas.mavlink_protocol import (

@@ -17,7 +17,7 @@ behaviour):
 """
 from __future__ import annotations
 
-from pymavlink.dialects.v20 import common as mav
+from pymavlink.dialects.v20 import ardupilotmega as mav  # common is its subset: one dialect loaded
 
 from schemas.mavlink_protocol import (
     HOVER_THRUST_PARAM,

@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 
 import msgspec
-from pymavlink.dialects.v20 import common as mav
+from pymavlink.dialects.v20 import ardupilotmega as mav  # common is its subset: one dialect loaded
 
 from schemas.frames import rotate_inverse
 from services.sim.physics import BodyState

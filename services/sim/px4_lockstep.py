@@ -29,7 +29,7 @@ from typing import Annotated
 
 import msgspec
 from msgspec import Meta
-from pymavlink.dialects.v20 import common as mav
+from pymavlink.dialects.v20 import ardupilotmega as mav  # common is its subset: one dialect loaded
 
 from services.sim.px4_hil import HilHome, distance_sensor, field_ned_gauss, hil_gps, hil_sensor, motor_commands
 from services.sim.simulator import Simulator
