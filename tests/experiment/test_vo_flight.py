@@ -5,8 +5,10 @@ fusion and the MPC fly on the sim-vo profile): a frame at every instant kT, each
 processed in the mode the MPC contracted for it, the VO's flags and deadline misses
 counted from what it published, and the flight repeats bit for bit.
 
-What it does NOT show is good tracking: the VO loses track for longer than the bridge's
-stale-setpoint time in some flights (the bridge then fails safe and the score names it).
+What it does NOT show is good tracking: at twice the hourglass's speed (beyond the profiled
+envelope) the VO loses track on ~20 of 140 frames, which the MPC cannot fly (no fused
+state), and the vehicle leaves the volume on some steps; in some flights a loss outlasts
+the bridge's stale-setpoint time (the bridge then fails safe and the score names it).
 (Setpoints are no longer late here: fusion does not wait for the IMU sample after t_s,k and
 apply_at = t_s,k + delta_k + L, DESIGN.md §1; tests/mpc/test_latency_budget.py.) Those are findings about the stack, not
 about the wiring; the tests assert the mechanism."""
@@ -20,6 +22,7 @@ from schemas.messages import Contract
 from services.experiment.config import STACK_FOR_ESTIMATOR, FlightConfig, Setting
 from services.experiment.flight import Flight
 from services.experiment.metrics import without_wall_clock
+from services.mpc.phases import TAKEOFF_FLAG
 
 VO_FLIGHT = FlightConfig(stack=STACK_FOR_ESTIMATOR["vo"], takeoff_s=3.0, settle_s=1.5, extra_s=0.0, time_scale=2.0)
 
@@ -67,7 +70,16 @@ def test_vo_flags_and_deadline_misses_are_counted_over_the_scored_frames(vo_flig
     assert score.vo_lost == sum(e.quality == 2 for e in scored)
     assert score.vo_compute_p50_ms == pytest.approx(1e3 * np.median([e.compute_time_s for e in scored]))
     assert score.steps == len(flight.log.t_s) > 0
-    assert score.failsafe or score.steps == flight.n_scored
+    # the MPC flies every frame fusion gives it a state for: a frame of the reference's time
+    # it did not fly is one whose VO estimate was not fused (LOST), and the flight goes on
+    # (the monitor's LOST rule moves the contract off a lost mode before the stale-setpoint
+    # failsafe); steps counts the frames flown
+    status = flight.recorder.status
+    ref = sorted(k for k, s in status.items() if TAKEOFF_FLAG not in s.flags)
+    unflown = [k for k in range(ref[0], ref[0] + flight.n_scored) if k not in status]
+    assert all(k not in flight.recorder.estimates for k in unflown)
+    assert score.vo_lost >= len(unflown)
+    assert score.failsafe or score.steps == min(flight.n_scored, len(ref))
 
 
 def test_the_vo_flight_repeats_bit_for_bit(vo_flight):
