@@ -93,6 +93,26 @@ def _deadline_section(flight) -> list[str]:
     return rows
 
 
+def _at_delta_section(flight) -> list[str]:
+    """Every shipped mode at its own delta on the wall clock (issue 12: p99 <= delta on an
+    idle core), next to the same mode with a deadline that never binds (reference, same run)."""
+    profile = load_profile(PROFILE)
+    free = run_modes_interleaved(flight, [VoMode(mode_id=m.id, knobs=m.knobs, deadline_s=0.045)
+                                          for m in profile.modes])
+    at = run_modes_interleaved(flight, [VoMode(mode_id=m.id, knobs=m.knobs, deadline_s=m.delta_s)
+                                        for m in profile.modes])
+    rows = ["| mode | #C | delta ms | p50 ms | p99 ms | p99 / delta | late | free-run p99 ms (reference) | target |",
+            "|---|---|---|---|---|---|---|---|---|"]
+    for m, r, f in zip(profile.modes, at, free, strict=True):
+        c = r.compute_s[3:]
+        p50, _, p99 = _pct(c)
+        ok = "ok" if p99 <= m.delta_s * 1e3 else "MISSED"
+        rows.append(f"| {m.id} | {m.knobs.n_corners} | {m.delta_s * 1e3:.2f} | {p50:.2f} | {p99:.2f} | "
+                    f"{p99 / (m.delta_s * 1e3):.2f} | {np.mean(c > m.delta_s) * 100:.1f} % | "
+                    f"{_pct(f.compute_s[3:])[2]:.2f} | p99 <= delta {ok} |")
+    return rows
+
+
 def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.mcap"
@@ -109,6 +129,9 @@ def main() -> None:
     lines += ["", "Deadline = the p90 compute time just measured (wall clock, then the cost model);",
               "share of frames that meet it with the anytime cut-off on. Target (wall): >= 99 %.", ""]
     lines += _deadline_section(flight)
+    lines += ["", "Every mode of the shipped profile at its own delta (wall clock, the same flight, first",
+              "3 frames left out), against the same mode with no binding deadline:", ""]
+    lines += _at_delta_section(flight)
     print("\n".join(lines))
 
 
