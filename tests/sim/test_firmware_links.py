@@ -127,14 +127,19 @@ def test_sim_node_publishes_truth_stamped_on_the_stack_clock_as_the_firmware_ste
                         continue
                     time.sleep(0.005)
                 assert got, "no truth from the sim"
-                time.sleep(0.2)
-                n0 = len(got)
                 fw.settimeout(10.0)
+                time.sleep(0.2)               # the sim publishes a frame's truth just after its reply
+                t2 = time.monotonic_ns()      # truth computed from here on is of the steps below
                 for j in range(k, k + 400):   # 1 s of sim time at 400 Hz
                     json_exchange(fw, port, j)
-            time.sleep(0.5)
+            # delivery is asynchronous: wait for what the steps published (not a fixed sleep: a
+            # busy machine may take longer), then a little for any extra one
+            end = time.monotonic() + 10.0
+            while sum(t.stamp_ns >= t2 for _, t in got) < 50 and time.monotonic() < end:
+                time.sleep(0.01)
+            time.sleep(0.2)
             sub.undeclare()
-    got = got[n0:]
+    got = [(arrival, t) for arrival, t in got if t.stamp_ns >= t2]
     assert len(got) == 50                                     # 50 Hz of the 1 s the firmware stepped
     assert [t.seq for _, t in got] == list(range(got[0][1].seq, got[0][1].seq + 50))
     stamps = [t.stamp_ns for _, t in got]
