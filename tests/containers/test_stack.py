@@ -97,8 +97,14 @@ def test_killing_the_mpc_container_in_flight_fails_safe(stack: ComposeStack) -> 
     stack.restart("mpc")  # a fresh MPC (its reference has been flown)
     with observe(stack) as obs:
         assert obs.watcher.wait_for("mpc", True, 120.0), stack.logs("mpc")[-1500:]
-        reply = obs.command("bridge", "reset_failsafe")  # the restart itself was a dead mpc
-        assert reply is not None and reply.ok, reply
+        # the restart itself was a dead mpc; the bridge sees the new MPC's liveliness token
+        # a little after this process does ("refused: mpc still lost" until then)
+        replies: list = []
+
+        def reset() -> bool:
+            replies.append(obs.command("bridge", "reset_failsafe"))
+            return replies[-1] is not None and replies[-1].ok
+        assert obs.wait_until(reset, 15.0, period_s=0.5), replies[-1]
         take_off(obs)
         stack.kill("mpc")
         assert obs.wait_until(lambda: "mpc" in obs.failsafe(), 5.0), obs.last_status()
