@@ -10,6 +10,8 @@ from __future__ import annotations
 import msgspec
 import numpy as np
 
+from schemas.frames import vec3
+
 Vec3 = tuple[float, float, float]
 
 
@@ -25,11 +27,6 @@ class FusedErrorFigures(msgspec.Struct, frozen=True, kw_only=True):
     vel_sq_sum_m2ps2: Vec3
     pos_increment_max_m: Vec3
     vel_increment_max_mps: Vec3
-
-
-def vec3(a: np.ndarray) -> Vec3:
-    """The first three entries of an array as a tuple of floats."""
-    return (float(a[0]), float(a[1]), float(a[2]))
 
 
 def fused_error_figures(x_true: np.ndarray, x_hat: np.ndarray) -> FusedErrorFigures:

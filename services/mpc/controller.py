@@ -127,7 +127,8 @@ class ContractController:
             flags.append("clamped")
         return self._output(u, t_s_ns, frame_seq, mode_k, next_mode, sel, fallback, flags)
 
-    def _contract(self, t_s_ns: int, frame_seq: int, mode_id: int) -> Contract:
+    def contract(self, t_s_ns: int, frame_seq: int, mode_id: int) -> Contract:
+        """The Contract for mode ``mode_id`` from frame frame_seq + 1 (its delta and epsilon)."""
         m = self._by_id.get(mode_id) or self.profile.mode(mode_id)
         return Contract(stamp_ns=t_s_ns, mode_id=mode_id, from_frame_seq=frame_seq + 1,
                         delta_s=m.delta_s, epsilon_m=m.epsilon_m)
@@ -139,7 +140,7 @@ class ContractController:
                                   costs=[float("inf")] * n, feasible=[False] * n,
                                   solve_time_s=[0.0] * n, controller=self.config.controller,
                                   fallback="hold", flags=flags)
-        return StepOutput(None, self._contract(t_s_ns, frame_seq, mode_k), status, None)
+        return StepOutput(None, self.contract(t_s_ns, frame_seq, mode_k), status, None)
 
     def _output(self, u, t_s_ns, frame_seq, mode_k, next_mode, sel, fallback, flags
                 ) -> StepOutput:
@@ -155,4 +156,4 @@ class ContractController:
             feasible=[bool(r is not None and r.ok) for r in res],
             solve_time_s=[float(r.solve_time_s) if r is not None else 0.0 for r in res],
             controller=self.config.controller, fallback=fallback, flags=flags)
-        return StepOutput(sp, self._contract(t_s_ns, frame_seq, next_mode), status, u)
+        return StepOutput(sp, self.contract(t_s_ns, frame_seq, next_mode), status, u)

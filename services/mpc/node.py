@@ -118,12 +118,10 @@ class MpcNode(Node):
         mode = self.gate.choose(self.mode_k, [m.mode_id for m in self.core.design.modes], st.costs, st.feasible)
         if mode == self.mode_k:
             return
-        m = self.profile.mode(mode)
+        contract = self.core.contract(self.clock.now_ns(), max(msg.frame_seq, self.last_frame), mode)
         self.ratelog.warning("blocked", "mode %d breaks its contract (%s): contract for mode %d from frame %d",
-                             msg.mode_id, msg.reason, mode, msg.frame_seq + 1)
-        self._send(None, None, Contract(stamp_ns=self.clock.now_ns(), mode_id=mode,
-                                        from_frame_seq=max(msg.frame_seq, self.last_frame) + 1,
-                                        delta_s=m.delta_s, epsilon_m=m.epsilon_m))
+                             msg.mode_id, msg.reason, mode, contract.from_frame_seq)
+        self._send(None, None, contract)
 
     def _resync(self, frame_seq: int) -> bool:
         """Reset rule of the frame order: RESYNC_FRAMES estimates behind the last flown frame,

@@ -9,8 +9,9 @@ from collections.abc import Sequence
 import msgspec
 import numpy as np
 
+from schemas.frames import vec3
 from schemas.profile import ContractProfile, FusedContract
-from services.experiment.fused_error import FusedErrorFigures, vec3
+from services.experiment.fused_error import FusedErrorFigures
 
 #: default factor on the largest observed error and increment [1]
 DEFAULT_MARGIN = 1.2
