@@ -5,21 +5,18 @@ drift the vehicle had when the failsafe began.
 From the last good velocity estimate v (state/estimate, NED, at its stamp t_e), predicted on
 under the brake itself, v(t) = v exp(-k (t - t_e)), the brake asks for the horizontal
 acceleration a = -k v(t) (k = brake_gain_per_s [1/s]: the velocity's time constant is 1/k,
-the distance to stop |v| / k). With yaw psi, in the heading frame a_fwd = cos psi a_n +
-sin psi a_e, a_right = -sin psi a_n + cos psi a_e; at hover thrust along body -z (ZYX Euler,
-the vertical balanced by the mapper) a_fwd = -g tan(pitch), a_right = g tan(roll) / cos(pitch):
-
-    pitch = -atan(a_fwd / g),    roll = atan(a_right cos(pitch) / g),
-
-each clamped to brake_max_tilt_rad. Bounded: only for brake_max_s after the failsafe began,
-and only from an estimate at most brake_estimate_max_age_s older than that start; else level.
+the distance to stop |v| / k), as the tilt of that nominal acceleration at hover thrust
+(tilt_trim.tilt_for_accel, G = g), each clamped to brake_max_tilt_rad. Bounded: only for
+brake_max_s after the failsafe began, and only from an estimate at most
+brake_estimate_max_age_s older than that start; else level.
 """
 from __future__ import annotations
 
 import math
 
 from bridge.config import FailsafeConfig
-from bridge.hover_thrust import good_estimate
+from bridge.flight_accel import good_estimate
+from bridge.tilt_trim import tilt_for_accel
 from schemas.messages import StateEstimate
 
 
@@ -43,11 +40,8 @@ class Brake:
                 or failsafe_since_ns - last[0] > self.max_age_ns):
             return 0.0, 0.0
         decay = -self.k * math.exp(-self.k * max(0.0, (now_ns - last[0]) / 1e9))
-        a_n, a_e = decay * last[1], decay * last[2]
-        a_fwd = math.cos(yaw_rad) * a_n + math.sin(yaw_rad) * a_e
-        a_right = -math.sin(yaw_rad) * a_n + math.cos(yaw_rad) * a_e
-        pitch = _clamp(-math.atan(a_fwd / self.g), self.max_tilt)
-        return _clamp(math.atan(a_right * math.cos(pitch) / self.g), self.max_tilt), pitch
+        roll, pitch = tilt_for_accel(decay * last[1], decay * last[2], yaw_rad, self.g)
+        return _clamp(roll, self.max_tilt), _clamp(pitch, self.max_tilt)
 
 
 def _clamp(x: float, limit: float) -> float:

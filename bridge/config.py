@@ -83,8 +83,11 @@ class SetpointConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     (thrust 1 / 0 of the climb-rate scale).
     hover_learn_gain_per_s: rate of the in-flight hover-thrust estimate (1 / its time
     constant) [1/s]; 0 = off. hover_learn_max_fraction: the learned hover thrust stays
-    within this fraction of the parameter's [1]. hover_learn_min_height_m: it learns only
-    above this height of the estimate (NED origin on the ground) [m].
+    within this fraction of the parameter's [1]. hover_learn_min_height_m: both learners
+    learn only above this height of the estimate (NED origin on the ground) [m].
+    trim_learn_gain_per_s: rate of the in-flight attitude-trim estimate (bridge/tilt_trim.py;
+    1 / its time constant) [1/s]; 0 = off. trim_learn_max_mps2: bound of the horizontal
+    acceleration it cancels [m/s^2] (0.3 = a trim of 1.75 deg).
     """
 
     max_tilt_rad: Annotated[float, Meta(gt=0.0, le=math.pi / 2)] = math.radians(30.0)
@@ -104,6 +107,8 @@ class SetpointConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     hover_learn_gain_per_s: Annotated[float, Meta(ge=0.0, le=5.0)] = 0.2
     hover_learn_max_fraction: Annotated[float, Meta(ge=0.0, le=0.5)] = 0.15
     hover_learn_min_height_m: Annotated[float, Meta(ge=0.0)] = 0.3
+    trim_learn_gain_per_s: Annotated[float, Meta(ge=0.0, le=5.0)] = 0.2
+    trim_learn_max_mps2: Annotated[float, Meta(ge=0.0, le=2.0)] = 0.3
 
 
 class FailsafeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):

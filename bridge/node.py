@@ -14,7 +14,7 @@ from bridge.brake import Brake
 from bridge.config import BridgeConfig, add_link_arguments, with_overrides
 from bridge.failsafe import REQUEST_SAFE_MODE, Failsafe, FcuFacts
 from bridge.fcu_status import vehicle_status
-from bridge.hover_thrust import HoverLearner
+from bridge.learning import InFlightLearning
 from bridge.let_scheduler import Applied, LetScheduler
 from bridge.link import MavLink
 from bridge.stream import SETPOINT, SetpointStream, StreamInputs
@@ -37,7 +37,7 @@ class BridgeNode(Node):
         self.config = cfg = with_overrides(self.config, self.args)
         self.admission, self.sched = SetpointAdmission(cfg.admission), LetScheduler(cfg.queue_len)
         self.failsafe, self.stream = Failsafe(cfg.failsafe), SetpointStream(cfg.failsafe.level_hover_max_s)
-        self.brake, self.learner = Brake(cfg.failsafe, cfg.setpoint.gravity_mps2), HoverLearner(cfg.setpoint)
+        self.brake, self.learner = Brake(cfg.failsafe, cfg.setpoint.gravity_mps2), InFlightLearning(cfg.setpoint)
         self._fs_reason = ""
         kinds = (msgs.ImuSample, msgs.AttitudeSample, msgs.RangeSample, msgs.VehicleStatus)
         self.pubs: dict[type, Any] = {t: self.publisher(t) for t in kinds}
@@ -98,14 +98,14 @@ class BridgeNode(Node):
 
     def _stream(self, now_ns: int) -> None:
         cur, ap, mapper = self.sched.current, self.fcu.ap, self.fcu.mapper
-        mapper.hover_scale = self.learner.scale
+        mapper.hover_scale, mapper.trim_accel_ne = self.learner.hover.scale, self.learner.trim.accel_ne_mps2
         s = StreamInputs(current=cur, failsafe_since_ns=self.failsafe.since_ns, attitude_mode=ap.offboard,
                          entering=self.fcu.offboard.entering, armed=ap.armed,
                          producer_alive=self.failsafe.producer_alive, blocked=self._blocked(),
                          brake_rp=self.brake.tilt(now_ns, self.failsafe.since_ns, cur.value.yaw_rad if cur else 0.0))
         ms = self.stream.tick(mapper, s, now_ns)
         if ms is not None and self.link.send_attitude_target(ms, now_ns):
-            self.learner.commanded(now_ns, ms.thrust_accel_mps2 if self.stream.kind == SETPOINT else None)
+            self.learner.commanded(now_ns, ms if self.stream.kind == SETPOINT else None)
 
     def _blocked(self) -> str:
         return self.fcu.params.blocked if self.fcu.params is not None else ""

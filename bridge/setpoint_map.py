@@ -30,7 +30,9 @@ clamped to [thrust_min, thrust_max]. Per firmware:
   (climbing) or 0.5 + climb / (2 * speed_dn); the autopilot's altitude loop does the rest.
 
 T_hover is the parameter's (MPC_THR_HOVER / MOT_THST_HOVER) times ``hover_scale``, which
-HoverLearner estimates in flight.
+HoverLearner estimates in flight. Roll and pitch get the tilt that cancels ``trim_accel_ne``,
+the horizontal acceleration TrimLearner estimates in flight (tilt_trim.py), before the clamp;
+the level hover and the brake get it too (level is the vehicle's true level).
 
 type_mask: schemas.mavlink_protocol.TYPE_MASK_ATTITUDE_THRUST (body roll, pitch and yaw
 rate ignored, bits 0-2): attitude and thrust are used.
@@ -40,8 +42,10 @@ from __future__ import annotations
 import math
 
 import msgspec
+import numpy as np
 
 from bridge.config import SetpointConfig
+from bridge.tilt_trim import trim_tilt
 from schemas.frames import from_euler
 from schemas.mavlink_protocol import TYPE_MASK_ATTITUDE_THRUST
 from schemas.messages import AttitudeSetpoint
@@ -82,6 +86,7 @@ class SetpointMapper:
         self.semantics = thrust_semantics
         self.tilt_compensation = tilt_compensation
         self.hover_scale = 1.0     # learned T_hover / the parameter's (HoverLearner)
+        self.trim_accel_ne = np.zeros(2)   # learned horizontal acceleration to cancel [m/s^2] (TrimLearner)
         self.rejected = 0
         self.clamped = 0
 
@@ -106,11 +111,12 @@ class SetpointMapper:
             self.rejected += 1
             raise RejectedSetpoint(f"non-finite setpoint {vals}")
         c = self.cfg
-        r = _clamp(float(roll_rad), -c.max_tilt_rad, c.max_tilt_rad)
-        p = _clamp(float(pitch_rad), -c.max_tilt_rad, c.max_tilt_rad)
         a = _clamp(float(thrust_accel_mps2), c.thrust_accel_min_mps2, c.thrust_accel_max_mps2)
+        r_t, p_t = self._trimmed(float(roll_rad), float(pitch_rad), float(yaw_rad), a)
+        r = _clamp(r_t, -c.max_tilt_rad, c.max_tilt_rad)
+        p = _clamp(p_t, -c.max_tilt_rad, c.max_tilt_rad)
         thrust, limited = self._thrust(r, p, a)
-        if limited or (r, p, a) != (roll_rad, pitch_rad, thrust_accel_mps2):
+        if limited or (r, p, a) != (r_t, p_t, thrust_accel_mps2):
             self.clamped += 1
         return MavSetpoint(q_wxyz=from_euler(r, p, yaw_rad), thrust=thrust, roll_rad=r,
                            pitch_rad=p, yaw_rad=float(yaw_rad), thrust_accel_mps2=a)
@@ -121,6 +127,14 @@ class SetpointMapper:
             return self.map(sp.roll_rad, sp.pitch_rad, sp.thrust_accel_mps2, sp.yaw_rad), ""
         except RejectedSetpoint as e:
             return None, str(e)
+
+    def _trimmed(self, roll_rad: float, pitch_rad: float, yaw_rad: float,
+                 thrust_accel_mps2: float) -> tuple[float, float]:
+        """Roll and pitch with the trim tilt added (tilt_trim.trim_tilt)."""
+        if not self.trim_accel_ne.any():
+            return roll_rad, pitch_rad
+        d_r, d_p = trim_tilt(self.trim_accel_ne, yaw_rad, thrust_accel_mps2, self.cfg.gravity_mps2)
+        return roll_rad + d_r, pitch_rad + d_p
 
     def _thrust(self, r: float, p: float, a: float) -> tuple[float, bool]:
         c = self.cfg
@@ -135,7 +149,8 @@ class SetpointMapper:
 
     def hover(self, roll_rad: float, pitch_rad: float, yaw_rad: float) -> MavSetpoint:
         """Hover thrust (thrust_accel 0) at this attitude (the failsafe's brake tilt);
-        climb-rate semantics: 0.5 = hold. Not counted as clamped."""
+        climb-rate semantics: 0.5 = hold. The trim tilt added; not counted as clamped."""
+        roll_rad, pitch_rad = self._trimmed(roll_rad, pitch_rad, yaw_rad, 0.0)
         thrust = 0.5 if self.semantics == "climb_rate" else self._thrust(roll_rad, pitch_rad, 0.0)[0]
         return MavSetpoint(q_wxyz=from_euler(roll_rad, pitch_rad, yaw_rad), thrust=thrust, roll_rad=roll_rad,
                            pitch_rad=pitch_rad, yaw_rad=yaw_rad)

@@ -251,6 +251,9 @@ class VehicleStatus(Message, kw_only=True):
     late_setpoints: count of setpoints that arrived after their apply_at_ns.
     hover_thrust: normalised hover thrust the bridge uses, learned in flight (0: climb-rate
     semantics, the autopilot holds the height itself).
+    trim_accel_ne_mps2: the horizontal acceleration (north, east) the bridge's attitude trim
+    cancels, learned in flight [m/s^2]; its angle is about |a| / g [rad] (the autopilot's
+    level is off by that much: AHRS_TRIM_X/Y, SENS_BOARD_X/Y_OFF).
     """
 
     connected: bool
@@ -265,6 +268,7 @@ class VehicleStatus(Message, kw_only=True):
     battery_v: float = 0.0
     message: str = ""
     hover_thrust: float = 0.0
+    trim_accel_ne_mps2: tuple[float, float] = (0.0, 0.0)
 
 
 class GroundTruth(Message, kw_only=True):

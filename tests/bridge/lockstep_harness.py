@@ -202,10 +202,11 @@ def replace_failsafe(cfg: BridgeConfig, **kw: Any) -> BridgeConfig:
 
 @contextlib.contextmanager
 def lockstep_sim_bridge(personality: str = "px4", cfg: BridgeConfig | None = None, sim_args: tuple[str, ...] = (),
-                        start_s: float = 1.0) -> Iterator[tuple[LockstepStack, Any, Any]]:
+                        start_s: float = 1.0, sim_config: str = "") -> Iterator[tuple[LockstepStack, Any, Any]]:
     """The sim node (services/sim, the autopilot end of the pipe) and the bridge in one
-    lockstep stack, built from stack entries as `contractflight experiment` builds them."""
-    sim_cfg = str(DEPLOY / "sim-experiment.toml")
+    lockstep stack, built from stack entries as `contractflight experiment` builds them
+    (the sim's config: deploy/sim-experiment.toml unless ``sim_config`` is given)."""
+    sim_cfg = sim_config or str(DEPLOY / "sim-experiment.toml")
     services = [ServiceSpec(name="sim", command="sim", config=sim_cfg,
                             args=["--personality", personality, "--no-camera", "--mavlink", f"inproc:{PIPE}",
                                   *sim_args]),

@@ -19,8 +19,8 @@ import msgspec
 import pytest
 
 from bridge.config import SetpointConfig
-from bridge.hover_thrust import HoverLearner
-from bridge.setpoint_map import SetpointMapper
+from bridge.learning import InFlightLearning
+from bridge.setpoint_map import MavSetpoint, SetpointMapper
 from schemas.messages import AttitudeSetpoint, StateEstimate, VehicleStatus
 from services.sim.simulator import SimOptions, Simulator
 from tests.bridge.lockstep_harness import MS, lockstep_config, lockstep_sim_bridge
@@ -44,39 +44,43 @@ def test_tilt_is_compensated_exactly_once_per_autopilot():
         0.4 / (math.cos(r) * math.cos(p)), rel=1e-12)                            # the brake's tilt, compensated
 
 
-def _plant_estimates(learner: HoverLearner, true_scale: float, seconds: float, a_cmd: float = 0.0) -> None:
+def _sent(a_cmd: float | None) -> MavSetpoint | None:
+    return None if a_cmd is None else MavSetpoint(q_wxyz=(1.0, 0.0, 0.0, 0.0), thrust=0.5, thrust_accel_mps2=a_cmd)
+
+
+def _plant_estimates(learner: InFlightLearning, true_scale: float, seconds: float, a_cmd: float = 0.0) -> None:
     """A vehicle whose thrust balances g at true_scale x the parameter, fed 50 Hz estimates."""
     v_down, t = 0.0, 0
-    learner.commanded(0, a_cmd)
+    learner.commanded(0, _sent(a_cmd))
     for _ in range(int(seconds * 50)):
-        a_up = (learner.scale / true_scale) * (G + a_cmd) - G                   # the thrust the mapper sends
+        a_up = (learner.hover.scale / true_scale) * (G + a_cmd) - G             # the thrust the mapper sends
         t += 20 * MS
         v_down -= a_up * 0.02
-        learner.commanded(t, a_cmd)
+        learner.commanded(t, _sent(a_cmd))
         learner.on_estimate(StateEstimate(stamp_ns=t, position_ned_m=(0.0, 0.0, -1.0),
                                           velocity_ned_mps=(0.0, 0.0, v_down), covariance=[0.0] * 36))
 
 
 def test_hover_learner_converges_to_the_true_scale_and_stays_bounded():
     cfg = SetpointConfig(hover_learn_gain_per_s=0.5, hover_learn_max_fraction=0.15)
-    near = HoverLearner(cfg)
+    near = InFlightLearning(cfg)
     _plant_estimates(near, 0.369 / 0.390, 20.0)                                 # the hexa of issue 11
-    assert near.scale == pytest.approx(0.369 / 0.390, rel=1e-3)
-    far = HoverLearner(cfg)
+    assert near.hover.scale == pytest.approx(0.369 / 0.390, rel=1e-3)
+    far = InFlightLearning(cfg)
     _plant_estimates(far, 0.6, 30.0, a_cmd=0.5)
-    assert far.scale == pytest.approx(0.85)                                      # held to 1 - 15 %
-    low = HoverLearner(cfg)
-    low.commanded(0, 0.0)
+    assert far.hover.scale == pytest.approx(0.85)                                # held to 1 - 15 %
+    low = InFlightLearning(cfg)
+    low.commanded(0, _sent(0.0))
     for k in range(1, 50):                                                       # below 0.3 m: ground contact
         low.on_estimate(StateEstimate(stamp_ns=k * 20 * MS, position_ned_m=(0.0, 0.0, -0.1),
                                       velocity_ned_mps=(0.0, 0.0, 0.01 * k), covariance=[0.0] * 36))
-    assert low.scale == 1.0 and low.updates == 0
-    other = HoverLearner(cfg)
+    assert low.hover.scale == 1.0 and low.hover.updates == 0
+    other = InFlightLearning(cfg)
     other.commanded(0, None)                                                     # not the MPC's: skipped
     for k in range(1, 20):
         other.on_estimate(StateEstimate(stamp_ns=k * 20 * MS, position_ned_m=(0.0, 0.0, -1.0),
                                         velocity_ned_mps=(0.0, 0.0, 0.05 * k), covariance=[0.0] * 36))
-    assert other.updates == 0
+    assert other.hover.updates == 0 and other.trim.updates == 0
 
 
 def _height(sim: Any) -> float:
@@ -107,5 +111,5 @@ def test_hover_thrust_is_learned_in_flight_against_the_sim_and_reported():
                                      apply_at_ns=stack.now_ns() + 10 * MS, frame_seq=k))
             stack.run_for(0.02)
         assert _height(sim) == pytest.approx(1.0, abs=0.1)
-        assert bridge.learner.updates > 500
+        assert bridge.learner.hover.updates > 500
         assert status[-1].hover_thrust == pytest.approx(true_hover, rel=0.002)   # 6 % off -> within 0.2 %

@@ -73,10 +73,12 @@ def test_vo_flags_and_deadline_misses_are_counted_over_the_scored_frames(vo_flig
     # the MPC flies every frame fusion gives it a state for: a frame of the reference's time
     # it did not fly is one whose VO estimate was not fused (LOST), and the flight goes on
     # (the monitor's LOST rule moves the contract off a lost mode before the stale-setpoint
-    # failsafe); steps counts the frames flown
+    # failsafe, though in some flights a loss outlasts the stale-setpoint time and the bridge
+    # fails safe: the frames after the last flown one are then neither flown nor lost);
+    # steps counts the frames flown
     status = flight.recorder.status
     ref = sorted(k for k, s in status.items() if TAKEOFF_FLAG not in s.flags)
-    unflown = [k for k in range(ref[0], ref[0] + flight.n_scored) if k not in status]
+    unflown = [k for k in range(ref[0], min(ref[0] + flight.n_scored, ref[-1] + 1)) if k not in status]
     assert all(k not in flight.recorder.estimates for k in unflown)
     assert score.vo_lost >= len(unflown)
     assert score.failsafe or score.steps == min(flight.n_scored, len(ref))
