@@ -87,7 +87,9 @@ class SetpointConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     learn only above this height of the estimate (NED origin on the ground) [m].
     trim_learn_gain_per_s: rate of the in-flight attitude-trim estimate (bridge/tilt_trim.py;
     1 / its time constant) [1/s]; 0 = off. trim_learn_max_mps2: bound of the horizontal
-    acceleration it cancels [m/s^2] (0.3 = a trim of 1.75 deg).
+    acceleration it cancels [m/s^2] (0.3 = a trim of 1.75 deg). trim_learn_max_jerk_mps3: it
+    learns only while the horizontal acceleration asked for changes by at most this much
+    (steady flight; a manoeuvre's residual is the attitude loop's lag, not a trim) [m/s^3].
     """
 
     max_tilt_rad: Annotated[float, Meta(gt=0.0, le=math.pi / 2)] = math.radians(30.0)
@@ -109,6 +111,7 @@ class SetpointConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     hover_learn_min_height_m: Annotated[float, Meta(ge=0.0)] = 0.3
     trim_learn_gain_per_s: Annotated[float, Meta(ge=0.0, le=5.0)] = 0.2
     trim_learn_max_mps2: Annotated[float, Meta(ge=0.0, le=2.0)] = 0.3
+    trim_learn_max_jerk_mps3: Annotated[float, Meta(ge=0.0)] = 0.3
 
 
 class FailsafeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):

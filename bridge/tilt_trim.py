@@ -11,12 +11,17 @@ setpoint (roll r, pitch p, yaw psi, thrust_accel a; the vertical part balanced, 
     a_n = -G (cos psi tan p + sin psi tan r / cos p)
     a_e = -G (sin psi tan p - cos psi tan r / cos p)
 
-The residual e = a_meas - a_sent of each FlightAccel interval is low-passed (first order,
-time constant 1 / trim_learn_gain_per_s) into d_hat, bounded to |d_hat| <= trim_learn_max_mps2.
+The residual e = a_meas - a_sent of each FlightAccel interval in steady flight is low-passed
+(first order, time constant 1 / trim_learn_gain_per_s) into d_hat, bounded to
+|d_hat| <= trim_learn_max_mps2. Steady: the horizontal acceleration asked for (a_sent + d_hat,
+low-passed with ASKED_FILTER_S) changes by at most trim_learn_max_jerk_mps3. In a manoeuvre
+the residual is mostly the attitude loop's response lag (jerk x lag), not a trim, and
+learning it feeds that lag back (on ArduCopter SITL, learning through the hourglass took
+d_hat to its bound within 6 s and the flight unstable).
 The mapper then asks for a - d_hat: it adds the tilt whose nominal acceleration is -d_hat
 (tilt_for_accel, the inverse of a_n, a_e; to first order in the setpoint's own tilt). The
-residual of a trajectory's own response lag averages out over the filter's time constant;
-a constant d is learned exactly.
+residual of a trajectory's own response lag would average out only over
+many filter time constants; a constant d is learned exactly.
 """
 from __future__ import annotations
 
@@ -29,6 +34,8 @@ from bridge.flight_accel import AccelInterval
 
 #: bound of one interval's horizontal residual, per axis (an outlier of the estimate counts no more) [m/s^2]
 RESIDUAL_CLIP_MPS2 = 3.0
+#: time constant of the low-pass of the asked acceleration whose rate of change gates learning [s]
+ASKED_FILTER_S = 0.5
 
 
 def nominal_accel_ned(roll_rad: float, pitch_rad: float, yaw_rad: float, thrust_accel_mps2: float,
@@ -63,12 +70,17 @@ class TrimLearner:
 
     def __init__(self, cfg: SetpointConfig) -> None:
         self.k, self.max_mps2 = cfg.trim_learn_gain_per_s, cfg.trim_learn_max_mps2
+        self.max_jerk = cfg.trim_learn_max_jerk_mps3
+        self._asked: np.ndarray | None = None             # the low-passed asked acceleration [m/s^2]
         self.accel_ne_mps2 = np.zeros(2)
         self.updates = 0
 
     def update(self, iv: AccelInterval) -> None:
-        """One interval: d_hat += min(1, k dt) (e - d_hat), then held to its bound."""
-        if self.k == 0.0:
+        """One interval in steady flight: d_hat += min(1, k dt) (e - d_hat), then held to its bound."""
+        asked = iv.sent[:2] + self.accel_ne_mps2          # what the producer asked for, before the trim
+        last = self._asked
+        self._asked = asked if last is None else last + min(1.0, iv.dt_s / ASKED_FILTER_S) * (asked - last)
+        if self.k == 0.0 or last is None or float(np.hypot(*(self._asked - last))) > self.max_jerk * iv.dt_s:
             return
         e = np.clip(iv.accel_ned_mps2[:2] - iv.sent[:2], -RESIDUAL_CLIP_MPS2, RESIDUAL_CLIP_MPS2)
         d = self.accel_ne_mps2 + min(1.0, self.k * iv.dt_s) * (e - self.accel_ne_mps2)

@@ -190,7 +190,9 @@ class StackRun:
                         f"vo={v and (np.round(v.position_ned_m, 2), v.quality)}  "
                         f"x={x and (np.round(x.position_ned_m, 2), x.quality)}  "
                         f"mpc={m and (m.frame_seq, m.chosen_mode, m.fallback, m.flags)}  "
-                        f"fcu={s and (s.mode, s.armed, s.failsafe, s.late_setpoints, s.rejected_setpoints)}")
+                        f"fcu={s and (s.mode, s.armed, s.failsafe, s.late_setpoints, s.rejected_setpoints)} "
+                        f"hover={s and round(s.hover_thrust, 3)} "
+                        f"trim={s and tuple(round(t, 3) for t in s.trim_accel_ne_mps2)}")
         return "\n".join(rows + [f"{s}: {e}" for s, e in self.errors[-30:]])
 
     def command(self, verb: str, value: float = 0.0, service: str = "bridge"):

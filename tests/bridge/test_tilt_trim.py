@@ -56,7 +56,7 @@ def test_a_constant_sideways_acceleration_is_learned_exactly_and_cancelled():
     d = np.array([0.02, -0.05])                                                  # m/s^2: about 0.3 deg of trim
     learn, dv_last = _fly_level(d, 30.0, cfg)
     assert learn.trim.accel_ne_mps2 == pytest.approx(d, abs=1e-6)
-    assert learn.trim.updates == 30 * 50 - 1
+    assert learn.trim.updates == 30 * 50 - 2                                    # the first two intervals start the gate
     assert np.abs(dv_last[:2] / 0.02).max() < 1e-5                               # the vehicle no longer accelerates
     big, _ = _fly_level(np.array([0.0, 0.8]), 30.0, cfg)                          # beyond the bound
     assert float(np.hypot(*big.trim.accel_ne_mps2)) == pytest.approx(0.3)
@@ -118,3 +118,25 @@ def test_a_pd_hold_in_a_steady_wind_settles_on_its_target_with_the_trim(tmp_path
     assert st_off.trim_accel_ne_mps2 == (0.0, 0.0)
     assert abs(on_m) < 0.15 * off_m, (on_m, off_m)
     assert st_on.trim_accel_ne_mps2[0] == pytest.approx(1.0 * off_m, rel=0.15)  # the learned d is the drag's
+
+
+def test_the_trim_is_not_learned_in_a_manoeuvre():
+    """While the asked acceleration changes faster than trim_learn_max_jerk_mps3 (a manoeuvre:
+    the residual is then the attitude loop's lag) nothing is learned; held steady, it is."""
+    cfg = SetpointConfig(trim_learn_gain_per_s=0.5, trim_learn_max_jerk_mps3=0.3)
+    learn, mapper = InFlightLearning(cfg), SetpointMapper(cfg)
+    v, t = np.zeros(3), 0
+    for k in range(300):
+        a_asked = min(0.02 * k, 2.0) if k < 100 else 2.0                         # 1 m/s^3 for 2 s, then held
+        sent = mapper.map(*tilt_for_accel(a_asked, 0.0, 0.0, G), 0.0, 0.0)
+        learn.commanded(t, sent)
+        t += 20 * MS
+        v = v + np.array([a_asked - 0.2, 0.0, 0.0]) * 0.02                       # 0.2 m/s^2 short of it
+        learn.on_estimate(StateEstimate(stamp_ns=t, position_ned_m=(0.0, 0.0, -1.0), velocity_ned_mps=tuple(v),
+                                        covariance=[0.0] * 36))
+        if k == 25:                                                              # the gate's low-pass has caught up
+            at_25 = (learn.trim.updates, learn.trim.accel_ne_mps2.copy())
+        if k == 99:
+            assert learn.trim.updates == at_25[0] and np.array_equal(learn.trim.accel_ne_mps2, at_25[1])
+    assert learn.trim.updates > 150 and learn.trim.accel_ne_mps2[0] < -0.15     # steady: learned
+    assert learn.hover.updates == 299                                            # the hover thrust learns throughout
