@@ -21,7 +21,11 @@ KNOWN_OPEN = pytest.mark.xfail(run=False, strict=True, reason=(
     "ArduCopter's attitude response tuned in deploy/sitl/fil-ardupilot.parm) at 7.5 cm rms from the camera, of it a "
     "6 cm steady North offset (ArduCopter's uncalibrated accelerometer: our IMU's 0.02 m/s^2 bias, no integral "
     "action in the MPC); on its own EKF the estimate is 4 cm off the truth when healthy and went 80 cm off in the "
-    "last run; see docs/real-vehicle.md"))
+    "last run. 2026-12-25 (after the VO's contract monitor went on by default, and with the bridge's attitude trim "
+    "learned in steady flight): 13.2 / 27.2 cm from the camera, 2.3-2.7 m on its own EKF; in every run the vehicle "
+    "lost its height in the hourglass's fast East sweep (1 m -> the ground within ~1.5 s, GUIDED_NOGPS kept, the "
+    "learned hover thrust rising 5-10 %: ArduCopter did not give the thrust asked; with the trim off too), and one "
+    "camera take-off ended in stale_setpoint; see docs/real-vehicle.md"))
 
 
 def fly_the_hourglass(stack: str, tmp_path: Path, firmware: Path, capsys, estimate_timeout_s: float = 0.0) -> None:

@@ -10,8 +10,10 @@ fault -> failsafe reported, -> LAND reported, -> on the ground and still, -> dis
 Two faults of the link and the firmware itself, the same stack:
 - a link cut (tests/autopilot/tcp_relay.py between the bridge and SERIAL0 drops every byte
   both ways for CUT_S, the connection kept): the bridge reports link_lost after its
-  connection_timeout_s; ArduCopter's GUID_TIMEOUT levels it at climb rate 0; when the link
-  is back the bridge asks for LAND until it is reported, and ArduCopter lands and disarms;
+  connection_timeout_s; ArduCopter's GUID_TIMEOUT levels it at climb rate 0, and its GCS
+  failsafe (deploy/sitl/fil-ardupilot.parm: the bridge's HEARTBEAT is the GCS it watches)
+  lands it FS_GCS_TIMEOUT after the last heartbeat, holding position on its EKF; when the
+  link is back the bridge asks for LAND until it is reported, and ArduCopter disarms;
 - a firmware restart in flight (`cmd sim firmware_reboot`: ArduCopter ends and starts again,
   its stored parameters kept): the motors stop, the vehicle drops to the ground; the bridge
   finds the restarted firmware (its clock went back: discovery again), which is disarmed, and
@@ -60,11 +62,6 @@ def hover_then(run: StackRun, fault, hover_s: float = 2.0) -> SafeState:
     return safe_state_since(run, t0, n0, SAFE_MODES)
 
 
-@pytest.mark.xfail(run=False, strict=True, reason=(
-    "open (issue 11): link_lost, LAND, ground and disarm all come, but the drift during the 5 s cut is "
-    "2.21 m in one run and 3.38 m in the fresh-clone CI of 2026-12-22 (bound 2.5 m): GUIDED_NOGPS levels the "
-    "vehicle after GUID_TIMEOUT and holds no position; ArduCopter's own GCS failsafe (FS_GCS_ENABLE) is the "
-    "next step; `make test-autopilot` runs it"))
 def test_a_link_cut_in_flight_arducopter_lands_when_the_link_is_back(tmp_path: Path, ardupilot_sitl_bin: Path,
                                                                      capsys) -> None:
     n = free_ardupilot_instance()
