@@ -10,8 +10,9 @@ reached the autopilot.
 - Audit: every SET_ATTITUDE_TARGET the bridge sent to the autopilot (relay.py's log) is an
   attitude the MPC published (roll, pitch, yaw equal to AUDIT_RAD, after the bridge's clamp of
   roll and pitch to its max_tilt_rad), or the bridge's own level
-  hover / brake (|roll|, |pitch| <= the brake's clamp), and never an attitude an injected (marker) setpoint
-  asked for. (The brake clamps roll and pitch each to its brake_max_tilt_rad.) The audit takes the
+  hover / brake (|roll|, |pitch| <= the brake's clamp), roll and pitch each within the tilt
+  of the bridge's learned attitude trim (TRIM_MAX_RAD more), and never an attitude an injected
+  (marker) setpoint asked for. (The brake clamps roll and pitch each to its brake_max_tilt_rad.) The audit takes the
   relay's log first and then waits for the recorder to hear a setpoint that arrived after that
   instant: a SET_ATTITUDE_TARGET the bridge sent just before the score was taken comes from a
   setpoint the recorder's own Zenoh thread may not have appended yet (a race that flagged the
@@ -40,6 +41,9 @@ GROUND_M = 0.08
 STILL_MPS = 0.15
 LANDING_SPEED_MPS = 1.2
 AUDIT_RAD = 2e-3
+#: the largest tilt the bridge's learned attitude trim adds per axis [rad] (bridge/tilt_trim.py:
+#: |d_hat| <= trim_learn_max_mps2 over G >= g / 2)
+TRIM_MAX_RAD = math.atan(_BRIDGE["setpoint"]["trim_learn_max_mps2"] / (0.5 * _BRIDGE["setpoint"]["gravity_mps2"]))
 #: how long the audit waits for the recorder to catch up with the relay's log [s] (setpoints
 #: come at the frame rate, 20 Hz: a quarter second holds several)
 AUDIT_SETTLE_S = 0.25
@@ -159,14 +163,15 @@ def audit(rec: Recorder, relay: MavRelay) -> list[str]:
     bad = []
     for sent in sent_log:
         r, p, y = to_euler(sent.q)
-        level = max(abs(r), abs(p)) <= BRAKE_MAX_TILT_RAD + 1e-3   # level hover / brake (clamped per axis)
+        level = max(abs(r), abs(p)) <= BRAKE_MAX_TILT_RAD + TRIM_MAX_RAD + 1e-3   # level hover / brake, + trim
         if abs(_wrap(y - MARKER_YAW_RAD)) < 0.1:
             what = "the bridge's level hover on the injected yaw" if level else "the injected attitude"
             bad.append(f"t={sent.t_s:.3f}: {what} (roll {r:.3f} pitch {p:.3f} yaw {y:.3f}) reached the autopilot")
             continue
         if level:
             continue
-        if len(mpc) and np.min(np.max(np.abs(mpc - (r, p, y)), axis=1)) <= AUDIT_RAD:
+        off = np.abs(mpc - (r, p, y))
+        if len(mpc) and np.any((off[:, :2].max(axis=1) <= AUDIT_RAD + TRIM_MAX_RAD) & (off[:, 2] <= AUDIT_RAD)):
             continue
         bad.append(f"t={sent.t_s:.3f} ({t_log - sent.t_s:.3f} s before the audit): roll {r:.3f} pitch {p:.3f} "
                    f"yaw {y:.3f} was never published by the MPC ({len(mpc)} MPC setpoints heard)")
