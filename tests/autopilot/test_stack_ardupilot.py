@@ -25,7 +25,9 @@ KNOWN_OPEN = pytest.mark.xfail(run=False, strict=True, reason=(
     "learned in steady flight): 13.2 / 27.2 cm from the camera, 2.3-2.7 m on its own EKF; in every run the vehicle "
     "lost its height in the hourglass's fast East sweep (1 m -> the ground within ~1.5 s, GUIDED_NOGPS kept, the "
     "learned hover thrust rising 5-10 %: ArduCopter did not give the thrust asked; with the trim off too), and one "
-    "camera take-off ended in stale_setpoint; see docs/real-vehicle.md"))
+    "camera take-off ended in stale_setpoint (ArduCopter's rate loop could not follow: MOTB ThrOut 0.46 at ThO 1.0); "
+    "with ATC_RAT_RLL/PIT_P = _I = 0.35 (fil-ardupilot.parm) 6.83 / 7.44 cm from the camera, no height loss; "
+    "see docs/real-vehicle.md"))
 
 
 def fly_the_hourglass(stack: str, tmp_path: Path, firmware: Path, capsys, estimate_timeout_s: float = 0.0) -> None:
