@@ -26,7 +26,8 @@ KNOWN_OPEN = pytest.mark.xfail(run=False, strict=True, reason=(
     "lost its height in the hourglass's fast East sweep (1 m -> the ground within ~1.5 s, GUIDED_NOGPS kept, the "
     "learned hover thrust rising 5-10 %: ArduCopter did not give the thrust asked; with the trim off too), and one "
     "camera take-off ended in stale_setpoint (ArduCopter's rate loop could not follow: MOTB ThrOut 0.46 at ThO 1.0); "
-    "with ATC_RAT_RLL/PIT_P = _I = 0.35 (fil-ardupilot.parm) 6.83 / 7.44 cm from the camera, no height loss; "
+    "with ATC_RAT_RLL/PIT_P = _I = 0.35 (fil-ardupilot.parm) 6.83 / 7.44 / 6.51 cm from the camera and 6.92 cm "
+    "on its own EKF (was 2.3-2.7 m), no height loss; "
     "see docs/real-vehicle.md"))
 
 
