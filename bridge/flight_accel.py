@@ -27,6 +27,11 @@ def good_estimate(e: StateEstimate) -> bool:
     return e.quality == QUALITY_OK and all(math.isfinite(v) for v in (*e.position_ned_m, *e.velocity_ned_mps))
 
 
+def _same(a: np.ndarray | None, b: np.ndarray | None) -> bool:
+    """Both None, or equal arrays."""
+    return a is b if a is None or b is None else bool(np.array_equal(a, b))
+
+
 class AccelInterval(msgspec.Struct, frozen=True):
     """dt_s [s]; accel_ned_mps2: a_meas [m/s^2]; sent: a_sent, the mean nominal NED
     acceleration of the setpoints sent [m/s^2] (its down part as -thrust_accel)."""
@@ -46,10 +51,7 @@ class FlightAccel:
 
     def commanded(self, t_ns: int, accel_ned_mps2: np.ndarray | None) -> None:
         """What was sent from t_ns on: the nominal acceleration of the MPC's setpoint, or None."""
-        last = self._cmd[-1][1] if self._cmd else ()
-        same = (last is None and accel_ned_mps2 is None) or (
-            isinstance(last, np.ndarray) and accel_ned_mps2 is not None and np.array_equal(last, accel_ned_mps2))
-        if not same:
+        if not self._cmd or not _same(self._cmd[-1][1], accel_ned_mps2):
             self._cmd.append((t_ns, accel_ned_mps2))
         keep_from = t_ns - int(2 * MAX_INTERVAL_S * 1e9)
         while len(self._cmd) > 1 and self._cmd[1][0] <= keep_from:

@@ -36,6 +36,8 @@ from bridge.flight_accel import AccelInterval
 RESIDUAL_CLIP_MPS2 = 3.0
 #: time constant of the low-pass of the asked acceleration whose rate of change gates learning [s]
 ASKED_FILTER_S = 0.5
+#: the trim's tilt is computed at a vertical specific force of at least this share of g [1]
+MIN_G_FRACTION = 0.5
 
 
 def nominal_accel_ned(roll_rad: float, pitch_rad: float, yaw_rad: float, thrust_accel_mps2: float,
@@ -61,8 +63,13 @@ def trim_tilt(d_ne_mps2: np.ndarray, yaw_rad: float, thrust_accel_mps2: float,
               gravity_mps2: float) -> tuple[float, float]:
     """(d_roll, d_pitch) [rad] that cancel the horizontal acceleration d_ne (added to a
     setpoint's tilt: first order in the setpoint's own tilt)."""
-    big_g = max(gravity_mps2 + thrust_accel_mps2, 0.5 * gravity_mps2)
+    big_g = max(gravity_mps2 + thrust_accel_mps2, MIN_G_FRACTION * gravity_mps2)
     return tilt_for_accel(-float(d_ne_mps2[0]), -float(d_ne_mps2[1]), yaw_rad, big_g)
+
+
+def max_trim_tilt_rad(trim_max_mps2: float, gravity_mps2: float) -> float:
+    """The largest tilt per axis [rad] trim_tilt adds for |d_ne| <= trim_max_mps2."""
+    return math.atan(trim_max_mps2 / (MIN_G_FRACTION * gravity_mps2))
 
 
 class TrimLearner:

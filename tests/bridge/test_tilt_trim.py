@@ -15,7 +15,7 @@ import pytest
 from bridge.config import SetpointConfig
 from bridge.learning import InFlightLearning
 from bridge.setpoint_map import SetpointMapper
-from bridge.tilt_trim import nominal_accel_ned, tilt_for_accel, trim_tilt
+from bridge.tilt_trim import max_trim_tilt_rad, nominal_accel_ned, tilt_for_accel, trim_tilt
 from schemas.messages import AttitudeSetpoint, StateEstimate, VehicleStatus
 from tests.bridge.lockstep_harness import DEPLOY, MS, lockstep_config, lockstep_sim_bridge
 
@@ -31,6 +31,7 @@ def test_tilt_for_accel_inverts_the_nominal_acceleration_at_any_yaw():
     assert nominal_accel_ned(0.0, 0.1, 0.0, 0.0, G)[0] == pytest.approx(-G * math.tan(0.1))   # nose up: north -
     assert nominal_accel_ned(0.1, 0.0, 0.0, 0.0, G)[1] == pytest.approx(G * math.tan(0.1))    # right down: east +
     assert trim_tilt(np.array([0.2, 0.0]), 0.0, 0.0, G) == pytest.approx((0.0, math.atan(0.2 / G)))
+    assert trim_tilt(np.array([0.3, 0.0]), 0.0, -9.0, G)[1] == pytest.approx(max_trim_tilt_rad(0.3, G))   # G floored
 
 
 def _fly_level(d_ne: np.ndarray, seconds: float, cfg: SetpointConfig,

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bridge.tilt_trim import max_trim_tilt_rad
 from schemas.frames import to_euler
 from tests.faults.flight import Recorder
 from tests.faults.relay import MavRelay
@@ -41,9 +42,8 @@ GROUND_M = 0.08
 STILL_MPS = 0.15
 LANDING_SPEED_MPS = 1.2
 AUDIT_RAD = 2e-3
-#: the largest tilt the bridge's learned attitude trim adds per axis [rad] (bridge/tilt_trim.py:
-#: |d_hat| <= trim_learn_max_mps2 over G >= g / 2)
-TRIM_MAX_RAD = math.atan(_BRIDGE["setpoint"]["trim_learn_max_mps2"] / (0.5 * _BRIDGE["setpoint"]["gravity_mps2"]))
+#: the largest tilt the bridge's learned attitude trim adds per axis [rad]
+TRIM_MAX_RAD = max_trim_tilt_rad(_BRIDGE["setpoint"]["trim_learn_max_mps2"], _BRIDGE["setpoint"]["gravity_mps2"])
 #: how long the audit waits for the recorder to catch up with the relay's log [s] (setpoints
 #: come at the frame rate, 20 Hz: a quarter second holds several)
 AUDIT_SETTLE_S = 0.25
